@@ -1,0 +1,25 @@
+"""acdc-edge: real-time self-supervised depth completion for active-stereo cameras.
+
+The public API is :class:`AcdcRuntime` (``AcdcRuntime().complete(ir, depth, landmarks)``);
+everything else is documented as advanced.
+"""
+
+from __future__ import annotations
+
+import logging
+
+__version__ = "0.1.0"
+
+logging.getLogger(__name__).addHandler(logging.NullHandler())
+
+__all__ = ["__version__", "AcdcRuntime"]
+
+
+def __getattr__(name: str):
+    # Lazy: importing the package must not load onnxruntime (the sim and the CLI's
+    # --help do not need it).
+    if name == "AcdcRuntime":
+        from acdc_edge.runtime import AcdcRuntime
+
+        return AcdcRuntime
+    raise AttributeError(f"module 'acdc_edge' has no attribute {name!r}")

@@ -1,0 +1,72 @@
+"""The ``acdc-edge`` command line. The CLI owns the console; the library only logs."""
+
+from __future__ import annotations
+
+import argparse
+import logging
+import sys
+from collections.abc import Callable, Sequence
+
+from acdc_edge import __version__
+
+log = logging.getLogger("acdc_edge.cli")
+
+# name -> (help, add): `add(parser)` fills the subcommand's parser and returns its runner.
+Runner = Callable[[argparse.Namespace], int]
+COMMANDS: dict[str, tuple[str, Callable[[argparse.ArgumentParser], Runner]]] = {}
+
+
+def command(name: str, help: str):
+    """Register a subcommand: decorate a function `add(parser)` that returns `run(args)`."""
+
+    def wrap(add: Callable[[argparse.ArgumentParser], Runner]):
+        COMMANDS[name] = (help, add)
+        return add
+
+    return wrap
+
+
+def _load_commands() -> None:
+    # Each module registers its subcommands on import.
+    from acdc_edge import cli_commands  # noqa: F401
+
+
+def build_parser() -> argparse.ArgumentParser:
+    _load_commands()
+    parser = argparse.ArgumentParser(
+        prog="acdc-edge",
+        description="Real-time depth completion for active-stereo cameras (ACDC-Net).",
+    )
+    parser.add_argument("--version", action="version", version=f"acdc-edge {__version__}")
+    parser.add_argument(
+        "-v", "--verbose", action="count", default=0, help="more logging (-v info, -vv debug)"
+    )
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND")
+    for name, (help_, add) in COMMANDS.items():
+        p = sub.add_parser(name, help=help_, description=help_)
+        p.set_defaults(_run=add(p))
+    return parser
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    level = [logging.WARNING, logging.INFO, logging.DEBUG][min(args.verbose, 2)]
+    logging.basicConfig(level=level, format="%(levelname)s %(name)s: %(message)s")
+    if not getattr(args, "_run", None):
+        parser.print_help()
+        return 2
+    try:
+        return int(args._run(args) or 0)
+    except (ValueError, TypeError, OSError, RuntimeError) as exc:
+        # A clear one-line error for the user; the traceback with -vv.
+        log.debug("traceback", exc_info=True)
+        print(f"acdc-edge {args.command}: error: {exc}", file=sys.stderr)
+        return 1
+    except KeyboardInterrupt:
+        print("interrupted", file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":  # pragma: no cover
+    sys.exit(main())
