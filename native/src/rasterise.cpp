@@ -13,7 +13,9 @@ RasteriseStats rasterise_points(const T* points, std::size_t n, std::size_t stri
     const double u = static_cast<double>(p[0]);
     const double v = static_cast<double>(p[1]);
     const double z = static_cast<double>(p[2]);
-    if (!std::isfinite(u) || !std::isfinite(v) || !std::isfinite(z) || z <= 0.0) {
+    // A z that rounds to 0 in float32 (e.g. 1e-300) would write "no landmark": invalid.
+    if (!std::isfinite(u) || !std::isfinite(v) || !std::isfinite(z) || z <= 0.0 ||
+        static_cast<float>(z) <= 0.0f) {
       ++stats.invalid;
       continue;
     }

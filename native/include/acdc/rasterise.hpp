@@ -8,7 +8,7 @@ namespace acdc {
 struct RasteriseStats {
   std::int64_t written = 0;     // pixels that hold a depth after rasterising
   std::int64_t outside = 0;     // points whose nearest pixel is outside the image
-  std::int64_t invalid = 0;     // points with z <= 0 or a non-finite u, v or z
+  std::int64_t invalid = 0;     // points with z <= 0 (in float32) or a non-finite u, v or z
   std::int64_t occluded = 0;    // points that lost the z-buffer to a nearer point
 };
 

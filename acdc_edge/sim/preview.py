@@ -1,0 +1,69 @@
+"""PNG preview sheets: IR on, IR off, sensor depth and GT depth, colourised."""
+
+from __future__ import annotations
+
+import cv2
+import numpy as np
+
+
+def colourise_depth(depth_m: np.ndarray, max_depth: float | None = None) -> np.ndarray:
+    """(H, W) depth in metres (0 = none) -> (H, W, 3) BGR uint8 (turbo; none = black)."""
+    d = np.asarray(depth_m, dtype=np.float32)
+    valid = np.isfinite(d) & (d > 0)
+    if max_depth is None:
+        max_depth = float(np.percentile(d[valid], 98)) if valid.any() else 1.0
+    scaled = np.clip(d / max(max_depth, 1e-6) * 255.0, 0, 255)
+    scaled = np.where(valid, scaled, 0).astype(np.uint8)
+    colour = cv2.applyColorMap(scaled, cv2.COLORMAP_TURBO)
+    colour[~valid] = 0
+    return colour
+
+
+def _label(img: np.ndarray, text: str) -> np.ndarray:
+    out = img.copy()
+    scale = max(img.shape[1] / 848.0, 0.35)
+    cv2.putText(
+        out,
+        text,
+        (8, int(24 * scale) + 4),
+        cv2.FONT_HERSHEY_SIMPLEX,
+        0.7 * scale,
+        (255, 255, 255),
+        max(int(2 * scale), 1),
+        cv2.LINE_AA,
+    )
+    return out
+
+
+def preview_sheet(
+    ir_on: np.ndarray,
+    ir_off: np.ndarray,
+    depth_on_m: np.ndarray,
+    gt_depth_m: np.ndarray | None,
+    title: str = "",
+) -> np.ndarray:
+    """A 2x2 BGR sheet: IR on | IR off / sensor depth (on) | GT depth, (2H, 2W, 3) uint8."""
+    valid_gt = gt_depth_m is not None and np.any(gt_depth_m > 0)
+    ref = gt_depth_m if valid_gt else depth_on_m
+    ref_valid = ref[(ref > 0) & np.isfinite(ref)]
+    vmax = float(np.percentile(ref_valid, 95)) if ref_valid.size else 5.0
+    coverage = float(np.mean(depth_on_m > 0)) * 100
+    tiles = [
+        _label(cv2.cvtColor(ir_on, cv2.COLOR_GRAY2BGR), f"IR emitter ON {title}"),
+        _label(cv2.cvtColor(ir_off, cv2.COLOR_GRAY2BGR), "IR emitter OFF"),
+        _label(colourise_depth(depth_on_m, vmax), f"sensor depth (ON) {coverage:.0f}% valid"),
+        _label(
+            colourise_depth(
+                gt_depth_m if gt_depth_m is not None else np.zeros_like(ir_on, np.float32), vmax
+            ),
+            f"GT depth, 0-{vmax:.1f} m",
+        ),
+    ]
+    return np.concatenate(
+        [np.concatenate(tiles[:2], axis=1), np.concatenate(tiles[2:], axis=1)], axis=0
+    )
+
+
+def write_preview(path, sheet: np.ndarray) -> None:
+    if not cv2.imwrite(str(path), sheet):
+        raise OSError(f"could not write preview {path}")

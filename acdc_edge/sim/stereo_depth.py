@@ -1,0 +1,118 @@
+"""The sensor's depth: OpenCV StereoSGBM with D435i-like invalidation.
+
+The D435i's ASIC matches the rectified IR pair and invalidates doubtful pixels. We use
+semi-global matching (as the ACDC paper did for Active TartanAir) and invalidate the
+same kinds of pixels: the left-right consistency check (``disp12MaxDiff``), uniqueness,
+speckle filtering, too little texture (the D435's texture-count threshold), nearer than
+the minimum range (0.3 m) and farther than the range limit. Output: z16 depth in depth
+units (``calibration.depth_scale``, mm by default), 0 = no depth.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import cv2
+import numpy as np
+
+from acdc_edge.calibration import StereoCalibration
+
+SGBM_MODES = {
+    "sgbm": cv2.StereoSGBM_MODE_SGBM,
+    "3way": cv2.StereoSGBM_MODE_SGBM_3WAY,
+    "hh": cv2.StereoSGBM_MODE_HH,
+    "hh4": cv2.StereoSGBM_MODE_HH4,
+}
+
+
+@dataclass(frozen=True)
+class DepthConfig:
+    """Settings of the simulated depth engine (pixel sizes at 848 px wide; scaled).
+
+    Attributes:
+        min_depth, max_depth: valid range in metres (D435i: 0.3 m minimum).
+        block_size: SGBM block size (odd).
+        uniqueness: SGBM uniquenessRatio in percent.
+        lr_max_diff: left-right check tolerance in pixels (SGBM disp12MaxDiff).
+        speckle_window: largest speckle blob removed, in pixels at 848 px wide.
+        speckle_range: disparity step that splits speckle blobs, in pixels.
+        texture_threshold: minimum mean |horizontal gradient| (DN per pixel) of the left
+            image over ``texture_window`` x ``texture_window`` pixels for a pixel to keep
+            its depth (0 disables the check).
+        texture_window: window of the texture check, pixels at 848 px wide.
+        mode: SGBM mode, one of SGBM_MODES.
+    """
+
+    min_depth: float = 0.3
+    max_depth: float = 10.0
+    block_size: int = 5
+    uniqueness: int = 10
+    lr_max_diff: int = 1
+    speckle_window: int = 100
+    speckle_range: int = 2
+    texture_threshold: float = 1.0
+    texture_window: int = 9
+    mode: str = "3way"
+
+    def __post_init__(self) -> None:
+        if self.mode not in SGBM_MODES:
+            raise ValueError(f"mode must be one of {sorted(SGBM_MODES)}, got {self.mode!r}")
+        if not 0 < self.min_depth < self.max_depth:
+            raise ValueError(
+                f"need 0 < min_depth < max_depth, got {self.min_depth}, {self.max_depth}"
+            )
+        if self.block_size < 1 or self.block_size % 2 == 0:
+            raise ValueError(f"block_size must be odd and >= 1, got {self.block_size}")
+
+
+class SensorDepth:
+    """Semi-dense depth from a rectified IR pair, D435i-like.
+
+    ``compute(left, right)`` takes two (H, W) uint8 images and returns (H, W) uint16
+    depth in depth units of ``calib``, 0 where invalid.
+    """
+
+    def __init__(self, calib: StereoCalibration, config: DepthConfig = DepthConfig()):
+        self.calib = calib
+        self.config = config
+        self.fb = calib.fx * calib.baseline  # disparity (px) * depth (m)
+        d_max = self.fb / config.min_depth
+        self.num_disparities = int(np.ceil((d_max + 1) / 16.0)) * 16
+        scale = calib.width / 848.0
+        b = config.block_size
+        self._matcher = cv2.StereoSGBM_create(
+            minDisparity=0,
+            numDisparities=self.num_disparities,
+            blockSize=b,
+            P1=8 * b * b,
+            P2=32 * b * b,
+            disp12MaxDiff=config.lr_max_diff,
+            uniquenessRatio=config.uniqueness,
+            speckleWindowSize=max(int(round(config.speckle_window * scale * scale)), 1),
+            speckleRange=config.speckle_range,
+            preFilterCap=31,
+            mode=SGBM_MODES[config.mode],
+        )
+
+    def disparity(self, left: np.ndarray, right: np.ndarray) -> np.ndarray:
+        """SGBM disparity (H, W) float32 in pixels; <= 0 where SGBM found none."""
+        return self._matcher.compute(left, right).astype(np.float32) / 16.0
+
+    def texture_mask(self, left: np.ndarray) -> np.ndarray:
+        """(H, W) bool: the block around the pixel has enough horizontal texture."""
+        gx = cv2.Sobel(left, cv2.CV_32F, 1, 0, ksize=3) / 8.0
+        b = max(int(round(self.config.texture_window * self.calib.width / 848.0)) | 1, 3)
+        energy = cv2.boxFilter(np.abs(gx), -1, (b, b))
+        return energy >= self.config.texture_threshold
+
+    def compute(self, left: np.ndarray, right: np.ndarray) -> np.ndarray:
+        """z16 depth (H, W) uint16 in depth units; 0 = no depth."""
+        disp = self.disparity(left, right)
+        cfg = self.config
+        valid = disp >= self.fb / cfg.max_depth
+        valid &= disp <= self.fb / cfg.min_depth
+        if cfg.texture_threshold > 0:
+            valid &= self.texture_mask(left)
+        z = np.zeros(disp.shape, np.float32)
+        np.divide(np.float32(self.fb / self.calib.depth_scale), disp, out=z, where=valid)
+        return np.clip(np.round(z), 0, 65535).astype(np.uint16)

@@ -1,0 +1,123 @@
+"""Every knob of ACDC-Net training in one ``default_conf`` dict (LightGlue style).
+
+Each paper choice is a named option with the paper's value as its default; a run
+changes them with a JSON (or, when PyYAML is installed, YAML) file merged on top:
+``acdc-export train --data DIR --config my.json``. Sections: ``model`` (what
+``AcdcNet(conf)`` takes), ``loss``, ``data``, ``train``.
+"""
+
+from __future__ import annotations
+
+import copy
+import json
+from pathlib import Path
+from typing import Any
+
+default_conf: dict[str, Any] = {
+    "model": {
+        "backbone": "resnet18",  # 'lite' | 'resnet18' | 'resnet34' | 'resnet50'
+        "fusion": "branches",  # 'branches' (ACDC: 3 sub-networks) | 'concat' (one, 3-ch input)
+        "exchange": "max",  # 'max' (the paper) | 'mean' (CEN) | 'none'
+        "exchange_threshold": 2e-2,  # |gamma| below this -> channel exchanged (official code)
+        "min_depth": 0.3,  # metres; 1 / Dmax, Dmax = 1/0.3
+        "max_depth": 20.0,  # metres; 1 / Dmin, Dmin = 1/20
+        "ir_mean": 85.0,  # IR input normalisation (official configs), raw 0..255 in
+        "ir_std": 55.0,
+        "depth_norm": 5.0,  # depth and sparse inputs are divided by this (metres)
+        "dropblock_prob": 0.1,  # DropBlock after ResNet stages 1 and 2
+        "dropblock_size": 7,
+        "decoder_channels": None,  # per level, finest first; None -> the backbone's default
+        "rcu_kernel": None,  # RCU conv size; None -> 3, or 1 for 'lite' (the 30 ms budget)
+        "init_depth": None,  # metres: heads biased to answer this untrained (None: d = 0.5)
+        "pretrained": None,  # optional local ImageNet checkpoint (torchvision key names)
+    },
+    "loss": {
+        "ssim_weight": 0.85,  # pe = 0.85 (1 - SSIM) / 2 + 0.15 L1
+        "beta": 1.0,  # L_photo = L_stereo_on + beta * min(passive set)
+        "passive_min": "passive",  # 'passive' (the paper) | 'all' (min over all: ablation)
+        "auto_mask": True,  # monodepth2 auto-masking on the passive losses
+        "scale_weight": "inverse_square",  # term_l / l^2, l = 1..4 (the paper's sum)
+        "w_photo": 1.0,
+        "w_sd": 0.01,
+        "w_sparse": 1.0,
+        "w_smooth": 1e-5,
+        "w_gamma": 2e-6,
+    },
+    "data": {
+        "size": None,  # [W, H] network size (multiples of 16); None: the data cropped to 32s
+        "pose_source": "tracker",  # 'tracker' (position_ssw) | 'oracle' (ground truth poses)
+        "sparse_source": "landmarks",  # 'landmarks' (seen_features) | 'sensor_corners'
+        "corner_points": 250,  # sparse points sampled for 'sensor_corners'
+        "min_baseline": 0.1,  # passive neighbours: 0.1 m .. 1 m apart ...
+        "max_baseline": 1.0,
+        "min_rotation_deg": 5.0,  # ... or at least 5 degrees of rotation (official loader)
+        "neighbour_fallback": "skip",  # 'skip' frames with no such pair | 'nearest'
+        "val_sequences": 1,  # the last N sequences (sorted by name) validate
+        "median_kernel": 9,  # L_smooth's edges from the 9x9-median-filtered IR (no dots)
+        "augment": True,
+        "aug_prob": 0.5,  # each augmentation with 50% chance, network inputs only
+        "brightness": [0.8, 1.2],
+        "rotation_deg": 5.0,
+        "hflip": True,
+    },
+    "train": {
+        "lr": 1e-5,
+        "betas": [0.1, 0.999],  # as printed in the paper
+        "batch_size": 12,
+        "epochs": 30,
+        "lr_step": 15,  # lr x lr_gamma every 15 epochs
+        "lr_gamma": 0.1,
+        "dropblock_start_epoch": 1,  # off during the first epoch, then ramped in ...
+        "dropblock_ramp_epochs": 1,  # ... linearly over this many epochs
+        "seed": 0,
+        "workers": 0,
+        "threads": None,  # torch.set_num_threads; None leaves torch's default
+        "log_images_every": 1,  # epochs between TensorBoard image grids
+        "stop_at": None,  # ISO-8601 UTC time: checkpoint and stop cleanly by then
+        "max_minutes": None,  # wall-time budget for this invocation
+        "max_steps_per_epoch": None,  # cap on optimiser steps per epoch (short runs)
+    },
+}
+
+
+def merge_conf(base: dict, update: dict, path: str = "") -> dict:
+    """A deep copy of ``base`` with ``update`` merged in; unknown keys are an error."""
+    out = copy.deepcopy(base)
+    for key, value in update.items():
+        where = f"{path}.{key}" if path else key
+        if key not in out:
+            raise ValueError(f"unknown config option {where!r}; known: {sorted(out)}")
+        if isinstance(out[key], dict) and isinstance(value, dict):
+            out[key] = merge_conf(out[key], value, where)
+        else:
+            out[key] = copy.deepcopy(value)
+    return out
+
+
+def load_conf_file(path: str | Path) -> dict:
+    """Read a JSON or YAML config file into a dict (YAML needs PyYAML)."""
+    path = Path(path)
+    text = path.read_text()
+    if path.suffix.lower() in (".yaml", ".yml"):
+        try:
+            import yaml
+        except ModuleNotFoundError as exc:
+            raise ValueError(
+                f"{path}: YAML configs need PyYAML (pip install pyyaml), or write it as JSON"
+            ) from exc
+        data = yaml.safe_load(text) or {}
+    else:
+        data = json.loads(text)
+    if not isinstance(data, dict):
+        raise ValueError(f"{path}: a config file holds a mapping, got {type(data).__name__}")
+    return data
+
+
+def make_conf(path: str | Path | None = None, overrides: dict | None = None) -> dict:
+    """``default_conf`` with a config file and then ``overrides`` merged on top."""
+    conf = copy.deepcopy(default_conf)
+    if path is not None:
+        conf = merge_conf(conf, load_conf_file(path))
+    if overrides:
+        conf = merge_conf(conf, overrides)
+    return conf

@@ -1,0 +1,337 @@
+"""Training samples from the dataset's sequences (``acdc_edge.data.Sequence``).
+
+One sample is an active (emitter ON) frame t with a passive (OFF) neighbour before and
+after it, chosen as the official loader does: the nearest passive frames whose camera
+moved 0.1 m .. 1 m, or turned >= 5 degrees, away from t. Poses are the tracker's
+(``position_ssw``) unless ``pose_source='oracle'`` asks for ground truth.
+
+Augmentation (brightness, horizontal flip, rotation; 50% each) touches only the
+NETWORK inputs ('ir', 'depth', 'sparse'); the loss images stay as recorded, and
+``undo_augmentation`` maps the prediction back before the losses (paper, sec. IV-A).
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+from dataclasses import dataclass
+from pathlib import Path
+
+import cv2
+import numpy as np
+import torch
+import torch.nn.functional as F
+from torch.utils.data import Dataset
+
+from acdc_export.config import default_conf
+
+log = logging.getLogger(__name__)
+
+
+def list_sequences(root: str | Path) -> list[Path]:
+    """Sequence folders under ``root`` (or ``root`` itself), sorted by name."""
+    from acdc_edge.data import list_sequences as found
+
+    root = Path(root)
+    if (root / "ir0" / "data.csv").is_file():
+        return [root]
+    seqs = found(root)
+    if not seqs:
+        raise ValueError(f"no sequences (<seq>/ir0/data.csv) under {root}")
+    return seqs
+
+
+def split_sequences(root: str | Path, val_sequences: int) -> tuple[list[Path], list[Path]]:
+    """(train, val) sequence folders: the dataset's splits.json when it has one (scenes
+    never shared between splits), else the last ``val_sequences`` by name validate."""
+    seqs = list_sequences(root)
+    if (Path(root) / "splits.json").is_file():
+        from acdc_edge.data import read_splits
+
+        splits = read_splits(root)
+        by_name = {p.name: p for p in seqs}
+        train = [by_name[n] for n in splits["train"] if n in by_name]
+        val = [by_name[n] for n in splits["val"] if n in by_name]
+        if train and (val or val_sequences <= 0):
+            return train, val
+    if val_sequences <= 0:
+        return seqs, []
+    if len(seqs) <= val_sequences:
+        raise ValueError(f"{root}: {len(seqs)} sequence(s), need more than {val_sequences} "
+                         "to hold some out for validation")
+    return seqs[:-val_sequences], seqs[-val_sequences:]
+
+
+def motion_between(T_a: np.ndarray, T_b: np.ndarray) -> tuple[float, float]:
+    """(baseline metres, rotation degrees) between two T_world_cam poses."""
+    rel = np.linalg.inv(T_a) @ T_b
+    cos = np.clip((np.trace(rel[:3, :3]) - 1.0) / 2.0, -1.0, 1.0)
+    return float(np.linalg.norm(rel[:3, 3])), math.degrees(math.acos(cos))
+
+
+def select_neighbour(poses, t: int, candidates, min_b: float, max_b: float, min_rot: float):
+    """The first candidate (nearest first) 0.1 .. 1 m from t, or >= 5 deg turned, or None.
+
+    The search stops once the camera is more than ``max_b`` away."""
+    for j in candidates:
+        if not np.isfinite(poses[j]).all():  # the tracker was lost there
+            continue
+        base, rot = motion_between(poses[t], poses[j])
+        if base > max_b:
+            return None
+        if base >= min_b or rot >= min_rot:
+            return j
+    return None
+
+
+def passive_neighbours(seq, poses, t: int, conf: dict) -> tuple[int, int] | None:
+    """(previous, next) passive frame indices for active frame t, or None."""
+    if not np.isfinite(poses[t]).all():
+        return None
+    passive = np.asarray(seq.passive_indices)
+    before, after = passive[passive < t][::-1], passive[passive > t]
+    if len(before) == 0 or len(after) == 0:
+        return None
+    args = (conf["min_baseline"], conf["max_baseline"], conf["min_rotation_deg"])
+    prev = select_neighbour(poses, t, before, *args)
+    nxt = select_neighbour(poses, t, after, *args)
+    if (prev is None or nxt is None) and conf["neighbour_fallback"] == "nearest":
+        finite = [j for j in before if np.isfinite(poses[j]).all()]
+        prev = finite[0] if prev is None and finite else prev
+        finite = [j for j in after if np.isfinite(poses[j]).all()]
+        nxt = finite[0] if nxt is None and finite else nxt
+    if prev is None or nxt is None:
+        return None
+    return int(prev), int(nxt)
+
+
+def sequence_poses(seq, source: str) -> np.ndarray:
+    """(N, 4, 4) T_world_cam from the tracker, or ground truth for the named oracle."""
+    if source == "oracle":
+        if seq.gt_poses is None:
+            raise ValueError(f"{seq_name(seq)}: pose_source='oracle' but no ground truth poses")
+        return np.asarray(seq.gt_poses, dtype=np.float64)
+    if source != "tracker":
+        raise ValueError(f"pose_source must be 'tracker' or 'oracle', got {source!r}")
+    if seq.poses is None:
+        raise ValueError(
+            f"{seq_name(seq)}: no tracker poses (position_ssw/optimised_trajectory_0.csv is "
+            "missing); run the tracker over the sequence, or train with "
+            "data.pose_source='oracle' to use ground truth poses"
+        )
+    return np.asarray(seq.poses, dtype=np.float64)
+
+
+def seq_name(seq) -> str:
+    return str(getattr(seq, "root", getattr(seq, "path", seq)))
+
+
+@dataclass(frozen=True)
+class Framing:
+    """How a recorded frame becomes a network-sized one: scale, then centre crop."""
+
+    scale: float
+    x0: int
+    y0: int
+    width: int
+    height: int
+
+    @staticmethod
+    def make(data_w: int, data_h: int, size: list[int] | None) -> Framing:
+        if size is None:  # crop the data's size down to multiples of 32 (848 -> 832)
+            w, h = data_w // 32 * 32, data_h // 32 * 32
+        else:
+            w, h = int(size[0]), int(size[1])
+            if w % 16 or h % 16:
+                raise ValueError(f"data.size must be multiples of 16, got {w}x{h}")
+        s = max(w / data_w, h / data_h, 0.0)
+        s = 1.0 if size is None else s
+        sw, sh = round(data_w * s), round(data_h * s)
+        return Framing(s, (sw - w) // 2, (sh - h) // 2, w, h)
+
+    def image(self, img: np.ndarray, nearest: bool = False) -> np.ndarray:
+        if self.scale != 1.0:
+            h, w = img.shape[:2]
+            interp = cv2.INTER_NEAREST if nearest else cv2.INTER_AREA
+            img = cv2.resize(img, (round(w * self.scale), round(h * self.scale)),
+                             interpolation=interp)
+        return img[self.y0 : self.y0 + self.height, self.x0 : self.x0 + self.width]
+
+    def points(self, uvz: np.ndarray) -> np.ndarray:
+        """(N, 3) u, v, z in the recorded frame -> in the network frame (pixel centres)."""
+        out = np.asarray(uvz, dtype=np.float64).copy()
+        out[:, 0] = (out[:, 0] + 0.5) * self.scale - 0.5 - self.x0
+        out[:, 1] = (out[:, 1] + 0.5) * self.scale - 0.5 - self.y0
+        return out
+
+    def calibration(self, calib):
+        c = calib.scaled(round(calib.width * self.scale), round(calib.height * self.scale))
+        return c.cropped(self.x0, self.y0, self.width, self.height)
+
+
+def rasterise(points: np.ndarray, height: int, width: int) -> np.ndarray:
+    """(N, 3) u, v, z -> HxW float32 sparse depth (the runtime's rasteriser)."""
+    from acdc_edge.landmarks import rasterise_landmarks
+
+    return rasterise_landmarks(points, height, width)[0]
+
+
+def corner_points(ir: np.ndarray, depth: np.ndarray, count: int) -> np.ndarray:
+    """Sparse points from the sensor depth at textured corners (no landmarks at hand).
+
+    Corners come from the median-filtered IR (the dots removed); a point keeps the
+    sensor depth at its pixel, corners without depth are dropped."""
+    smooth = cv2.medianBlur(ir, 9)
+    found = cv2.goodFeaturesToTrack(smooth, maxCorners=count, qualityLevel=0.01, minDistance=5)
+    if found is None:
+        return np.zeros((0, 3))
+    uv = found.reshape(-1, 2)
+    iu = np.clip(np.round(uv[:, 0]).astype(int), 0, ir.shape[1] - 1)
+    iv = np.clip(np.round(uv[:, 1]).astype(int), 0, ir.shape[0] - 1)
+    z = depth[iv, iu]
+    keep = z > 0
+    return np.column_stack([iu[keep], iv[keep], z[keep]]).astype(np.float64)
+
+
+class ActiveFrames(Dataset):
+    """Samples (active frame + passive neighbours) over one or more sequences.
+
+    Each sample is a dict of float32 tensors: network inputs 'ir' (1,H,W raw 0..255),
+    'depth', 'sparse' (metres); loss images 'ir_on_l', 'ir_on_r', 'ir_prev_l',
+    'ir_prev_r', 'ir_next_l', 'ir_next_r', 'ir_median' (0..1), 'depth_sd', 'sparse_s'
+    (metres), 'gt_depth' (metres, 0 = none); 'K' (3,3), 'T_prev_t', 'T_next_t',
+    'T_right_left' (4,4); augmentation 'flip' (bool) and 'angle' (degrees).
+    """
+
+    def __init__(self, sequences: list, conf: dict | None = None, augment: bool = False,
+                 seed: int = 0):
+        self.conf = {**default_conf["data"], **(conf or {})}
+        self.augment = augment and self.conf["augment"]
+        self.generator = torch.Generator().manual_seed(seed)
+        self.seqs = [open_sequence(s) for s in sequences]
+        self.items: list[tuple[int, int, int, int]] = []
+        self.poses = []
+        for k, seq in enumerate(self.seqs):
+            poses = sequence_poses(seq, self.conf["pose_source"])
+            self.poses.append(poses)
+            skipped = 0
+            for t in seq.active_indices:
+                pair = passive_neighbours(seq, poses, int(t), self.conf)
+                if pair is None:
+                    skipped += 1
+                    continue
+                self.items.append((k, int(t), *pair))
+            if skipped:
+                log.info("%s: %d active frames without a passive pair in range (skipped)",
+                         seq_name(seq), skipped)
+        if not self.items:
+            raise ValueError(
+                "no active frame has passive neighbours 0.1-1 m apart or >= 5 deg turned; "
+                "use data.neighbour_fallback='nearest' or lower data.min_baseline")
+        calib = self.seqs[0].calibration
+        self.framing = Framing.make(calib.width, calib.height, self.conf["size"])
+
+    def __len__(self) -> int:
+        return len(self.items)
+
+    def __getitem__(self, index: int) -> dict[str, torch.Tensor]:
+        k, t, prev, nxt = self.items[index]
+        seq, poses, fr = self.seqs[k], self.poses[k], self.framing
+        calib = fr.calibration(seq.calibration)
+        ir_on = fr.image(seq.ir0(t))
+        depth = fr.image(seq.depth0(t).astype(np.float32) * seq.calibration.depth_scale, True)
+        gt = seq.gt_depth(t)
+        gt = np.zeros_like(depth) if gt is None else fr.image(gt.astype(np.float32), True)
+        sparse = rasterise(fr.points(self.sparse_points(seq, t)), fr.height, fr.width)
+        sample = {
+            "ir_on_l": ir_on, "ir_on_r": fr.image(seq.ir1(t)),
+            "ir_prev_l": fr.image(seq.ir0(prev)), "ir_prev_r": fr.image(seq.ir1(prev)),
+            "ir_next_l": fr.image(seq.ir0(nxt)), "ir_next_r": fr.image(seq.ir1(nxt)),
+            "ir_median": cv2.medianBlur(ir_on, self.conf["median_kernel"]),
+        }
+        out = {k_: image_tensor(v) / 255.0 for k_, v in sample.items()}
+        out.update({
+            "depth_sd": image_tensor(depth), "sparse_s": image_tensor(sparse),
+            "gt_depth": image_tensor(gt),
+            "K": torch.as_tensor(calib.K, dtype=torch.float32),
+            "T_prev_t": torch.as_tensor(np.linalg.inv(poses[prev]) @ poses[t], dtype=torch.float32),
+            "T_next_t": torch.as_tensor(np.linalg.inv(poses[nxt]) @ poses[t], dtype=torch.float32),
+            "T_right_left": torch.as_tensor(np.linalg.inv(calib.T_left_right), dtype=torch.float32),
+        })
+        out.update(self.network_inputs(image_tensor(ir_on), out["depth_sd"], out["sparse_s"]))
+        return out
+
+    def sparse_points(self, seq, t: int) -> np.ndarray:
+        if self.conf["sparse_source"] == "sensor_corners":
+            depth = seq.depth0(t).astype(np.float32) * seq.calibration.depth_scale
+            return corner_points(seq.ir0(t), depth, self.conf["corner_points"])
+        points = seq.landmarks(t)
+        if points is None:
+            raise ValueError(
+                f"{seq_name(seq)}: no landmarks for active frame {t} (seen_features/"
+                "<timestamp>.ir0.csv is missing); run the tracker, or train with "
+                "data.sparse_source='sensor_corners'")
+        return np.asarray(points, dtype=np.float64).reshape(-1, 3)
+
+    def network_inputs(self, ir, depth, sparse) -> dict[str, torch.Tensor]:
+        """The (optionally augmented) network inputs and the augmentation parameters."""
+        c, g = self.conf, self.generator
+        flip, angle = False, 0.0
+        if self.augment:
+            if torch.rand((), generator=g) < c["aug_prob"]:
+                lo, hi = c["brightness"]
+                ir = (ir * (lo + (hi - lo) * torch.rand((), generator=g))).clamp(0, 255)
+            flip = bool(c["hflip"] and torch.rand((), generator=g) < c["aug_prob"])
+            if torch.rand((), generator=g) < c["aug_prob"]:
+                angle = float((2 * torch.rand((), generator=g) - 1) * c["rotation_deg"])
+        ir, depth, sparse = (augment_geometry(x, flip, angle, nearest=i > 0)
+                             for i, x in enumerate((ir, depth, sparse)))
+        return {"ir": ir, "depth": depth, "sparse": sparse,
+                "flip": torch.tensor(flip), "angle": torch.tensor(angle, dtype=torch.float32)}
+
+
+def open_sequence(seq):
+    """A ``Sequence`` from a path, or the object itself (tests pass their own)."""
+    if isinstance(seq, (str, Path)):
+        from acdc_edge.data import Sequence
+
+        return Sequence.open(seq)
+    return seq
+
+
+def image_tensor(img: np.ndarray) -> torch.Tensor:
+    return torch.from_numpy(np.ascontiguousarray(img, dtype=np.float32))[None]
+
+
+def rotate(x: torch.Tensor, angle_deg: torch.Tensor, nearest: bool = False) -> torch.Tensor:
+    """Rotate (B, C, H, W) images by per-image angles (degrees) about the image centre,
+    in pixel coordinates (a true rotation whatever the aspect ratio); zeros outside."""
+    b, _, h, w = x.shape
+    a = torch.deg2rad(angle_deg.to(x.dtype).reshape(b, 1, 1))
+    v, u = torch.meshgrid(torch.arange(h, dtype=x.dtype, device=x.device),
+                          torch.arange(w, dtype=x.dtype, device=x.device), indexing="ij")
+    du, dv = u - (w - 1) / 2, v - (h - 1) / 2
+    su = torch.cos(a) * du + torch.sin(a) * dv + (w - 1) / 2  # source = R(-a) (p - c) + c
+    sv = -torch.sin(a) * du + torch.cos(a) * dv + (h - 1) / 2
+    grid = torch.stack([2 * su / (w - 1) - 1, 2 * sv / (h - 1) - 1], dim=-1)
+    return F.grid_sample(x, grid, mode="nearest" if nearest else "bilinear",
+                         padding_mode="zeros", align_corners=True)
+
+
+def augment_geometry(x: torch.Tensor, flip: bool, angle: float, nearest: bool) -> torch.Tensor:
+    """(1, H, W) image: horizontal flip, then rotation by ``angle`` degrees."""
+    if flip:
+        x = x.flip(-1)
+    if angle != 0.0:
+        x = rotate(x[None], torch.tensor([angle]), nearest)[0]
+    return x
+
+
+def undo_augmentation(x: torch.Tensor, flip: torch.Tensor, angle: torch.Tensor):
+    """Map a (B, C, H, W) prediction made on augmented inputs back to the recorded frame.
+
+    Returns (x, valid): valid (B, 1, H, W) marks the pixels the rotated input covered."""
+    back = rotate(x, -angle)
+    valid = rotate(torch.ones_like(x[:, :1]), -angle) > 0.999
+    f = flip.reshape(-1, 1, 1, 1)
+    return torch.where(f, back.flip(-1), back), torch.where(f, valid.flip(-1), valid)

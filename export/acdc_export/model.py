@@ -1,0 +1,166 @@
+"""ACDC-Net: three branches of one backbone with channel exchange (Warburg et al. 2022).
+
+Inputs, all (B, 1, H, W) float32 aligned with the left IR camera, H and W multiples of 16
+(832x480, 416x240):
+raw IR (0..255), sensor depth (metres, 0 = none), sparse landmark depth (metres, 0 =
+none). The normalisation lives here, so the exported graph takes those raw units.
+
+The three branches (depth, IR, sparse) share every convolution and keep their own
+BatchNorm; they run as one batch of 3B. Their disparity logits are combined with
+softmax(alpha) weights, a sigmoid gives the normalised disparity d and
+depth = 1 / (Dmin + (Dmax - Dmin) d), Dmin = 1/20, Dmax = 1/0.3 (paper, sec. IV-A).
+``fusion='concat'`` is the paper's baseline: one branch on the three inputs stacked.
+
+Eval mode returns the (B, 1, H, W) depth in metres; train mode returns a dict (see
+``AcdcNet.forward``).
+"""
+
+from __future__ import annotations
+
+import copy
+from pathlib import Path
+from typing import Any
+
+import torch
+import torch.nn.functional as F
+from torch import nn
+
+from acdc_export.config import default_conf
+from acdc_export.networks.exchange import BranchBatchNorm2d
+from acdc_export.networks.refinenet_decoder import RefineNetDecoder
+from acdc_export.networks.resnet_encoder import ResNetEncoder, load_imagenet_weights
+
+DECODER_CHANNELS = {  # per level, finest first
+    "lite": [16, 24, 32, 48],
+    "resnet18": [64, 128, 128, 256],
+    "resnet34": [64, 128, 128, 256],
+    "resnet50": [128, 256, 256, 256],
+}
+RCU_KERNEL = {"lite": 1, "resnet18": 3, "resnet34": 3, "resnet50": 3}
+BRANCHES = ("depth", "ir", "sparse")
+
+
+def disp_to_depth(disp: torch.Tensor, min_depth: float, max_depth: float) -> torch.Tensor:
+    """depth = 1 / (Dmin + (Dmax - Dmin) disp), Dmin = 1 / max_depth, Dmax = 1 / min_depth."""
+    dmin, dmax = 1.0 / max_depth, 1.0 / min_depth
+    return 1.0 / (dmin + (dmax - dmin) * disp)
+
+
+def upsample(x: torch.Tensor, size: tuple[int, int]) -> torch.Tensor:
+    return F.interpolate(x, size=size, mode="bilinear", align_corners=False)
+
+
+class AcdcNet(nn.Module):
+    default_conf = default_conf["model"]
+
+    def __init__(self, conf: dict[str, Any] | None = None):
+        super().__init__()
+        self.conf = conf = {**copy.deepcopy(self.default_conf), **(conf or {})}
+        if conf["fusion"] not in ("branches", "concat"):
+            raise ValueError(f"fusion must be 'branches' or 'concat', got {conf['fusion']!r}")
+        self.branches = 3 if conf["fusion"] == "branches" else 1
+        self.encoder = ResNetEncoder(
+            conf["backbone"],
+            in_channels=1 if self.branches == 3 else 3,
+            branches=self.branches,
+            exchange=conf["exchange"] if self.branches == 3 else "none",
+            threshold=conf["exchange_threshold"],
+            dropblock_prob=conf["dropblock_prob"],
+            dropblock_size=conf["dropblock_size"],
+        )
+        channels = conf["decoder_channels"] or DECODER_CHANNELS[conf["backbone"]]
+        kernel = conf["rcu_kernel"] or RCU_KERNEL[conf["backbone"]]
+        self.decoder = RefineNetDecoder(self.encoder.channels, list(channels), kernel)
+        self.alpha = nn.Parameter(torch.zeros(self.branches))  # branch scores, softmaxed
+        self.register_buffer("ir_stats", torch.tensor([conf["ir_mean"], conf["ir_std"]]))
+        if conf["init_depth"]:
+            self.init_output_depth(conf["init_depth"])
+        if conf["pretrained"]:
+            load_imagenet_weights(self.encoder, conf["pretrained"])
+
+    def init_output_depth(self, depth_m: float) -> None:
+        """Bias the heads so an untrained net answers ~depth_m rather than the sigmoid's
+        midpoint (d = 0.5 is 0.6 m with the paper's range): less of training spent on
+        moving the global scale."""
+        dmin, dmax = 1.0 / self.conf["max_depth"], 1.0 / self.conf["min_depth"]
+        d = min(max((1.0 / depth_m - dmin) / (dmax - dmin), 1e-4), 1 - 1e-4)
+        with torch.no_grad():
+            for head in self.decoder.heads:
+                head.bias.fill_(float(torch.logit(torch.tensor(d))))
+
+    def normalise(self, ir, depth, sparse) -> torch.Tensor:
+        """(3B, 1, H, W) branch inputs (depth, IR, sparse), or (B, 3, H, W) for concat."""
+        ir = (ir - self.ir_stats[0]) / self.ir_stats[1]
+        depth = depth / self.conf["depth_norm"]
+        sparse = sparse / self.conf["depth_norm"]
+        return torch.cat([depth, ir, sparse], dim=0 if self.branches == 3 else 1)
+
+    def combine(self, logits: torch.Tensor) -> torch.Tensor:
+        """sum_m softmax(alpha)_m f_m: (M B, 1, h, w) -> (B, 1, h, w)."""
+        if self.branches == 1:
+            return logits
+        per_branch = logits.reshape(self.branches, -1, *logits.shape[1:])
+        weights = torch.softmax(self.alpha, dim=0).view(-1, 1, 1, 1, 1)
+        return (weights * per_branch).sum(dim=0)
+
+    def forward(self, ir: torch.Tensor, depth: torch.Tensor, sparse: torch.Tensor):
+        """Eval: (B, 1, H, W) depth in metres. Train: dict of
+        'disp' (4 scales, finest first, at strides 4, 8, 16, 32, sigmoid outputs) and
+        'depth' (4 scales, each upsampled to H x W, metres)."""
+        if not (torch.jit.is_tracing() or torch.onnx.is_in_onnx_export()):
+            check_inputs(ir, depth, sparse)
+        size = (ir.shape[-2], ir.shape[-1])
+        logits = self.decoder(self.encoder(self.normalise(ir, depth, sparse)))
+        disps = [torch.sigmoid(self.combine(x)) for x in logits]
+        lo, hi = self.conf["min_depth"], self.conf["max_depth"]
+        if not self.training:
+            return disp_to_depth(upsample(disps[0], size), lo, hi)
+        return {"disp": disps, "depth": [disp_to_depth(upsample(d, size), lo, hi) for d in disps]}
+
+    def bn_layers(self) -> dict[str, BranchBatchNorm2d]:
+        return {n: m for n, m in self.named_modules() if isinstance(m, BranchBatchNorm2d)}
+
+    def exchange_gammas(self) -> list[torch.Tensor]:
+        """(M, C) gammas of the exchanging BN layers (what L_gamma regularises)."""
+        return [m.gammas() for m in self.bn_layers().values() if m.exchanges]
+
+    def exchange_masks(self) -> dict[str, torch.Tensor]:
+        """Per exchanging BN layer: (M, C) bool, True where branch m's channel is replaced
+        (|gamma| < threshold). Branch order: depth, IR, sparse."""
+        return {n: m.exchange_mask().detach().clone() for n, m in self.bn_layers().items()
+                if m.exchanges}
+
+    def set_dropblock(self, prob: float) -> None:
+        self.encoder.drop1.drop_prob = self.encoder.drop2.drop_prob = float(prob)
+
+
+def check_inputs(ir: torch.Tensor, depth: torch.Tensor, sparse: torch.Tensor) -> None:
+    for name, x in (("ir", ir), ("depth", depth), ("sparse", sparse)):
+        if x.ndim != 4 or x.shape[1] != 1 or x.shape != ir.shape:
+            raise ValueError(f"{name} must be (B, 1, H, W) like ir {tuple(ir.shape)}, "
+                             f"got {tuple(x.shape)}")
+        if not x.is_floating_point():
+            raise ValueError(f"{name} must be a float tensor, got {x.dtype}")
+    h, w = ir.shape[-2:]
+    if h % 16 or w % 16:
+        raise ValueError(f"H and W must be multiples of 16, got {w}x{h} (crop 848x480 to 832x480)")
+
+
+def save_checkpoint(path: str | Path, model: AcdcNet, **extra: Any) -> None:
+    """torch.save({'conf': model conf, 'model': state_dict, **extra}) atomically."""
+    model = getattr(model, "module", model)
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_suffix(path.suffix + ".tmp")
+    torch.save({"conf": dict(model.conf), "model": model.state_dict(), **extra}, tmp)
+    tmp.replace(path)
+
+
+def load_checkpoint(path: str | Path, map_location: str = "cpu") -> tuple[AcdcNet, dict]:
+    """(model in eval mode, checkpoint dict), read with ``weights_only=True``."""
+    ckpt = torch.load(path, map_location=map_location, weights_only=True)
+    if not isinstance(ckpt, dict) or "conf" not in ckpt or "model" not in ckpt:
+        raise ValueError(f"{path}: not an AcdcNet checkpoint (needs 'conf' and 'model')")
+    model = AcdcNet({**ckpt["conf"], "pretrained": None})
+    model.load_state_dict(ckpt["model"])
+    return model.eval(), ckpt

@@ -1,0 +1,108 @@
+"""The loss terms against independent references (scikit-image, hand computations)."""
+
+from __future__ import annotations
+
+import numpy as np
+import torch
+from acdc_export import geometry, losses
+from acdc_export.config import default_conf
+from acdc_export.model import AcdcNet
+from skimage.metrics import structural_similarity
+
+
+def test_ssim_matches_skimage():
+    rng = np.random.default_rng(0)
+    a = rng.random((40, 50))
+    b = np.clip(a + 0.1 * rng.standard_normal((40, 50)), 0, 1)
+    _, ref = structural_similarity(a, b, win_size=3, gaussian_weights=False, data_range=1.0,
+                                   use_sample_covariance=False, K1=0.01, K2=0.03, full=True)
+    ours = losses.ssim(torch.from_numpy(a)[None, None], torch.from_numpy(b)[None, None])[0, 0]
+    # the borders differ by padding convention (reflect vs symmetric); compare the interior
+    np.testing.assert_allclose(ours.numpy()[1:-1, 1:-1], ref[1:-1, 1:-1], atol=1e-6)
+
+
+def test_pe_is_weighted_dssim_and_l1():
+    a, b = torch.full((1, 1, 8, 8), 0.2), torch.full((1, 1, 8, 8), 0.6)
+    # constant images: SSIM = (2 mu_a mu_b + C1) / (mu_a^2 + mu_b^2 + C1), sigmas 0
+    c1 = 0.01**2
+    s = (2 * 0.2 * 0.6 + c1) / (0.2**2 + 0.6**2 + c1)
+    expected = 0.85 * (1 - s) / 2 + 0.15 * 0.4
+    torch.testing.assert_close(losses.pe(a, b), torch.full((1, 1, 8, 8), expected),
+                               atol=1e-4, rtol=0)
+
+
+def stereo_batch(h=32, w=48, disparity=4, seed=0) -> dict:
+    """An active pair with a dot pattern on a plane at the depth of ``disparity``, and
+    TEXTURELESS passive frames (a blank wall without the projector): the passive losses
+    carry no signal, only the active pair does."""
+    g = torch.Generator().manual_seed(seed)
+    fx, baseline = 40.0, 0.05
+    wide = 0.2 + 0.6 * (torch.rand(1, 1, h, w + disparity, generator=g) > 0.8).float()
+    left, right = wide[..., :w], wide[..., disparity:]  # right(u - d) = left(u)
+    flat = torch.full((1, 1, h, w), 0.5)
+    K = torch.tensor([[[fx, 0, (w - 1) / 2], [0, fx, (h - 1) / 2], [0, 0, 1.0]]])
+    eye = torch.eye(4)[None]
+    batch = {"ir_on_l": left, "ir_on_r": right, "K": K,
+             "T_right_left": geometry.stereo_pose(baseline), "T_prev_t": eye, "T_next_t": eye}
+    for k in ("prev_l", "prev_r", "next_l", "next_r"):
+        batch[f"ir_{k}"] = flat
+    return batch, fx * baseline / disparity
+
+
+def test_min_over_passive_only_keeps_the_active_signal():
+    batch, z = stereo_batch()
+    conf = dict(default_conf["loss"])
+    good = torch.full((1, 1, 32, 48), z)
+    bad = torch.full((1, 1, 32, 48), z * 1.6)
+    # the paper's split: the active pattern tells the right depth from a wrong one
+    assert losses.l_photo(batch, good, conf) < 0.5 * losses.l_photo(batch, bad, conf)
+    # the min over ALL losses: the textureless passive terms win everywhere, no signal
+    conf["passive_min"] = "all"
+    conf["auto_mask"] = False
+    assert float(losses.l_photo(batch, bad, conf)) < 1e-6
+
+
+def test_min_passive_ignores_invalid_and_auto_masked():
+    ones = torch.ones(1, 1, 1, 3, dtype=torch.bool)
+    vals = {"temp_R": torch.tensor([[[[0.5, 0.1, 0.9]]]]),
+            "temp_L": torch.tensor([[[[0.2, 0.4, 0.8]]]]),
+            "stereo_prev": torch.tensor([[[[0.3, 0.05, 0.7]]]]),
+            "stereo_next": torch.tensor([[[[0.6, 0.6, 0.6]]]])}
+    valid = {k: ones.clone() for k in vals}
+    valid["stereo_prev"] = torch.tensor([[[[True, False, True]]]])  # 0.05 is out of view
+    lossd = {k: (vals[k], valid[k]) for k in vals}
+    best, ok = losses.min_passive(lossd)
+    torch.testing.assert_close(best, torch.tensor([[[[0.2, 0.1, 0.6]]]]))
+    assert ok.all()
+    identity = {k: torch.full((1, 1, 1, 3), 0.35) for k in vals}  # only < 0.35 survive
+    best, ok = losses.min_passive(lossd, identity)
+    torch.testing.assert_close(best, torch.tensor([[[[0.2, 0.1, 0.0]]]]))
+    assert ok.tolist() == [[[[True, True, False]]]]
+
+
+def test_l_sd_and_l_s_by_hand():
+    pred = torch.tensor([[[[1.0, 2.0, 4.0]]]])
+    sd = torch.tensor([[[[2.0, 0.0, 2.0]]]])  # pixel 1 has no sensor depth
+    # w = 1 / D^2: (|2-1|/4 + |2-4|/4) / 2
+    torch.testing.assert_close(losses.l_sd(pred, sd), torch.tensor(0.375))
+    sparse = torch.tensor([[[[0.0, 3.0, 0.0]]]])
+    torch.testing.assert_close(losses.l_s(pred, sparse), torch.tensor(1.0))
+
+
+def test_smoothness_by_hand():
+    disp = torch.tensor([[[[1.0, 3.0], [1.0, 3.0]]]])  # mean 2 -> normalised 0.5, 1.5
+    image = torch.tensor([[[[0.0, 1.0], [0.0, 1.0]]]])
+    # x: |0.5-1.5| e^-1 on both rows; y: 0
+    expected = float(np.exp(-1.0))
+    torch.testing.assert_close(losses.l_smooth(disp, image), torch.tensor(expected),
+                               atol=1e-6, rtol=1e-6)
+
+
+def test_l_gamma_sums_exchanging_gammas():
+    model = AcdcNet({"backbone": "lite"})
+    total = sum(float(m.gammas().detach().abs().sum()) for m in model.bn_layers().values()
+                if m.exchange != "none")
+    # lite: one block per stage -> four exchanging layers, 3 branches each
+    assert len(model.exchange_gammas()) == 4
+    assert abs(float(losses.l_gamma(model).detach()) - total) < 1e-4
+    assert abs(total - 3 * (16 + 32 + 48 + 64)) < 1e-3  # BN gammas start at 1

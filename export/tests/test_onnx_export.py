@@ -1,0 +1,224 @@
+"""ONNX export: onnxruntime against torch, the frozen exchange against a hand-written BN +
+exchange, the model card round trip, the runtime loading the result."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import onnx
+import onnxruntime as ort
+import pytest
+import torch
+from acdc_export import onnx_export as E
+from acdc_export.model import AcdcNet, save_checkpoint
+from acdc_export.networks.exchange import BranchBatchNorm2d
+
+from acdc_edge.runtime import AcdcRuntime
+
+SMALL = (64, 96)
+
+
+def randomised(conf: dict, seed: int = 0, exchanged: int = 3) -> AcdcNet:
+    """An eval-mode AcdcNet with random BN statistics / affines and, in every exchanging
+    layer, ``exchanged`` channels of branch 1 (and 2 of branch 0) with |gamma| below the
+    threshold, so the exchange really happens."""
+    torch.manual_seed(seed)
+    model = AcdcNet({"backbone": "lite", **conf}).eval()
+    g = torch.Generator().manual_seed(seed)
+    for layer in model.bn_layers().values():
+        for bn in layer.bns:
+            c = bn.num_features
+            bn.running_mean.copy_(torch.rand(c, generator=g) - 0.5)
+            bn.running_var.copy_(0.5 + torch.rand(c, generator=g))
+            bn.weight.data.copy_(0.5 + torch.rand(c, generator=g))
+            bn.bias.data.copy_(0.2 * torch.rand(c, generator=g) - 0.1)
+        if layer.exchanges:
+            layer.bns[1].weight.data[:exchanged] = 1e-3
+            layer.bns[0].weight.data[-2:] = -5e-3
+    return model
+
+
+def inputs(size=SMALL, seed=0):
+    return E.synthetic_frames(1, size, seed)[0]
+
+
+def ort_vs_torch(model, proto, frame) -> float:
+    sess = ort.InferenceSession(proto.SerializeToString(), providers=["CPUExecutionProvider"])
+    with torch.no_grad():
+        ref = model(*frame.tensors()).numpy()
+    got = sess.run(["depth_out"], frame.feeds())[0]
+    return float(np.max(np.abs(got - ref)))
+
+
+# -- the frozen exchange -----------------------------------------------------------------
+
+
+@pytest.mark.parametrize("mode", ["max", "mean"])
+def test_static_branch_norm_matches_a_hand_written_bn_and_exchange(mode):
+    layer = BranchBatchNorm2d(2, branches=3, exchange=mode, threshold=0.02).eval()
+    stats = [
+        ((0.1, -0.2), (1.5, 0.5), (2.0, 1e-3), (0.0, 0.3)),  # mean, var, gamma, beta
+        ((0.0, 0.4), (1.0, 2.0), (0.5, 1.0), (0.1, 0.0)),
+        ((-0.3, 0.0), (0.25, 1.0), (1.0, 0.01), (0.0, -0.1)),
+    ]
+    for bn, (mean, var, gamma, beta) in zip(layer.bns, stats, strict=True):
+        bn.running_mean.copy_(torch.tensor(mean))
+        bn.running_var.copy_(torch.tensor(var))
+        bn.weight.data.copy_(torch.tensor(gamma))
+        bn.bias.data.copy_(torch.tensor(beta))
+    x = torch.randn(3 * 2, 2, 4, 5, generator=torch.Generator().manual_seed(0))
+    got = E.StaticBranchNorm(layer)(x).reshape(3, 2, 2, 4, 5).numpy()
+    # by hand: y_m = gamma (x - mean) / sqrt(var + eps) + beta; channel 1 of branches 0
+    # and 2 (gamma 1e-3, 0.01 < 0.02) replaced by the max / mean of the other two branches
+    xs = x.reshape(3, 2, 2, 4, 5).numpy().astype(np.float64)
+    y = np.empty_like(xs)
+    for m, (mean, var, gamma, beta) in enumerate(stats):
+        for c in range(2):
+            y[m, :, c] = gamma[c] * (xs[m, :, c] - mean[c]) / np.sqrt(var[c] + 1e-5) + beta[c]
+    ref = y.copy()
+    pick = np.maximum if mode == "max" else (lambda a, b: (a + b) / 2)
+    ref[0, :, 1] = pick(y[1, :, 1], y[2, :, 1])
+    ref[2, :, 1] = pick(y[0, :, 1], y[1, :, 1])
+    np.testing.assert_allclose(got, ref, atol=1e-5)
+    np.testing.assert_allclose(layer(x).detach().reshape(3, 2, 2, 4, 5).numpy(), ref, atol=1e-5)
+
+
+@pytest.mark.parametrize(
+    "conf",
+    [{"exchange": "max"}, {"exchange": "mean"}, {"exchange": "none"}, {"fusion": "concat"}],
+)
+def test_frozen_model_equals_the_model_and_its_graph_is_static(conf):
+    model = randomised(conf)
+    frame = inputs()
+    with torch.no_grad():
+        a = model(*frame.tensors())
+        b = E.freeze_for_export(model)(*frame.tensors())
+    torch.testing.assert_close(a, b, atol=1e-5, rtol=1e-5)
+    proto = E.to_onnx(model, SMALL)
+    ops = [n.op_type for n in proto.graph.node]
+    assert "BatchNormalization" not in ops  # folded
+    assert "Abs" not in ops and "Less" not in ops  # no mask computed at run time
+    rows = sum(int(m.any(dim=1).sum()) for m in model.exchange_masks().values())
+    expected_where = rows if conf.get("exchange", "max") != "none" and "fusion" not in conf else 0
+    assert ops.count("Where") == expected_where
+    assert ort_vs_torch(model, proto, frame) <= E.PARITY_TOL_M
+
+
+# -- parity, card, variants ------------------------------------------------------------
+
+
+def test_export_parity_card_round_trip_and_runtime(tmp_path):
+    model = randomised({})
+    frames = E.synthetic_frames(2, SMALL, seed=3)
+    ckpt = {
+        "conf": model.conf,
+        "epoch": 4,
+        "data": {"root": "sim-train", "seed": 7},
+        "metrics": {"all": {"abs_rel": 0.2}},
+        "model": {},
+    }
+    report = E.export_onnx(
+        model,
+        tmp_path / "m.onnx",
+        ckpt=ckpt,
+        size=SMALL,
+        frames=frames,
+        card_extra={"notes": "test"},
+    )
+    assert report.parity_max_abs_m <= 1e-3 and report.parity_frames == 2
+    # an independent parity check on another frame
+    proto = onnx.load(str(report.path))
+    assert ort_vs_torch(model, proto, inputs(SMALL, seed=9)) <= 1e-3
+    assert proto.opset_import[0].version >= 17
+    onnx.checker.check_model(proto, full_check=True)
+    raw = {p.key: p.value for p in proto.metadata_props}
+    assert json.loads(raw["acdc.backbone"]) == "lite"
+    card = E.read_card(proto)
+    assert card["input_size"] == list(SMALL) and card["depth_range"] == [0.3, 20.0]
+    assert card["exchange"] == "max" and card["exchanged_channels"] == 4 * 5
+    assert card["training"]["data"] == {"root": "sim-train", "seed": 7}
+    assert card["training"]["epoch"] == 4 and card["trained"] is True
+    assert card["metrics"] == {"all": {"abs_rel": 0.2}} and card["notes"] == "test"
+    rt = AcdcRuntime(report.path, providers="cpu")
+    assert rt.model_card == card
+    f = frames[0]
+    with torch.no_grad():
+        ref = model(*f.tensors()).numpy()[0, 0]
+    np.testing.assert_allclose(rt.complete(f.ir, f.depth, f.sparse), ref, atol=1e-3)
+
+
+def test_export_at_832x480_holds_parity(tmp_path):
+    model = randomised({}, seed=1)
+    report = E.export_onnx(
+        model,
+        tmp_path / "full.onnx",
+        size=(480, 832),
+        frames=E.synthetic_frames(1, (480, 832), seed=4),
+    )
+    assert report.parity_max_abs_m <= 1e-3
+
+
+def test_dynamic_export_runs_at_other_sizes(tmp_path):
+    model = randomised({}, seed=2)
+    report = E.export_onnx(
+        model, tmp_path / "dyn.onnx", size=SMALL, dynamic=True, frames=E.synthetic_frames(1, SMALL)
+    )
+    sess = ort.InferenceSession(str(report.path), providers=["CPUExecutionProvider"])
+    assert isinstance(sess.get_inputs()[0].shape[2], str)
+    f = inputs((96, 128), seed=5)
+    with torch.no_grad():
+        ref = model(*f.tensors()).numpy()
+    assert np.max(np.abs(sess.run(["depth_out"], f.feeds())[0] - ref)) <= 1e-3
+    assert E.read_card(report.path)["input_size"] is None
+
+
+def test_fp16_variant_keeps_float32_io(tmp_path):
+    model = randomised({}, seed=3)
+    report = E.export_onnx(
+        model, tmp_path / "m.onnx", size=SMALL, fp16=True, frames=E.synthetic_frames(1, SMALL)
+    )
+    assert report.fp16_path == tmp_path / "m-fp16.onnx"
+    proto = onnx.load(str(report.fp16_path))
+    assert all(i.type.tensor_type.elem_type == onnx.TensorProto.FLOAT for i in proto.graph.input)
+    assert any(t.data_type == onnx.TensorProto.FLOAT16 for t in proto.graph.initializer)
+    assert E.read_card(proto)["precision"] == "fp16"
+    if report.fp16_max_abs_m is not None:  # the CPU provider could run it
+        assert report.fp16_max_abs_m <= 0.05
+
+
+def test_parity_failure_writes_nothing(tmp_path):
+    with pytest.raises(RuntimeError, match="onnxruntime differs from torch"):
+        E.export_onnx(
+            randomised({}),
+            tmp_path / "x.onnx",
+            size=SMALL,
+            tol=-1.0,
+            frames=E.synthetic_frames(1, SMALL),
+        )
+    assert not (tmp_path / "x.onnx").exists()
+
+
+def test_cli_exports_a_checkpoint(tmp_path):
+    from acdc_export.cli import main
+
+    model = randomised({})
+    save_checkpoint(tmp_path / "ckpt.pt", model, epoch=1, metrics={}, data={"root": "d"})
+    out = tmp_path / "cli.onnx"
+    rc = main(
+        [
+            "onnx",
+            "--checkpoint",
+            str(tmp_path / "ckpt.pt"),
+            "--out",
+            str(out),
+            "--height",
+            "64",
+            "--width",
+            "96",
+            "--parity-frames",
+            "1",
+        ]
+    )
+    assert rc == 0 and out.is_file()
+    assert E.read_card(out)["training"]["data"] == {"root": "d"}

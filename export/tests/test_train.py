@@ -1,0 +1,123 @@
+"""Training: a tiny model overfits a simulator sample, a short run lowers the validation
+error, two gloo processes give one process's gradients, resume continues exactly."""
+
+from __future__ import annotations
+
+import copy
+
+import numpy as np
+import torch
+import torch.distributed as dist
+import torch.multiprocessing as mp
+from acdc_export.config import make_conf
+from acdc_export.data import ActiveFrames
+from acdc_export.model import AcdcNet, load_checkpoint
+from acdc_export.train import train, train_step, validate
+from sim_sequences import sim_sequence
+from torch.nn.parallel import DistributedDataParallel
+from torch.utils.data import DataLoader
+
+from acdc_edge.eval import image_metrics
+
+torch.set_num_threads(1)
+
+TINY = {"model": {"backbone": "lite", "dropblock_prob": 0.0},
+        "data": {"size": [128, 96], "augment": False},
+        "train": {"lr": 1e-3, "batch_size": 2, "threads": 1, "seed": 0}}
+
+
+def abs_rel(model, sample) -> float:
+    model.eval()
+    with torch.no_grad():
+        pred = model(sample["ir"][None], sample["depth"][None], sample["sparse"][None])
+    model.train()
+    return image_metrics(pred[0, 0].numpy(), sample["gt_depth"][0].numpy())["all"]["abs_rel"]
+
+
+def test_tiny_model_overfits_one_sim_sample():
+    torch.manual_seed(0)
+    conf = make_conf(overrides={**TINY, "data": {**TINY["data"], "size": [96, 64]}})
+    sample = ActiveFrames([sim_sequence(0, 24, 96, 64)], conf["data"])[2]
+    batch = {k: v[None] for k, v in sample.items()}
+    model = AcdcNet(conf["model"])
+    optim = torch.optim.Adam(model.parameters(), lr=5e-3, betas=(0.9, 0.999))
+    before = after = abs_rel(model, sample)
+    for step in range(100):
+        loss, _ = train_step(model, batch, conf)
+        optim.zero_grad()
+        loss.backward()
+        optim.step()
+        if step % 10 == 9:
+            after = abs_rel(model, sample)
+            if after <= 0.5 * before:
+                break
+    assert after <= 0.5 * before, (before, after)
+
+
+def test_short_run_lowers_validation_error(tmp_path):
+    conf = make_conf(overrides={**TINY, "train": {**TINY["train"], "epochs": 5, "lr": 5e-3}})
+    data = ([sim_sequence(1), sim_sequence(2)], [sim_sequence(3)])
+    val = DataLoader(ActiveFrames(data[1], conf["data"]), 2)
+    torch.manual_seed(conf["train"]["seed"])
+    before = validate(AcdcNet(conf["model"]), val, "cpu")[0]["all"]["abs_rel"]
+    after = train(conf, data, str(tmp_path))["all"]["abs_rel"]
+    assert after < 0.8 * before, (before, after)
+    _, ckpt = load_checkpoint(tmp_path / "best.pt")
+    assert ckpt["metrics"]["all"]["abs_rel"] <= after + 1e-9
+    assert (tmp_path / "tb").is_dir()
+
+
+def samples_for_ddp():
+    conf = make_conf(overrides=TINY)
+    ds = ActiveFrames([sim_sequence(0)], conf["data"])
+    return conf, [{k: v[None] for k, v in ds[i].items()} for i in (0, 3)]
+
+
+def ddp_worker(rank: int, world: int, init: str, out: str, state: dict) -> None:
+    torch.set_num_threads(1)
+    dist.init_process_group("gloo", init_method=init, rank=rank, world_size=world)
+    conf, samples = samples_for_ddp()
+    model = AcdcNet(conf["model"])
+    model.load_state_dict(state)
+    net = DistributedDataParallel(model)
+    loss, _ = train_step(net, samples[rank], conf)
+    loss.backward()
+    if rank == 0:
+        torch.save({n: p.grad for n, p in model.named_parameters()}, out)
+    dist.destroy_process_group()
+
+
+def test_ddp_two_gloo_processes_match_one_process(tmp_path):
+    conf, samples = samples_for_ddp()
+    torch.manual_seed(0)
+    model = AcdcNet(conf["model"])
+    state = copy.deepcopy(model.state_dict())
+    # one process: the mean of the two samples' gradients (what DDP all-reduces)
+    for sample in samples:
+        loss, _ = train_step(model, sample, conf)
+        (loss / len(samples)).backward()
+    out = tmp_path / "grads.pt"
+    mp.spawn(ddp_worker, args=(2, f"file://{tmp_path / 'rdv'}", str(out), state), nprocs=2)
+    grads = torch.load(out, weights_only=True)
+    for name, p in model.named_parameters():
+        torch.testing.assert_close(grads[name], p.grad, atol=1e-6, rtol=1e-4, msg=name)
+
+
+def test_resume_continues_like_one_run(tmp_path):
+    overrides = {**TINY, "data": {**TINY["data"], "augment": True},
+                 "train": {**TINY["train"], "max_steps_per_epoch": 2}}
+    data = ([sim_sequence(1)], [sim_sequence(3)])
+    straight = train(make_conf(overrides={**overrides, "train": {**overrides["train"],
+                                                                  "epochs": 2}}),
+                     data, str(tmp_path / "a"))
+    train(make_conf(overrides={**overrides, "train": {**overrides["train"], "epochs": 1}}),
+          data, str(tmp_path / "b"))
+    resumed = train(make_conf(overrides={**overrides, "train": {**overrides["train"],
+                                                                 "epochs": 2}}),
+                    data, str(tmp_path / "b"))
+    a, ckpt_a = load_checkpoint(tmp_path / "a" / "last.pt")
+    b, ckpt_b = load_checkpoint(tmp_path / "b" / "last.pt")
+    assert ckpt_a["epoch"] == ckpt_b["epoch"] == 1
+    for (name, x), y in zip(a.state_dict().items(), b.state_dict().values(), strict=True):
+        torch.testing.assert_close(x, y, msg=name)
+    assert np.isclose(straight["all"]["abs_rel"], resumed["all"]["abs_rel"])

@@ -1,0 +1,49 @@
+// Shi-Tomasi corners (minimum eigenvalue of the 3x3 structure tensor of 3x3 Sobel
+// gradients, as OpenCV's goodFeaturesToTrack) spread over the image by grid bucketing.
+#pragma once
+#include <cstdint>
+#include <vector>
+
+#include "acdc/geometry.hpp"
+#include "acdc/image.hpp"
+
+namespace acdc {
+
+struct CornerConfig {
+  int cell_size = 32;          // bucketing grid cell, pixels
+  int max_per_cell = 2;        // corners kept per cell (existing tracks count)
+  double quality = 0.01;       // relative to the strongest response in the searched cells
+  double min_response = 0.5;   // absolute floor, (grey levels / pixel)^2
+  double min_distance = 8.0;   // pixels between corners (new and existing)
+  int border = 8;              // no corner closer than this to the image edge
+};
+
+struct Corner {
+  float x = 0, y = 0;      // pixel centre coordinates
+  float response = 0;      // minimum eigenvalue, (grey / px)^2
+};
+
+class CornerDetector {
+ public:
+  explicit CornerDetector(const CornerConfig& config) : config_(config) {}
+
+  // Detects up to `max_new` corners in the cells that hold fewer than max_per_cell of
+  // `existing`, at least min_distance from every existing point and from each other;
+  // strongest first.
+  // With row_stride > 1 only the grid rows r with r % row_stride == row_phase are
+  // searched (a top-up spread over several frames).
+  std::vector<Corner> detect(const ImageU8View& image, const std::vector<Vec2>& existing,
+                             int max_new, int row_phase = 0, int row_stride = 1);
+
+  const CornerConfig& config() const { return config_; }
+
+ private:
+  // Fills response_ (cell-local, (w+2)x(h+2) with a 1-pixel halo) for the rectangle.
+  void response_in(const ImageU8View& image, int x0, int y0, int x1, int y1);
+
+  CornerConfig config_;
+  std::vector<float> response_;
+  std::vector<std::int32_t> gxx_, gxy_, gyy_;
+};
+
+}  // namespace acdc

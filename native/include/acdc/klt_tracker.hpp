@@ -1,0 +1,42 @@
+// Pyramidal Lucas-Kanade point tracking (the template's gradients and Hessian are fixed,
+// the target is re-sampled each iteration, coarse to fine, as Bouguet / OpenCV), with a
+// forward-backward consistency check.
+#pragma once
+#include <cstdint>
+#include <vector>
+
+#include "acdc/geometry.hpp"
+#include "acdc/image.hpp"
+
+namespace acdc {
+
+struct KltConfig {
+  int half_window = 7;         // window (2h+1)^2 at every level
+  int levels = 3;              // pyramid levels used (OpenCV maxLevel + 1)
+  int max_iterations = 30;
+  double epsilon = 0.01;       // stop when the step is below this, pixels
+  double min_eigenvalue = 0.2; // of the mean structure tensor, (grey / px)^2
+  double fb_threshold = 0.5;   // forward-backward distance, pixels (<= 0 disables)
+};
+
+class KltTracker {
+ public:
+  explicit KltTracker(const KltConfig& config) : config_(config) {}
+
+  // Tracks `points` of `prev` into `next`, starting from `guesses` (same size; pass
+  // `points` for no prediction). status[i] is 1 where the track is kept.
+  void track(const ImagePyramid& prev, const ImagePyramid& next, const std::vector<Vec2>& points,
+             const std::vector<Vec2>& guesses, std::vector<Vec2>& tracked,
+             std::vector<std::uint8_t>& status) const;
+
+  // One direction, no forward-backward check.
+  bool track_point(const ImagePyramid& prev, const ImagePyramid& next, Vec2 point, Vec2 guess,
+                   Vec2& out) const;
+
+  const KltConfig& config() const { return config_; }
+
+ private:
+  KltConfig config_;
+};
+
+}  // namespace acdc

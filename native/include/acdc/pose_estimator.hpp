@@ -1,0 +1,75 @@
+// Robust camera pose from landmarks: RANSAC over minimal solvers (3-point 3D-3D
+// alignment when the observation has stereo depth, 6-point DLT otherwise, plus the motion
+// prior as a hypothesis), then Levenberg-Marquardt on SE(3) with a Huber loss on the
+// reprojection (and disparity) residuals and an optional gyro rotation prior.
+#pragma once
+#include <cstdint>
+#include <random>
+#include <vector>
+
+#include "acdc/geometry.hpp"
+
+namespace acdc {
+
+struct PinholeCamera {
+  double fx = 1, fy = 1, cx = 0, cy = 0;
+  double baseline = 0;  // metres; > 0 enables the disparity residual
+};
+
+struct PoseConfig {
+  int ransac_iterations = 80;
+  double inlier_px = 2.0;        // reprojection error of an inlier, pixels
+  double huber_px = 1.0;         // Huber threshold of the refinement, pixels
+  int refine_iterations = 10;
+  double gyro_weight = 2000.0;   // prior weight, pixels per radian of rotation
+  double disparity_weight = 1.0; // weight of the disparity residual (pixels)
+  int min_inliers = 6;
+  std::uint32_t seed = 7;
+};
+
+struct PoseObservation {
+  Vec3 p_world;          // landmark, world frame, metres
+  Vec2 uv;               // pixel observation in the left image
+  bool has_depth = false;
+  Vec3 p_cam;            // stereo point in the camera frame (when has_depth)
+  double disparity = 0;  // pixels (when has_depth)
+};
+
+struct PoseResult {
+  bool ok = false;
+  Pose T_cam_world;
+  std::vector<std::uint8_t> inliers;
+  int n_inliers = 0;
+  double rms_px = 0;  // of the inliers
+};
+
+class PoseEstimator {
+ public:
+  PoseEstimator(const PinholeCamera& camera, const PoseConfig& config)
+      : camera_(camera), config_(config), rng_(config.seed) {}
+
+  // `prior` is the predicted T_cam_world (a RANSAC hypothesis and the refinement's start
+  // when it wins); with `rotation_prior` its rotation also enters the refinement.
+  PoseResult estimate(const std::vector<PoseObservation>& obs, const Pose* prior,
+                      bool rotation_prior);
+
+  // Least-squares refinement from T over the observations flagged in `use`.
+  Pose refine(const std::vector<PoseObservation>& obs, const std::vector<std::uint8_t>& use,
+              Pose T, const Pose* rotation_prior) const;
+
+  // Minimal and non-minimal closed forms.
+  static bool align_3d(const Vec3* a, const Vec3* b, int n, Pose& T_b_a);
+  bool dlt(const std::vector<PoseObservation>& obs, const int* idx, int n, Pose& T_cw) const;
+
+  const PoseConfig& config() const { return config_; }
+
+ private:
+  int count_inliers(const std::vector<PoseObservation>& obs, const Pose& T,
+                    std::vector<std::uint8_t>* mask, double* sq_sum) const;
+
+  PinholeCamera camera_;
+  PoseConfig config_;
+  std::mt19937 rng_;
+};
+
+}  // namespace acdc

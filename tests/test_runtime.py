@@ -1,0 +1,484 @@
+"""AcdcRuntime against small hand-made ONNX graphs that follow the graph contract.
+
+The fixture graph computes ``depth_out = depth + sparse + 0.001 * ir + P`` with a
+constant ``P[v, u] = 1e-3 u + 1e-5 v`` (model pixel coordinates), so every expected
+output below is written by hand from the inputs and the documented crop / pad rule.
+No torch here: the runtime never needs it.
+"""
+
+from __future__ import annotations
+
+import logging
+import threading
+from pathlib import Path
+
+import numpy as np
+import onnx
+import pytest
+from onnx import TensorProto, helper, numpy_helper
+
+import acdc_edge.runtime as runtime_mod
+from acdc_edge.runtime import AcdcRuntime
+
+H, W = 480, 832
+
+
+def make_graph(
+    path: Path,
+    size: tuple[int, int] | None = (H, W),
+    names: tuple[str, ...] = ("ir", "depth", "sparse"),
+    out_name: str = "depth_out",
+    dtype: int = TensorProto.FLOAT,
+    card: dict[str, str] | None = None,
+) -> Path:
+    """The fixture graph (with the position term P only when ``size`` is fixed)."""
+    dims = [1, 1, *size] if size else [1, 1, "H", "W"]
+    inputs = [helper.make_tensor_value_info(n, dtype, dims) for n in names]
+    output = helper.make_tensor_value_info(out_name, dtype, dims)
+    np_dtype = np.float32 if dtype == TensorProto.FLOAT else np.float64
+    inits = [numpy_helper.from_array(np.array(1e-3, np_dtype), "k")]
+    last = out_name if size is None else "s1"
+    nodes = [
+        helper.make_node("Mul", [names[0], "k"], ["irk"]),
+        helper.make_node("Add", [names[1], names[2]], ["ds"]),
+        helper.make_node("Add", ["ds", "irk"], [last]),
+    ]
+    if size is not None:
+        vv, uu = np.mgrid[0 : size[0], 0 : size[1]]
+        inits.append(
+            numpy_helper.from_array((1e-3 * uu + 1e-5 * vv).astype(np_dtype)[None, None], "P")
+        )
+        nodes.append(helper.make_node("Add", ["s1", "P"], [out_name]))
+    model = helper.make_model(
+        helper.make_graph(nodes, "fixture", inputs, [output], inits),
+        opset_imports=[helper.make_opsetid("", 17)],
+    )
+    model.ir_version = 9
+    helper.set_model_props(model, card or {"acdc.backbone": '"fixture"', "acdc.metrics": "{}"})
+    onnx.checker.check_model(model)
+    onnx.save(model, str(path))
+    return path
+
+
+def expected(ir, depth_m, sparse, model_size, caller_size):
+    """Hand-written reference of the crop/pad rule for the fixture graph.
+
+    Per axis, caller size S, model size T: the caller pixel x maps to the model pixel
+    c = clip(x - (S - T) // 2, 0, T - 1) when S > T (cut border = nearest predicted
+    column), or c = x + (T - S) // 2 when S < T; the fixture then gives
+    depth + sparse + 1e-3 ir at the caller pixel c + offset, plus P at c."""
+    (hs, ws), (ht, wt) = caller_size, model_size
+    out = np.empty((hs, ws), np.float64)
+    for v in range(hs):
+        if hs > ht:
+            cv_ = min(max(v - (hs - ht) // 2, 0), ht - 1)
+            sv = cv_ + (hs - ht) // 2
+        else:
+            cv_, sv = v + (ht - hs) // 2, v
+        for_row = []
+        for u in range(ws):
+            if ws > wt:
+                cu = min(max(u - (ws - wt) // 2, 0), wt - 1)
+                su = cu + (ws - wt) // 2
+            else:
+                cu, su = u + (wt - ws) // 2, u
+            val = depth_m[sv, su] + sparse[sv, su] + 1e-3 * float(ir[sv, su])
+            for_row.append(val + 1e-3 * cu + 1e-5 * cv_)
+        out[v] = for_row
+    return out
+
+
+def frame(h, w, seed=0):
+    rng = np.random.default_rng(seed)
+    ir = rng.integers(0, 256, (h, w), dtype=np.uint8)
+    depth = rng.integers(0, 6000, (h, w)).astype(np.uint16)
+    depth[rng.random((h, w)) < 0.3] = 0
+    return ir, depth
+
+
+@pytest.fixture(scope="module")
+def graphs(tmp_path_factory):
+    d = tmp_path_factory.mktemp("graphs")
+    return {
+        "static": make_graph(d / "static.onnx"),
+        "dynamic": make_graph(d / "dynamic.onnx", size=None),
+        "small": make_graph(d / "small.onnx", size=(64, 96)),
+        "wrong_names": make_graph(d / "wrong_names.onnx", names=("x", "y", "z")),
+        "wrong_out": make_graph(d / "wrong_out.onnx", out_name="pred"),
+        "wrong_dtype": make_graph(d / "wrong_dtype.onnx", dtype=TensorProto.DOUBLE),
+    }
+
+
+@pytest.fixture(scope="module")
+def static_rt(graphs):
+    return AcdcRuntime(graphs["static"], providers="cpu", threads=1)
+
+
+# -- the contract and the crop / pad rule ---------------------------------------------
+
+
+def test_model_size_is_passed_through(static_rt):
+    ir, depth = frame(H, W)
+    out = static_rt.complete(ir, depth)
+    assert out.dtype == np.float32 and out.shape == (H, W)
+    vv, uu = np.mgrid[0:H, 0:W]
+    ref = depth * 1e-3 + 1e-3 * ir.astype(np.float64) + 1e-3 * uu + 1e-5 * vv
+    np.testing.assert_allclose(out, ref, atol=2e-6)
+
+
+def test_848_is_centre_cropped_and_the_border_filled_from_the_nearest_column(static_rt):
+    ir, depth = frame(H, 848, seed=1)
+    out = static_rt.complete(ir, depth)
+    assert out.shape == (H, 848)
+    # hand-computed for a few pixels: column 0..7 repeat caller column 8 (model column 0),
+    # columns 840..847 repeat caller column 839 (model column 831)
+    d = depth.astype(np.float64) * 1e-3
+    for v in (0, 17, 479):
+        inner = d[v, 8] + 1e-3 * ir[v, 8] + 1e-5 * v
+        assert out[v, 0] == pytest.approx(inner, abs=2e-6)
+        assert out[v, 7] == pytest.approx(inner, abs=2e-6)
+        assert out[v, 8] == pytest.approx(inner, abs=2e-6)
+        right = d[v, 839] + 1e-3 * ir[v, 839] + 1e-3 * 831 + 1e-5 * v
+        assert out[v, 847] == pytest.approx(right, abs=2e-6)
+        assert out[v, 840] == pytest.approx(right, abs=2e-6)
+        mid = d[v, 400] + 1e-3 * ir[v, 400] + 1e-3 * 392 + 1e-5 * v
+        assert out[v, 400] == pytest.approx(mid, abs=2e-6)
+
+
+@pytest.mark.parametrize("caller", [(H, 640), (500, 640), (470, 850), (480, 833)])
+def test_crop_and_pad_against_the_hand_written_rule(static_rt, caller):
+    ir, depth = frame(*caller, seed=2)
+    out = static_rt.complete(ir, depth)
+    assert out.shape == caller
+    ref = expected(ir, depth * 1e-3, np.zeros(caller), (H, W), caller)
+    np.testing.assert_allclose(out, ref, atol=3e-6)
+
+
+def test_padding_feeds_zero_depth_and_edge_replicated_ir(graphs):
+    # the 64x96 fixture model, a 60x90 image: model pixel (0, 0) is pad (offsets 2, 3)
+    rt = AcdcRuntime(graphs["small"], providers="cpu")
+    ir, depth = frame(60, 90, seed=3)
+    ya, xa = rt._axes(60, 90)
+    buffers = rt._buffers(60, 90, ya, xa)
+    fed_ir = runtime_mod._to_model(ir, ya, xa, buffers["ir"], replicate=True)[0, 0]
+    fed_depth = runtime_mod._to_model(depth, ya, xa, buffers["depth"], scale=1e-3)[0, 0]
+    assert (ya.model, xa.model) == (2, 3)
+    assert fed_ir[0, 0] == ir[0, 0] and fed_ir[63, 95] == ir[59, 89]
+    assert fed_depth[0, 0] == 0 and fed_depth[63, 95] == 0
+    assert fed_depth[2, 3] == np.float32(depth[0, 0] * np.float32(1e-3))
+    np.testing.assert_allclose(
+        rt.complete(ir, depth),
+        expected(ir, depth * 1e-3, np.zeros((60, 90)), (64, 96), (60, 90)),
+        atol=3e-6,
+    )
+
+
+def test_dynamic_model_takes_multiples_of_32_and_crops_the_rest(graphs):
+    rt = AcdcRuntime(graphs["dynamic"], providers="cpu")
+    assert rt.input_size is None
+    for caller in [(H, 848), (256, 320), (500, 700)]:
+        ir, depth = frame(*caller, seed=4)
+        out = rt.complete(ir, depth)
+        assert out.shape == caller
+        ht, wt = (s // 32 * 32 for s in caller)
+        ref = expected(ir, depth * 1e-3, np.zeros(caller), (ht, wt), caller)
+        vv, uu = np.mgrid[0 : caller[0], 0 : caller[1]]
+        cu = np.clip(uu - (caller[1] - wt) // 2, 0, wt - 1)
+        cv_ = np.clip(vv - (caller[0] - ht) // 2, 0, ht - 1)
+        # the dynamic fixture has no position term P: take it out of the reference
+        np.testing.assert_allclose(out, ref - 1e-3 * cu - 1e-5 * cv_, atol=3e-6)
+
+
+# -- landmarks and depth units --------------------------------------------------------
+
+
+def test_landmark_rows_equal_the_same_sparse_image_and_bad_rows_are_counted(static_rt):
+    ir, depth = frame(H, 848, seed=5)
+    rows = np.array(
+        [
+            [100, 50, 2.5],
+            [8, 0, 1.25],  # first model column
+            [3, 10, 4.0],  # in the cut border: written, unseen by the model
+            [847, 479, 0.75],
+            [-3, 10, 2.0],  # outside
+            [900, 10, 2.0],  # outside
+            [10, 480, 2.0],  # outside (v = 480 rounds to row 480)
+            [20, 20, 0.0],  # z <= 0
+            [21, 20, -1.0],  # z <= 0
+            [np.nan, 20, 1.0],  # NaN
+            [22, 20, np.inf],  # inf
+        ]
+    )
+    sparse = np.zeros((H, 848), np.float32)
+    sparse[50, 100], sparse[0, 8], sparse[10, 3], sparse[479, 847] = 2.5, 1.25, 4.0, 0.75
+    a = static_rt.complete(ir, depth, rows)
+    stats = static_rt.last_landmark_stats
+    b = static_rt.complete(ir, depth, sparse)
+    np.testing.assert_array_equal(a, b)
+    assert (stats.written, stats.outside, stats.invalid, stats.dropped) == (4, 3, 4, 7)
+    # the landmark's depth reaches the output at its pixel (caller column 100 = model 92)
+    ref = depth[50, 100] * 1e-3 + 2.5 + 1e-3 * ir[50, 100] + 1e-3 * 92 + 1e-5 * 50
+    assert a[50, 100] == pytest.approx(ref, abs=2e-6)
+
+
+def test_landmarks_as_a_list_and_empty(static_rt):
+    ir, depth = frame(H, W, seed=6)
+    a = static_rt.complete(ir, depth, [[10, 20, 1.5]])
+    b = static_rt.complete(ir, depth, np.zeros((0, 3)))
+    assert static_rt.last_landmark_stats.written == 0
+    assert a[20, 10] - b[20, 10] == pytest.approx(1.5, abs=1e-6)
+
+
+@pytest.mark.parametrize("scale", [None, 0.001, 0.00025])
+def test_uint16_with_a_scale_equals_float_metres(static_rt, scale):
+    ir, depth = frame(H, 848, seed=7)
+    metres = (depth.astype(np.float64) * (scale or 0.001)).astype(np.float32)
+    a = static_rt.complete(ir, depth, depth_scale=scale)
+    b = static_rt.complete(ir, metres)
+    np.testing.assert_allclose(a, b, atol=1e-6)
+    assert a[100, 400] == pytest.approx(
+        float(depth[100, 400]) * (scale or 0.001) + 1e-3 * ir[100, 400] + 0.392 + 1e-3, abs=2e-6
+    )
+
+
+def test_non_contiguous_inputs_are_accepted(static_rt):
+    ir, depth = frame(H, 2 * W, seed=8)
+    ir, metres = ir[:, ::2], (depth[:, ::2] * 1e-3).astype(np.float32)
+    np.testing.assert_allclose(
+        static_rt.complete(ir, metres), static_rt.complete(ir.copy(), metres.copy()), atol=0
+    )
+
+
+# -- timings, card, threads -----------------------------------------------------------
+
+
+def test_timings_report_stages_of_the_last_call_and_percentiles(graphs):
+    rt = AcdcRuntime(graphs["static"], providers="cpu")
+    assert rt.timings["calls"] == 0  # the warm-up is not counted
+    ir, depth = frame(H, 848)
+    for _ in range(5):
+        rt.complete(ir, depth, np.array([[10.0, 10.0, 1.0]]))
+    t = rt.timings
+    assert t["calls"] == 5
+    for part in ("last", "p50", "p99"):
+        assert set(t[part]) == {"checks", "rasterise", "session", "post", "total"}
+        assert all(v >= 0 for v in t[part].values())
+    last = t["last"]
+    assert (
+        last["total"] >= last["checks"] + last["rasterise"] + last["session"] + last["post"] - 1e-6
+    )
+    assert t["p50"]["total"] <= t["p99"]["total"]
+
+
+def test_model_card_is_read_from_metadata(tmp_path):
+    card = {
+        "acdc.backbone": '"lite"',
+        "acdc.input_size": "[480, 832]",
+        "acdc.training": '{"data": "sim", "seed": 3}',
+        "acdc.notes": "not json",
+        "other": "x",
+    }
+    rt = AcdcRuntime(make_graph(tmp_path / "c.onnx", card=card), providers="cpu")
+    assert rt.model_card == {
+        "backbone": "lite",
+        "input_size": [480, 832],
+        "training": {"data": "sim", "seed": 3},
+        "notes": "not json",
+    }
+
+
+def test_four_threads_give_the_serial_answers(static_rt):
+    frames = [frame(H, 848, seed=s) for s in range(8)]
+    rows = [np.array([[s * 10.0, 5.0, 1.0 + s]]) for s in range(8)]
+    serial = [static_rt.complete(i, d, r) for (i, d), r in zip(frames, rows, strict=True)]
+    results: dict[int, list[np.ndarray]] = {}
+
+    def work(t):
+        results[t] = [static_rt.complete(*frames[(t + k) % 8], rows[(t + k) % 8]) for k in range(8)]
+
+    threads = [threading.Thread(target=work, args=(t,)) for t in range(4)]
+    for th in threads:
+        th.start()
+    for th in threads:
+        th.join()
+    for t in range(4):
+        for k in range(8):
+            np.testing.assert_array_equal(results[t][k], serial[(t + k) % 8])
+
+
+def test_io_binding_path_gives_the_same_answer(graphs):
+    # IO binding is used on GPU providers; its code path is exercised here on the CPU
+    rt = AcdcRuntime(graphs["static"], providers="cpu")
+    ir, depth = frame(H, 848)
+    plain = rt.complete(ir, depth)
+    rt._use_io_binding = True
+    np.testing.assert_array_equal(rt.complete(ir, depth), plain)
+
+
+# -- bad input ---------------------------------------------------------------------------
+
+GOOD_IR, GOOD_DEPTH = frame(H, W)
+
+
+def _nan_depth():
+    d = (GOOD_DEPTH * 1e-3).astype(np.float32)
+    d[5, 5] = np.nan
+    return d
+
+
+def _inf_depth():
+    d = (GOOD_DEPTH * 1e-3).astype(np.float32)
+    d[5, 5] = np.inf
+    return d
+
+
+def _neg_depth():
+    d = (GOOD_DEPTH * 1e-3).astype(np.float32)
+    d[5, 5] = -0.5
+    return d
+
+
+def _sparse(value):
+    s = np.zeros((H, W), np.float32)
+    s[3, 3] = value
+    return s
+
+
+BAD_INPUTS = [
+    # (ir, depth, landmarks, depth_scale) -> error type, words the message must hold
+    ((GOOD_IR.tolist(), GOOD_DEPTH, None, None), TypeError, "ir must be"),
+    (
+        (np.dstack([GOOD_IR] * 3), GOOD_DEPTH, None, None),
+        ValueError,
+        "ir must be the single-channel",
+    ),
+    ((GOOD_IR[None], GOOD_DEPTH, None, None), ValueError, "ir must be an HxW"),
+    ((GOOD_IR.astype(np.uint16), GOOD_DEPTH, None, None), TypeError, "ir must be HxW uint8"),
+    ((GOOD_IR.astype(np.float32), GOOD_DEPTH, None, None), TypeError, "ir must be HxW uint8"),
+    ((GOOD_IR, None, None, None), TypeError, "depth must be"),
+    ((GOOD_IR, GOOD_DEPTH[:, :-1], None, None), ValueError, "depth must be HxW"),
+    ((GOOD_IR, np.dstack([GOOD_DEPTH] * 3), None, None), ValueError, "depth must be HxW"),
+    ((GOOD_IR, GOOD_DEPTH.astype(np.float64), None, None), TypeError, "depth must be HxW uint16"),
+    ((GOOD_IR, GOOD_DEPTH.astype(np.int32), None, None), TypeError, "depth must be HxW uint16"),
+    ((GOOD_IR, _nan_depth(), None, None), ValueError, "depth holds 1 NaN/inf"),
+    ((GOOD_IR, _inf_depth(), None, None), ValueError, "depth holds 1 NaN/inf"),
+    ((GOOD_IR, _neg_depth(), None, None), ValueError, "depth holds 1 negative"),
+    ((GOOD_IR, GOOD_DEPTH, None, 0.0), ValueError, "depth_scale must be finite and > 0"),
+    ((GOOD_IR, GOOD_DEPTH, None, np.nan), ValueError, "depth_scale must be finite"),
+    ((GOOD_IR, GOOD_DEPTH, None, "1mm"), TypeError, "depth_scale must be a number"),
+    ((GOOD_IR, _neg_depth() * 0 + 1, None, 0.001), ValueError, "depth_scale applies to uint16"),
+    ((GOOD_IR, GOOD_DEPTH, np.zeros((5, 2)), None), ValueError, "landmarks must be None"),
+    ((GOOD_IR, GOOD_DEPTH, np.zeros((H, W, 3), np.float32), None), ValueError, "landmarks must"),
+    ((GOOD_IR, GOOD_DEPTH, np.zeros((H, W)), None), TypeError, "landmarks as a sparse image"),
+    ((GOOD_IR, GOOD_DEPTH, _sparse(np.nan), None), ValueError, "landmarks (sparse image) holds"),
+    (
+        (GOOD_IR, GOOD_DEPTH, _sparse(-2.0), None),
+        ValueError,
+        "landmarks (sparse image) holds 1 neg",
+    ),
+    ((GOOD_IR, GOOD_DEPTH, np.array([["a", "b", "c"]]), None), TypeError, "landmarks"),
+    ((GOOD_IR, GOOD_DEPTH, object(), None), TypeError, "landmarks must be None"),
+]
+
+
+@pytest.mark.parametrize(("args", "exc", "words"), BAD_INPUTS)
+def test_bad_input_names_the_argument(static_rt, args, exc, words):
+    ir, depth, landmarks, scale = args
+    with pytest.raises(exc) as info:
+        static_rt.complete(ir, depth, landmarks, depth_scale=scale)
+    assert words in str(info.value)
+
+
+def test_nan_and_outside_landmark_rows_are_not_an_error(static_rt):
+    ir, depth = frame(H, W)
+    rows = np.array([[np.nan, 1, 1], [1, np.nan, 1], [1, 1, np.nan], [-100, 1, 1], [1, 1e9, 1]])
+    out = static_rt.complete(ir, depth, rows)
+    np.testing.assert_array_equal(out, static_rt.complete(ir, depth))
+    s = static_rt.last_landmark_stats
+    assert (s.written, s.invalid, s.outside) == (0, 3, 2)
+
+
+def test_a_file_that_is_not_onnx(tmp_path):
+    bad = tmp_path / "model.onnx"
+    bad.write_text("this is not a protobuf")
+    with pytest.raises(ValueError, match="model .*model.onnx.* is not a loadable ONNX file"):
+        AcdcRuntime(bad)
+
+
+@pytest.mark.parametrize("which", ["wrong_names", "wrong_out", "wrong_dtype"])
+def test_an_onnx_graph_that_is_not_ours(graphs, which):
+    with pytest.raises(ValueError, match="does not follow the acdc-edge graph contract"):
+        AcdcRuntime(graphs[which])
+
+
+def test_missing_model_and_bad_model_type(tmp_path):
+    with pytest.raises(FileNotFoundError, match="neither a file nor a shipped model"):
+        AcdcRuntime(tmp_path / "nope.onnx")
+    with pytest.raises(TypeError, match="model must be None"):
+        AcdcRuntime(42)
+
+
+@pytest.mark.parametrize(
+    ("threads", "exc"),
+    [(0, ValueError), (-2, ValueError), (1.5, TypeError), ("2", TypeError), (True, TypeError)],
+)
+def test_bad_threads(graphs, threads, exc):
+    with pytest.raises(exc, match="threads must be"):
+        AcdcRuntime(graphs["static"], threads=threads)
+
+
+# -- providers (only the availability list is mocked; the sessions are real) -----------
+
+
+def test_unknown_provider_is_named(graphs):
+    with pytest.raises(ValueError, match="unknown provider 'NPUExecutionProvider'"):
+        AcdcRuntime(graphs["static"], providers=["NPUExecutionProvider", "cpu"])
+    with pytest.raises(TypeError, match="providers must"):
+        AcdcRuntime(graphs["static"], providers=[])
+    with pytest.raises(TypeError, match="providers must"):
+        AcdcRuntime(graphs["static"], providers=3)
+
+
+def test_auto_prefers_the_accelerators_and_falls_back_with_a_warning(graphs, monkeypatch, caplog):
+    monkeypatch.setattr(
+        runtime_mod.ort,
+        "get_available_providers",
+        lambda: ["CUDAExecutionProvider", "AzureExecutionProvider", "CPUExecutionProvider"],
+    )
+    requested, auto = runtime_mod._resolve_providers("auto")
+    assert requested == ["CUDAExecutionProvider", "CPUExecutionProvider"] and auto
+    with caplog.at_level(logging.WARNING, logger="acdc_edge.runtime"):
+        rt = AcdcRuntime(graphs["static"])  # CUDA is "available" but cannot start here
+    assert rt.providers == ["CPUExecutionProvider"]
+    assert any("CUDAExecutionProvider" in r.getMessage() for r in caplog.records)
+    ir, depth = frame(H, W)
+    assert rt.complete(ir, depth).shape == (H, W)
+
+
+def test_auto_order_is_tensorrt_cuda_openvino_cpu(monkeypatch):
+    monkeypatch.setattr(
+        runtime_mod.ort,
+        "get_available_providers",
+        lambda: [
+            "CPUExecutionProvider",
+            "OpenVINOExecutionProvider",
+            "CUDAExecutionProvider",
+            "TensorrtExecutionProvider",
+        ],
+    )
+    assert runtime_mod._resolve_providers("auto")[0] == [
+        "TensorrtExecutionProvider",
+        "CUDAExecutionProvider",
+        "OpenVINOExecutionProvider",
+        "CPUExecutionProvider",
+    ]
+
+
+def test_explicit_providers_override_and_skip_what_is_not_installed(graphs, caplog):
+    with caplog.at_level(logging.WARNING, logger="acdc_edge.runtime"):
+        rt = AcdcRuntime(graphs["static"], providers=["cuda", "CPUExecutionProvider"])
+    assert rt.providers == ["CPUExecutionProvider"]
+    assert any("CUDAExecutionProvider is not installed" in r.getMessage() for r in caplog.records)
+    with pytest.raises(ValueError, match="none of .*'TensorrtExecutionProvider'.* is installed"):
+        AcdcRuntime(graphs["static"], providers="TensorrtExecutionProvider")
+    assert AcdcRuntime(graphs["static"], providers="cpu").providers == ["CPUExecutionProvider"]

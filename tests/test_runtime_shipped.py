@@ -1,0 +1,101 @@
+"""The shipped default model through AcdcRuntime: it installs with the package, carries
+its card, completes an 848x480 D435i frame, and gives the serial answers from 4 threads."""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+import threading
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+import acdc_edge
+from acdc_edge.runtime import AcdcRuntime, shipped_models
+
+
+@pytest.fixture(scope="module")
+def rt():
+    return AcdcRuntime()
+
+
+def d435_frame(seed: int):
+    """An 848x480 frame in the sensor's units: IR with dots, z16 depth with holes, rows."""
+    rng = np.random.default_rng(seed)
+    vv, uu = np.mgrid[0:480, 0:848]
+    z = 1.0 + 2.0 * uu / 848 + 0.5 * vv / 480  # a slanted plane 1..3.5 m
+    ir = np.clip(70 + 50 * np.sin(uu / 17.0) + (rng.random((480, 848)) < 0.04) * 90, 0, 255)
+    depth = np.where(rng.random((480, 848)) < 0.3, 0, np.round(z * 1000)).astype(np.uint16)
+    u, v = rng.uniform(0, 847, 250), rng.uniform(0, 479, 250)
+    rows = np.column_stack([u, v, 1.0 + 2.0 * u / 848 + 0.5 * v / 480])
+    return ir.astype(np.uint8), depth, rows
+
+
+def test_the_default_model_is_package_data():
+    pkg = Path(acdc_edge.__file__).parent
+    for name, path in shipped_models().items():
+        assert path.is_file(), name
+        assert path.parent == pkg / "models"
+        assert path.stat().st_size < 10e6  # the shipped models stay small
+
+
+def test_default_model_card(rt):
+    card = rt.model_card
+    assert rt.model_path == shipped_models()["lite"]
+    assert card["contract"] == 1 and card["backbone"] == "lite"
+    assert card["input_size"] == [480, 832] and rt.input_size == (480, 832)
+    assert card["depth_range"] == [0.3, 20.0]
+    assert card["precision"] == "fp32" and card["version"].startswith("acdc-export")
+    assert {"data", "seed"} <= set(card["training"])
+    assert "metrics" in card and "trained" in card
+    if card["trained"]:  # a trained model states what it measured, and on what
+        test = card["metrics"]["test"]
+        assert test["frames"] > 0 and np.isfinite(test["all"]["abs_rel"])
+        assert card["training"]["data"]
+
+
+def test_d435_frame_in_d435_frame_out(rt):
+    ir, depth, rows = d435_frame(0)
+    out = rt.complete(ir, depth, rows)
+    assert out.shape == (480, 848) and out.dtype == np.float32
+    assert np.isfinite(out).all() and out.min() >= 0.3 - 1e-4 and out.max() <= 20.0 + 1e-3
+    # the 8 cut columns on each side repeat the nearest predicted column
+    np.testing.assert_array_equal(out[:, :8], np.repeat(out[:, 8:9], 8, axis=1))
+    np.testing.assert_array_equal(out[:, 840:], np.repeat(out[:, 839:840], 8, axis=1))
+    assert rt.last_landmark_stats.written > 200
+    assert rt.timings["last"]["session"] > 0
+
+
+def test_four_threads_give_the_serial_answers(rt):
+    frames = [d435_frame(s) for s in range(4)]
+    serial = [rt.complete(*f) for f in frames]
+    got: dict[int, list[np.ndarray]] = {}
+
+    def work(t):
+        got[t] = [rt.complete(*frames[(t + k) % 4]) for k in range(3)]
+
+    threads = [threading.Thread(target=work, args=(t,)) for t in range(4)]
+    for th in threads:
+        th.start()
+    for th in threads:
+        th.join()
+    for t in range(4):
+        for k in range(3):
+            np.testing.assert_array_equal(got[t][k], serial[(t + k) % 4])
+
+
+def test_the_int8_model_loads_by_name():
+    rt8 = AcdcRuntime("lite-int8", threads=1)
+    assert rt8.model_card["precision"] == "int8"
+    ir, depth, rows = d435_frame(1)
+    assert rt8.complete(ir, depth, rows).shape == (480, 848)
+
+
+def test_the_runtime_never_imports_torch():
+    code = (
+        "import sys, numpy as np; from acdc_edge import AcdcRuntime; rt = AcdcRuntime(); "
+        "rt.complete(np.zeros((480, 848), np.uint8), np.zeros((480, 848), np.uint16)); "
+        "assert 'torch' not in sys.modules, 'torch imported'"
+    )
+    subprocess.run([sys.executable, "-c", code], check=True, timeout=120)
