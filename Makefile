@@ -11,6 +11,9 @@ OUT    ?= out
 SHELL  := /bin/bash
 
 NATIVE_SOURCES := $(wildcard native/*.cpp native/src/*.cpp native/include/acdc/*.hpp) CMakeLists.txt pyproject.toml
+# The editable install maps the package's files when it is made: a new module or
+# subpackage (a folder's mtime changes) needs it made again.
+PACKAGE_DIRS := $(shell find acdc_edge -type d -not -name __pycache__)
 
 .PHONY: run test lint bench sanitize clean distclean
 
@@ -52,7 +55,7 @@ $(STAMPS)/libusb:
 	@touch $@
 
 # The runtime: numpy, OpenCV, onnxruntime, pyrealsense2 and the native extension.
-$(STAMPS)/runtime: $(VENV)/bin/python $(STAMPS)/libusb $(NATIVE_SOURCES)
+$(STAMPS)/runtime: $(VENV)/bin/python $(STAMPS)/libusb $(NATIVE_SOURCES) $(PACKAGE_DIRS)
 	@mkdir -p $(STAMPS)
 	$(PIP) install -q scikit-build-core pybind11 ninja
 	$(PIP) install -q --no-build-isolation -e ".[realsense]"

@@ -109,6 +109,12 @@ def add_run(p: argparse.ArgumentParser):
         help="frames to simulate (default 30)",
     )
     p.add_argument("--seed", type=int, default=0, help="random seed")
+    p.add_argument(
+        "--width", type=_positive_int("--width", 16), default=848, help="image width in px"
+    )
+    p.add_argument(
+        "--height", type=_positive_int("--height", 16), default=480, help="image height in px"
+    )
 
     def run(args: argparse.Namespace) -> int:
         import numpy as np
@@ -118,7 +124,7 @@ def add_run(p: argparse.ArgumentParser):
         from acdc_edge.sim.preview import preview_sheet, write_preview
 
         out = ensure_writable_dir(args.out, "--out")
-        cam = SimulatedD435i(SimConfig(seed=args.seed))
+        cam = SimulatedD435i(SimConfig(seed=args.seed, width=args.width, height=args.height))
         t0 = time.perf_counter()
         cover = {True: [], False: []}
         first: dict[bool, object] = {}

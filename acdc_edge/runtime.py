@@ -392,8 +392,14 @@ class AcdcRuntime:
         for name in INPUT_NAMES + (OUTPUT_NAME,):
             arg = inputs.get(name) or outputs[name]
             shape = list(arg.shape)
-            batch_ok = len(shape) == 4 and (shape[0] == 1 or not isinstance(shape[0], int))
-            if arg.type != "tensor(float)" or not batch_ok or shape[1] != 1:
+            # N is 1 (or symbolic); C is 1, though shape inference may leave the output's
+            # symbolic
+            rank_ok = len(shape) == 4
+            n_ok = rank_ok and (shape[0] == 1 or not isinstance(shape[0], int))
+            c_ok = rank_ok and (
+                shape[1] == 1 or (name == OUTPUT_NAME and not isinstance(shape[1], int))
+            )
+            if arg.type != "tensor(float)" or not (n_ok and c_ok):
                 raise ValueError(
                     f"model {self.model_path} does not follow the acdc-edge graph contract: "
                     f"{name!r} must be a float32 (1, 1, H, W) tensor, got {arg.type} {shape}"

@@ -79,10 +79,12 @@ def main(argv: list[str]) -> int:
         whole.append((time.perf_counter() - t) * 1e3)
     medians = {k: float(np.median([s[k] for s in samples])) for k in samples[0]}
     medians["SimulatedD435i.frame"] = float(np.median(whole))
-    print(f"simulated D435i frame at 848x480, one core, median of {args.runs} runs")
-    print(f"{'stage':28s} {'ms':>8s}")
+    minima = {k: float(np.min([s[k] for s in samples])) for k in samples[0]}
+    minima["SimulatedD435i.frame"] = float(np.min(whole))
+    print(f"simulated D435i frame at 848x480, one core, {args.runs} runs")
+    print(f"{'stage':28s} {'median ms':>10s} {'min ms':>8s}")
     for k, v in medians.items():
-        print(f"{k:28s} {v:8.1f}")
+        print(f"{k:28s} {v:10.1f} {minima[k]:8.1f}")
     verdict = "meets" if medians["frame"] <= GOAL_MS else "misses"
     print(f"goal <= {GOAL_MS:.0f} ms: {verdict} ({medians['frame']:.1f} ms wall clock)")
     load = os.getloadavg() if hasattr(os, "getloadavg") else None
@@ -92,6 +94,7 @@ def main(argv: list[str]) -> int:
         "benchmark": "sim_frame_848x480",
         "runs": args.runs,
         "median_ms": medians,
+        "min_ms": minima,
         "goal_ms": GOAL_MS,
         "load_average": list(os.getloadavg()) if hasattr(os, "getloadavg") else None,
         "machine": {

@@ -8,10 +8,13 @@ sequence with its IMU, and measures against the simulator's ground truth:
   estimated camera vs the ground-truth depth at its pixel (goal <= 2%);
 - translation drift: end-point error / ground-truth path length after aligning the first
   pose (goal <= 2% over 300 frames); rotation drift in deg per 100 frames (goal <= 1);
+  over the longest stretch of frames the tracker was not lost (the sim's camera can turn
+  to a black void, where no tracker sees anything), and over the whole run;
 - median error of the landmarks projected into each active frame (landmarks_at) against
   the ground-truth projection of the same landmarks (goal <= 1 px);
-- ms per passive stereo frame (track) on one core (goal <= 5 ms) and ms to project and
-  rasterise 300 landmarks (sparse_at; goal <= 0.2 ms).
+- ms per passive stereo frame (track) on one core (goal <= 5 ms; the tracker is single
+  threaded), timed over 40 cached frames, fastest of 3 passes per frame, median over
+  frames; and ms to project and rasterise 300 landmarks (sparse_at; goal <= 0.2 ms).
 
 Prints a table and writes bench/results/tracker.json.
 
@@ -70,6 +73,35 @@ def project(points_world: np.ndarray, T_world_cam: np.ndarray, cal) -> np.ndarra
                  pc[:, 2]]
 
 
+def drift(est: np.ndarray, gt: np.ndarray) -> dict:
+    """End-point drift of est (N, 4, 4) against gt after aligning their first poses:
+    translation / path length, rotation in deg per 100 frames; per-frame errors."""
+    if len(est) < 2:
+        nan = float("nan")
+        return {"path": 0.0, "t_drift": nan, "r_drift": nan, "t_err": np.zeros(len(est)),
+                "r_err": np.zeros(len(est))}
+    align = gt[0] @ np.linalg.inv(est[0])
+    est_w = np.einsum("ij,njk->nik", align, est)
+    path = float(np.sum(np.linalg.norm(np.diff(gt[:, :3, 3], axis=0), axis=1)))
+    t_err = np.linalg.norm(est_w[:, :3, 3] - gt[:, :3, 3], axis=1)
+    r_err = np.array([angle_deg(g[:3, :3].T @ e[:3, :3]) for g, e in zip(gt, est_w, strict=True)])
+    return {"path": path, "t_drift": float(t_err[-1] / path) if path > 0 else float("nan"),
+            "r_drift": float(r_err[-1] / (len(est) - 1) * 100), "t_err": t_err, "r_err": r_err}
+
+
+def longest_segment(states: list[str]) -> tuple[int, int]:
+    """[start, stop) of the longest run of frames that are not "lost"."""
+    best, start = (0, 0), None
+    for k, s in enumerate([*states, "lost"]):
+        if s != "lost" and start is None:
+            start = k
+        elif s == "lost" and start is not None:
+            if k - start > best[1] - best[0]:
+                best = (start, k)
+            start = None
+    return best
+
+
 def time_sparse(tracker: LandmarkTracker, t_ns: int, runs: int = 200) -> float:
     """Best-of-5 mean ms of sparse_at (projection + rasterising) at t_ns."""
     best = np.inf
@@ -89,6 +121,8 @@ def run(frames: int, scene: str, seed: int, use_imu: bool, trajectory: str) -> d
     n_landmarks, depth_err, proj_err, track_ms, states = [], [], [], [], []
     est, gt = [], []
     sparse_ms, sparse_n = [], []
+    cache: list = []
+    seg_start, timing_frames = 0, min(40, frames)
     t_prev = None
     for k in range(frames):
         i = first_passive + 2 * k
@@ -97,6 +131,11 @@ def run(frames: int, scene: str, seed: int, use_imu: bool, trajectory: str) -> d
         t0 = time.perf_counter()
         res = tracker.track(f.ir_left, f.ir_right, f.timestamp_ns, imu)
         track_ms.append((time.perf_counter() - t0) * 1e3)
+        if seg_start <= k < seg_start + timing_frames:
+            cache.append((f.ir_left, f.ir_right, f.timestamp_ns, imu))
+        if res.state == "lost" and len(cache) < timing_frames:
+            cache.clear()  # time a stretch the tracker sees something
+            seg_start = k + 1
         t_prev = f.timestamp_ns + 1
         states.append(res.state)
         n_landmarks.append(res.n_landmarks)
@@ -123,11 +162,14 @@ def run(frames: int, scene: str, seed: int, use_imu: bool, trajectory: str) -> d
                 sparse_ms.append(time_sparse(tracker, t_a))
                 sparse_n.append(len(proj.ids))
     est, gt = np.array(est), np.array(gt)
-    align = gt[0] @ np.linalg.inv(est[0])
-    est_w = np.einsum("ij,njk->nik", align, est)
-    path = float(np.sum(np.linalg.norm(np.diff(gt[:, :3, 3], axis=0), axis=1)))
-    t_err = np.linalg.norm(est_w[:, :3, 3] - gt[:, :3, 3], axis=1)
-    r_err = np.array([angle_deg(g[:3, :3].T @ e[:3, :3]) for g, e in zip(gt, est_w, strict=True)])
+    # Whole run, aligned at the first frame the tracker initialised on (it cannot know
+    # about motion while it sees nothing before that).
+    start = next((k for k, s in enumerate(states) if s != "lost"), 0)
+    whole = drift(est[start:], gt[start:])
+    # The longest stretch without a lost frame: the drift of the tracking itself.
+    seg = longest_segment(states)
+    part = drift(est[seg[0]:seg[1]], gt[seg[0]:seg[1]])
+    t_err, r_err = whole["t_err"], whole["r_err"]
     return {
         "scene": scene,
         "trajectory": trajectory,
@@ -138,17 +180,57 @@ def run(frames: int, scene: str, seed: int, use_imu: bool, trajectory: str) -> d
         "landmarks_per_frame": float(np.mean(n_landmarks)),
         "landmarks_per_frame_min": int(np.min(n_landmarks)),
         "depth_error_median": float(np.median(depth_err)) if depth_err else float("nan"),
-        "path_length_m": path,
-        "translation_drift": float(t_err[-1] / path) if path > 0 else float("nan"),
-        "translation_error_max_m": float(t_err.max()),
-        "rotation_drift_deg_per_100": float(r_err[-1] / max(frames, 1) * 100),
-        "rotation_error_max_deg": float(r_err.max()),
+        "segment": [int(seg[0]), int(seg[1])],
+        "segment_frames": int(seg[1] - seg[0]),
+        "path_length_m": part["path"],
+        "translation_drift": part["t_drift"],
+        "rotation_drift_deg_per_100": part["r_drift"],
+        "translation_error_max_m": float(part["t_err"].max()),
+        "rotation_error_max_deg": float(part["r_err"].max()),
+        "whole_run_from_frame": int(start),
+        "whole_run_path_length_m": whole["path"],
+        "whole_run_translation_drift": whole["t_drift"],
+        "whole_run_rotation_drift_deg_per_100": whole["r_drift"],
         "projection_error_px_median": float(np.median(proj_err)) if proj_err else float("nan"),
-        "ms_per_passive_frame": float(np.median(track_ms[1:])),
-        "ms_per_passive_frame_p90": float(np.percentile(track_ms[1:], 90)),
-        "ms_per_passive_frame_mean": float(np.mean(track_ms[1:])),
+        **time_tracking(cache, cal),
+        "ms_per_passive_frame_in_run_median": float(np.median(track_ms[1:])),
+        "ms_per_passive_frame_in_run_mean": float(np.mean(track_ms[1:])),
         "ms_project_rasterise": float(np.median(sparse_ms)) if sparse_ms else float("nan"),
         "landmarks_projected": int(np.median(sparse_n)) if sparse_n else 0,
+        "per_frame": {
+            "state": states,
+            "landmarks": [int(n) for n in n_landmarks],
+            "translation_error_m": np.r_[np.full(start, np.nan), t_err].round(4).tolist(),
+            "rotation_error_deg": np.r_[np.full(start, np.nan), r_err].round(4).tolist(),
+            "track_ms": np.round(track_ms, 2).tolist(),
+        },
+    }
+
+
+def time_tracking(cache: list, cal, passes: int = 3) -> dict:
+    """ms per passive frame over cached frames: each pass a fresh tracker runs the whole
+    cache; per frame the fastest pass counts (the machine may be shared), then the median
+    over frames (frame 0, the initialisation, excluded). Wall and thread-CPU time."""
+    wall = np.full((passes, len(cache)), np.inf)
+    cpu = np.full((passes, len(cache)), np.inf)
+    stages: dict[str, list] = {}
+    for p in range(passes):
+        tracker = LandmarkTracker(cal)
+        for k, (left, right, t, imu) in enumerate(cache):
+            w0, c0 = time.perf_counter(), time.thread_time()
+            res = tracker.track(left, right, t, imu)
+            wall[p, k] = (time.perf_counter() - w0) * 1e3
+            cpu[p, k] = (time.thread_time() - c0) * 1e3
+            if p == 0 and k > 0:
+                for name, ms in res.timings_ms.items():
+                    stages.setdefault(name, []).append(ms)
+    return {
+        "ms_per_passive_frame": float(np.median(wall.min(axis=0)[1:])),
+        "ms_per_passive_frame_cpu": float(np.median(cpu.min(axis=0)[1:])),
+        "ms_per_passive_frame_p90": float(np.percentile(wall.min(axis=0)[1:], 90)),
+        "stage_ms_median": {k: float(np.median(v)) for k, v in stages.items()},
+        "timing_frames": len(cache),
+        "load_average": os.getloadavg()[0],
     }
 
 
@@ -186,10 +268,17 @@ def main() -> None:
         v = r[key]
         ok = v >= goal if op == ">=" else v <= goal
         print(f"{key:32s} {v:12.4f}  {op} {goal:g}  {'ok' if ok else 'MISSED'}")
+    print(f"  drift over frames {r['segment'][0]}..{r['segment'][1]} (longest stretch not lost); "
+          f"whole run from frame {r['whole_run_from_frame']}: translation "
+          f"{r['whole_run_translation_drift']:.4f} of {r['whole_run_path_length_m']:.2f} m, "
+          f"rotation {r['whole_run_rotation_drift_deg_per_100']:.3f} deg / 100 frames")
     for key in ("landmarks_per_frame_min", "translation_error_max_m", "rotation_error_max_deg",
-                "path_length_m", "ms_per_passive_frame_p90", "ms_per_passive_frame_mean",
+                "path_length_m", "ms_per_passive_frame_cpu", "ms_per_passive_frame_p90",
+                "ms_per_passive_frame_in_run_median", "load_average",
                 "ms_project_rasterise", "landmarks_projected", "landmarks_in_timing"):
         print(f"  {key:30s} {r[key]:12.4f}")
+    print("  stages (ms, median): " + ", ".join(f"{k} {v:.2f}" for k, v in
+                                              r["stage_ms_median"].items()))
     out = HERE / "results" / "tracker.json"
     out.parent.mkdir(exist_ok=True)
     out.write_text(json.dumps(r, indent=2) + "\n")

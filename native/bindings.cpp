@@ -202,6 +202,7 @@ const std::vector<Knob>& knobs() {
       ACDC_KNOB("min_response", 0, 1e6, false, corners.min_response),
       ACDC_KNOB("min_distance", 0, 256, false, corners.min_distance),
       ACDC_KNOB("border", 2, 256, true, corners.border),
+      ACDC_KNOB("barren_skip", 0, 1000, true, corners.barren_skip),
       ACDC_KNOB("stereo_half_patch", 1, 7, true, stereo.half_patch),
       ACDC_KNOB("min_disparity", 0.1, 1000, false, stereo.min_disparity),
       ACDC_KNOB("max_disparity", 0.1, 4096, false, stereo.max_disparity),

@@ -73,8 +73,23 @@ def test_synth_unwritable_directory_is_a_one_line_error(tmp_path, capsys):
 
 def test_run_device_sim_writes_a_preview_and_a_summary(tmp_path, capsys):
     out = tmp_path / "run"
-    rc = main(["run", "--device", "sim", "--out", str(out), "--frames", "3"])
+    rc = main(
+        [
+            "run",
+            "--device",
+            "sim",
+            "--out",
+            str(out),
+            "--frames",
+            "3",
+            "--width",
+            "212",
+            "--height",
+            "120",
+        ]
+    )
     assert rc == 0
     text = capsys.readouterr().out
     assert "emitter ON" in text and "coverage" in text
     assert (out / "preview.png").stat().st_size > 1000
+    assert "212x120" in text

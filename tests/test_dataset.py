@@ -138,6 +138,55 @@ def test_reader_opens_the_released_acdc_layout(tmp_path):
     assert list_sequences(tmp_path) == [seq_dir]
 
 
+RELEASE_YAML = """---
+cameras:
+  - {SensorID: ["Infrared", 0],
+     T_SC: [ 1.0, 0.0, 0.0, -0.004,
+             0.0, 1.0, 0.0,  0.004,
+             0.0, 0.0, 1.0,  0.0175,
+             0.,  0.,  0.,   1.    ],
+     focal_length: [ 4.2711e+02, 4.2720e+02 ],
+     principal_point: [ 4.2488e+02, 2.3997e+02 ] }
+
+  - {SensorID: ["Infrared", 1],
+     T_SC: [ 1.0, 0.0, 0.0, 0.046,
+             0.0, 1.0, 0.0, 0.004,
+             0.0, 0.0, 1.0, 0.0175,
+             0.,  0.,  0.,  1.    ],
+     focal_length: [ 4.2705e+02, 4.2716e+02 ],
+     principal_point: [ 4.2433e+02, 2.4006e+02 ] }
+
+imu_params:
+  T_BS: # Transform Body-Sensor (IMU)
+    [ 1., 0., 0., 0.1, 0., 1., 0., 0., 0., 0., 1., 0., 0., 0., 0., 1. ]
+"""
+
+
+def test_reader_uses_the_release_calibration_yaml(tmp_path):
+    root = tmp_path / "release"
+    seq_dir = _write(root / "train", _synthetic_frames(3))
+    (seq_dir / "calibration.json").unlink()  # the release has none beside the data
+    (root / "d435i.yaml").write_text(RELEASE_YAML)
+    seq = Sequence.open(seq_dir)
+    cal = seq.calibration
+    assert (cal.width, cal.height) == (106, 60)  # from the images
+    assert cal.fx == pytest.approx(427.11) and cal.cy == pytest.approx(239.97)
+    assert cal.baseline == pytest.approx(0.050)
+    # Camera poses are T_WB @ T_BS @ T_SC(ir0): here a pure shift of (0.096, 0.004, 0.0175).
+    T_B_ir0 = np.eye(4)
+    T_B_ir0[:3, 3] = [0.096, 0.004, 0.0175]
+    frames = _synthetic_frames(3)
+    expected = np.stack([f.T_world_cam @ T_B_ir0 for f in frames])
+    np.testing.assert_allclose(seq.poses, expected, atol=1e-8)
+    # An explicit file wins; a broken one is named.
+    bad = tmp_path / "bad.yaml"
+    bad.write_text(
+        RELEASE_YAML.replace("focal_length: [ 4.2711e+02, 4.2720e+02 ]", "focal_length: [ 1 ]")
+    )
+    with pytest.raises(DatasetError, match=r"bad\.yaml: focal_length needs 2 numbers"):
+        Sequence.open(seq_dir, calibration_file=bad)
+
+
 @pytest.fixture
 def written(tmp_path) -> Path:
     return _write(tmp_path, _synthetic_frames(3))
@@ -184,6 +233,18 @@ def test_corrupt_calibration_and_splits_are_named(written):
     (written.parent / "splits.json").write_text('{"train": [\n')
     with pytest.raises(DatasetError, match=r"splits\.json, line 2"):
         read_splits(written.parent)
+
+
+def test_a_writer_on_an_existing_sequence_only_adds(written):
+    before = (written / "ir1" / "data.csv").read_text()
+    seq = Sequence.open(written)
+    w = SequenceWriter(written.parent, written.name, seq.calibration)
+    w.write_landmarks(int(seq.timestamps[2]), np.array([[1.0, 2.0, 3.0]]))
+    w.close()
+    assert (written / "ir1" / "data.csv").read_text() == before
+    again = Sequence.open(written)
+    assert len(again) == 3
+    np.testing.assert_allclose(again.landmarks(2), [[1.0, 2.0, 3.0]])
 
 
 def test_writer_rejects_wrong_images(tmp_path):

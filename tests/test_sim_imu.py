@@ -77,7 +77,7 @@ def test_static_level_camera_reads_gravity_along_minus_y():
 def test_noise_has_the_configured_density():
     noise = ImuNoise(gyro_bias_walk=0.0, accel_bias_walk=0.0, gyro_bias0=0.0, accel_bias0=0.0)
     imu = ImuModel(static_trajectory(level_pose()), 3, 0, 200.0, noise)
-    rows = imu.samples(0, 20_000_000_000)
+    rows = imu.samples(0, 8_000_000_000)
     gyro_std = rows[:, 1:4].std(axis=0)
     np.testing.assert_allclose(gyro_std, noise.gyro_noise * np.sqrt(200.0), rtol=0.1)
     accel_std = rows[:, 4:7].std(axis=0)

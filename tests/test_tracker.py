@@ -5,10 +5,10 @@ from __future__ import annotations
 import cv2
 import numpy as np
 import pytest
+from test_tracker_scene import gyro_samples, noise_texture, render_stereo, trajectory_pose
 
 from acdc_edge.calibration import StereoCalibration
 from acdc_edge.landmarks import LandmarkTracker, default_tracker_config, rasterise_landmarks
-from test_tracker_scene import gyro_samples, noise_texture, render_stereo, trajectory_pose
 
 CAL = StereoCalibration()
 PERIOD_NS = 66_666_667  # passive frames at 15 Hz (30 fps interleaved)
@@ -56,7 +56,7 @@ def test_tracks_the_room(sequence, imu):
     assert results[0].state == "reinitialised" and "first frame" in results[0].reason
     assert all(r.state == "tracked" for r in results[1:]), [r.reason for r in results]
     assert all(r.imu_used == (imu and k > 0) for k, r in enumerate(results))
-    for (t, T, _l, _r, depth), res in zip(sequence, results):
+    for (_t, T, _l, _r, depth), res in zip(sequence, results, strict=True):
         assert res.n_landmarks >= 200
         assert res.T_world_cam.shape == (4, 4)
         # Pose against ground truth (the first frame is the world).

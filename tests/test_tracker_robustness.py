@@ -10,11 +10,11 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 from hypothesis.extra import numpy as hnp
+from test_tracker_scene import noise_texture, render_stereo
 
 from acdc_edge import _native
 from acdc_edge.calibration import StereoCalibration
 from acdc_edge.landmarks import LandmarkTracker
-from test_tracker_scene import noise_texture, render_stereo
 
 SMALL = dataclasses.replace(StereoCalibration().scaled(212, 120), baseline=0.25)
 H, W = SMALL.height, SMALL.width
@@ -121,7 +121,8 @@ def test_imu_batches(small_pair):
 @pytest.mark.parametrize(
     "left_fn, err, match",
     [
-        (lambda a: a.astype(np.float32), TypeError, "left must be a uint8 image, got dtype float32"),
+        (lambda a: a.astype(np.float32), TypeError,
+         "left must be a uint8 image, got dtype float32"),
         (lambda a: a.astype(np.uint16), TypeError, "uint8"),
         (lambda a: a[:-1], ValueError, r"left must be 120x212 \(the calibration's size\)"),
         (lambda a: np.dstack([a, a, a]), ValueError, "2-D"),

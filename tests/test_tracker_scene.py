@@ -33,7 +33,8 @@ def noise_texture(seed: int = 0, size: int = 1024) -> np.ndarray:
 
 
 def _render(cal: StereoCalibration, R: np.ndarray, o: np.ndarray, tex: np.ndarray):
-    u, v = np.meshgrid(np.arange(cal.width, dtype=np.float64), np.arange(cal.height, dtype=np.float64))
+    u, v = np.meshgrid(np.arange(cal.width, dtype=np.float64),
+                       np.arange(cal.height, dtype=np.float64))
     dc = np.stack([(u - cal.cx) / cal.fx, (v - cal.cy) / cal.fy, np.ones_like(u)], -1)
     dw = dc @ R.T
     best = np.full(u.shape, np.inf)

@@ -16,7 +16,9 @@ ACDC D435i data; see shared/DESIGN.md "Dataset on disk")::
     <root>/colmap_gt_flt/<seq>/<ts>.png    ground-truth depth z16 (mm), sim only
 
 The release keeps its sequences under split folders (<root>/<split>/<seq>) with
-colmap_gt_flt at <root>; the reader looks in both places.
+colmap_gt_flt at <root>, and its calibration in a separate YAML file (cameras with
+SensorID / T_SC / focal_length / principal_point, imu_params T_BS); the reader looks in
+both places and reads that YAML when it finds one (or is given it).
 """
 
 from __future__ import annotations

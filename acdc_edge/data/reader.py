@@ -20,6 +20,10 @@ from acdc_edge.calibration import D435I_848x480, StereoCalibration
 from acdc_edge.data import layout as L
 from acdc_edge.data.csvfile import DatasetError, read_numeric, read_rows, read_timestamp_column
 from acdc_edge.data.poses import interpolate_poses, pose_from_tq
+from acdc_edge.data.release_calibration import (
+    looks_like_release_calibration,
+    read_release_calibration,
+)
 
 log = logging.getLogger(__name__)
 
@@ -47,11 +51,20 @@ def _image_table(path: Path, min_cols: int) -> tuple[np.ndarray, list[str], list
     return ts, [f[1] for _, f in rows], [f for _, f in rows]
 
 
-def _load_calibration(seq_dir: Path) -> tuple[StereoCalibration, np.ndarray, dict]:
-    """Calibration from <seq>/calibration.json, else <root>/calibration.json, else the
-    default D435i (with a warning). Returns (calibration, T_body_ir0 4x4, the json)."""
-    for path in (seq_dir / L.CALIBRATION, seq_dir.parent / L.CALIBRATION):
-        if path.is_file():
+def _load_calibration(
+    seq_dir: Path, calibration_file: Path | None = None
+) -> tuple[StereoCalibration, np.ndarray, dict]:
+    """Calibration of a sequence: ``calibration_file`` when given (our JSON or the
+    release's YAML); else <seq>/calibration.json, <root>/calibration.json, a release
+    calibration YAML in the sequence folder or up to two folders above; else the default
+    D435i (with a warning). Returns (calibration, T_body_ir0 4x4, extra metadata)."""
+    candidates = (
+        [calibration_file]
+        if calibration_file is not None
+        else [seq_dir / L.CALIBRATION, seq_dir.parent / L.CALIBRATION]
+    )
+    for path in candidates:
+        if path.suffix == ".json" and path.is_file():
             try:
                 data = json.loads(path.read_text())
                 calib = StereoCalibration.from_dict(data["calibration"])
@@ -59,8 +72,34 @@ def _load_calibration(seq_dir: Path) -> tuple[StereoCalibration, np.ndarray, dic
             except (ValueError, KeyError, TypeError) as exc:
                 raise DatasetError(f"{path}: malformed calibration: {exc}") from exc
             return calib, T, data
-    log.warning("%s: no %s; assuming the default D435i calibration", seq_dir, L.CALIBRATION)
+    yamls = (
+        [calibration_file]
+        if calibration_file is not None
+        else [
+            p
+            for d in (seq_dir, seq_dir.parent, seq_dir.parent.parent)
+            for p in sorted(d.glob("*.y*ml"))
+            if looks_like_release_calibration(p)
+        ]
+    )
+    for path in yamls:
+        if path is not None and path.suffix in (".yaml", ".yml"):
+            calib, T = read_release_calibration(path, *_image_size(seq_dir))
+            return calib, T, {"calibration_file": str(path)}
+    if calibration_file is not None:
+        raise DatasetError(f"{calibration_file}: not a calibration file (.json or .yaml)")
+    log.warning("%s: no calibration file; assuming the default D435i calibration", seq_dir)
     return D435I_848x480, np.eye(4), {}
+
+
+def _image_size(seq_dir: Path) -> tuple[int, int]:
+    """(width, height) of the first left IR image listed, (848, 480) when unknown."""
+    rows = read_rows(seq_dir / L.IR0 / L.DATA_CSV, 2, ",", numeric_from=None)
+    if rows:
+        img = cv2.imread(str(seq_dir / L.IR0 / L.DATA_DIR / rows[0][1][1]), cv2.IMREAD_UNCHANGED)
+        if img is not None:
+            return img.shape[1], img.shape[0]
+    return 848, 480
 
 
 class Sequence:
@@ -74,12 +113,18 @@ class Sequence:
         emitter_on: (N,) bool (laser power > 0, the last column of ir1/data.csv).
     """
 
-    def __init__(self, path: Path, calibration: StereoCalibration | None = None):
+    def __init__(
+        self,
+        path: Path,
+        calibration: StereoCalibration | None = None,
+        calibration_file: str | Path | None = None,
+    ):
         self.path = Path(path)
         self.name = self.path.name
         if not self.path.is_dir():
             raise DatasetError(f"{self.path}: sequence folder not found")
-        calib, self.T_body_ir0, self.metadata = _load_calibration(self.path)
+        cal_file = None if calibration_file is None else Path(calibration_file)
+        calib, self.T_body_ir0, self.metadata = _load_calibration(self.path, cal_file)
         self.calibration = calibration if calibration is not None else calib
         ts0, names0, _ = _image_table(self.path / L.IR0 / L.DATA_CSV, 2)
         ts1, names1, fields1 = _image_table(self.path / L.IR1 / L.DATA_CSV, 3)
@@ -110,9 +155,19 @@ class Sequence:
         self.emitter_on = np.array([power[int(t)] > 0 for t in self.timestamps], dtype=bool)
 
     @classmethod
-    def open(cls, path: str | Path, calibration: StereoCalibration | None = None) -> Sequence:
-        """Open the sequence folder ``path`` (ours or a released ACDC D435i sequence)."""
-        return cls(Path(path), calibration)
+    def open(
+        cls,
+        path: str | Path,
+        calibration: StereoCalibration | None = None,
+        calibration_file: str | Path | None = None,
+    ) -> Sequence:
+        """Open the sequence folder ``path`` (ours or a released ACDC D435i sequence).
+
+        ``calibration`` overrides the intrinsics; ``calibration_file`` names the
+        calibration (our calibration.json or the release's YAML, which the release keeps
+        apart from the data) when it is not found beside the sequence.
+        """
+        return cls(Path(path), calibration, calibration_file)
 
     def __len__(self) -> int:
         return len(self.timestamps)

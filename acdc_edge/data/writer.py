@@ -178,8 +178,16 @@ class SequenceWriter:
 
     # -- finish ----------------------------------------------------------------------
     def close(self) -> Path:
-        """Write data.csv files, IMU, GT poses and calibration; returns the sequence dir."""
+        """Write data.csv files, IMU, GT poses and calibration; returns the sequence dir.
+
+        A writer that added no frames (one opened on an existing sequence to add
+        landmarks or tracker poses) leaves the existing image tables and calibration as
+        they are.
+        """
         if self._closed:
+            return self.dir
+        if not self._rows[L.IR0] and (self.dir / L.IR0 / L.DATA_CSV).is_file():
+            self._closed = True
             return self.dir
         for sub, header in (
             (L.IR0, L.IMAGE_HEADER),

@@ -159,10 +159,13 @@ class SimulatedD435i:
         return self.trajectory.pose((timestamp_ns - ORIGIN_NS) * 1e-9)
 
     # -- rendering -------------------------------------------------------------------
-    def render_views(self, T_world_cam: np.ndarray) -> tuple[ViewGeometry, ViewGeometry]:
-        """Ray-cast the left and the right view at a left-camera pose."""
+    def render_views(
+        self, T_world_cam: np.ndarray, emitter_on: bool = True
+    ) -> tuple[ViewGeometry, ViewGeometry]:
+        """Ray-cast the left and the right view at a left-camera pose (with the
+        projector's incidence terms only when the emitter is on)."""
         T_right = T_world_cam @ self.calibration.T_left_right
-        o_proj = T_world_cam[:3, 3]
+        o_proj = T_world_cam[:3, 3] if emitter_on else None
         left = cast_view(self.scene, self.calibration, T_world_cam, o_proj)
         right = cast_view(self.scene, self.calibration, T_right, o_proj)
         return left, right
@@ -201,7 +204,7 @@ class SimulatedD435i:
         ts = self.timestamp_ns(index)
         on = self.emitter_on(index)
         T = self.pose(ts)
-        left, right = self.render_views(T)
+        left, right = self.render_views(T, on)
         rng = _seed_rng(self.config.seed, 3, index)
         sensor = self.sensor
         dots_l = self._pattern if on else None

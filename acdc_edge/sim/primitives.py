@@ -356,11 +356,9 @@ class Room:
         f6 = face % np.uint8(6)
         # Normals into the room: +axis for the low faces (even codes), -axis for the high.
         normals = [
-            (f6 == 2 * a).astype(np.float32) - (f6 == 2 * a + 1).astype(np.float32)
+            ((f6 == 2 * a).view(np.int8) - (f6 == 2 * a + 1).view(np.int8)).astype(np.float32)
             for a in range(3)
         ]
-        s = np.where(f6 < 2, P[1], P[0])
-        t = np.where(f6 >= 4, P[1], P[2])
         albedo = np.empty(face.shape, np.float32)
         counts = np.bincount(face.ravel(), minlength=12)
         for f, m in enumerate((*self.materials, *[self.far_material] * 6)):
@@ -369,7 +367,11 @@ class Room:
             sel = face == f
             if m.texture == "flat" or m.contrast == 0.0:
                 np.copyto(albedo, np.float32(m.albedo), where=sel)
-            elif face.ndim == 2:  # an image region: look the texture up densely in the
+                continue
+            # Texture coordinates: the two world coordinates in the face's plane.
+            axis = (f % 6) // 2
+            s, t = P[1] if axis == 0 else P[0], P[1] if axis == 2 else P[2]
+            if face.ndim == 2:  # an image region: look the texture up densely in the
                 box = _bounding_box(sel)  # face's bounding rectangle
                 sub = m.albedo_at(s[box], t[box], typical(footprint, sel))
                 np.copyto(albedo[box], sub, where=sel[box])

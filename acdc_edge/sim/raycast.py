@@ -51,6 +51,16 @@ def camera_rays(calib: StereoCalibration) -> np.ndarray:
     return rays
 
 
+@lru_cache(maxsize=8)
+def ray_norm2(calib: StereoCalibration) -> np.ndarray:
+    """(H, W) float32 |((u - cx)/fx, (v - cy)/fy, 1)|^2: the squared length of each pixel's
+    ray, the same in the world (rotations keep it)."""
+    rays = camera_rays(calib)
+    out = (rays[0] * rays[0] + rays[1] * rays[1] + 1.0).astype(np.float32)
+    out.setflags(write=False)
+    return out
+
+
 def world_rays(calib: StereoCalibration, R_world_cam: np.ndarray) -> np.ndarray:
     """(3, H, W) float32 world directions of the pixels' rays (camera z component 1)."""
     u = ((np.arange(calib.width) - calib.cx) / calib.fx).astype(np.float32)[None, :]
@@ -120,7 +130,7 @@ def cast_view(
     scene: Scene,
     calib: StereoCalibration,
     T_world_cam: np.ndarray,
-    projector_origin: np.ndarray,
+    projector_origin: np.ndarray | None,
 ) -> ViewGeometry:
     """Ray-cast ``scene`` into the view of a camera with pose ``T_world_cam`` (4x4).
 
@@ -128,7 +138,8 @@ def cast_view(
         scene: the scene.
         calib: the pinhole intrinsics of the view (size, fx, fy, cx, cy).
         T_world_cam: 4x4 pose of the camera in the world (x right, y down, z forward).
-        projector_origin: (3,) world position of the dot projector (the left camera).
+        projector_origin: (3,) world position of the dot projector (the left camera), or
+            None when the emitter is off (``proj`` is then left at 0).
     """
     H, W = calib.height, calib.width
     o = np.asarray(T_world_cam[:3, 3], dtype=np.float64)
@@ -155,8 +166,9 @@ def cast_view(
         shade=np.zeros((H, W), np.float32),
         spec=None,
     )
-    o_proj = np.asarray(projector_origin, dtype=np.float64)
+    o_proj = None if projector_origin is None else np.asarray(projector_origin, np.float64)
     pixel_angle = 1.0 / calib.fx
+    d2_all = ray_norm2(calib)
     for k, prim in enumerate(scene.primitives):
         reg = regions[k]
         if reg is None:
@@ -168,7 +180,7 @@ def cast_view(
         if n_hit > 0.3 * mask.size:  # most of the region: shade it densely
             sel = (slice(None), *reg)
             zk = np.where(mask, z[reg], np.float32(1.0))
-            out = _shade(prim, scene, o, o_proj, D[sel], zk, face[reg], pixel_angle)
+            out = _shade(prim, scene, o, o_proj, D[sel], d2_all[reg], zk, face[reg], pixel_angle)
             for name, value in zip(("albedo", "proj", "shade", "spec"), out, strict=True):
                 if value is not None:
                     np.copyto(_field(geo, name)[reg], value, where=mask)
@@ -182,6 +194,7 @@ def cast_view(
                 o,
                 o_proj,
                 D[:, rows, cols],
+                d2_all[rows, cols],
                 z[rows, cols],
                 face[rows, cols],
                 pixel_angle,
@@ -199,27 +212,16 @@ def _field(geo: ViewGeometry, name: str) -> np.ndarray:
     return getattr(geo, name)
 
 
-def _shade(prim, scene: Scene, o, o_proj, d, z, face, pixel_angle: float = 0.0):
+def _shade(prim, scene: Scene, o, o_proj, d, d2, z, face, pixel_angle: float = 0.0):
     """Albedo, projector incidence cos(i)/r^2, ambient shade and specular term at the hits
-    of rays d (3, ...) at depths z (...) on ``prim``."""
+    of rays d (3, ...) (squared lengths d2 (...)) at depths z (...) on ``prim``."""
     f32 = np.float32
     P = [f32(o[i]) + z * d[i] for i in range(3)]
     # Surface size of a pixel (metres), ignoring foreshortening, for texture filtering.
     footprint = z * f32(pixel_angle)
     normals, albedo = prim.surface(P, face, footprint)
     n_dot_d = normals[0] * d[0] + normals[1] * d[1] + normals[2] * d[2]
-    d2 = d[0] * d[0] + d[1] * d[1] + d[2] * d[2]
-    # Vector from the projector to the point: z d + b, b = o - o_proj (0 in the left view).
-    b = (np.asarray(o, np.float64) - np.asarray(o_proj, np.float64)).astype(np.float32)
-    if np.any(b != 0):
-        d_dot_b = d[0] * b[0] + d[1] * b[1] + d[2] * b[2]
-        n_dot_b = normals[0] * b[0] + normals[1] * b[1] + normals[2] * b[2]
-        r2 = z * z * d2 + f32(2.0) * z * d_dot_b + f32(b @ b)
-        n_dot_p = z * n_dot_d + n_dot_b
-    else:
-        r2 = z * z * d2
-        n_dot_p = z * n_dot_d
-    proj = np.abs(n_dot_p) / (r2 * np.sqrt(r2))
+    proj = None if o_proj is None else _projector_incidence(o, o_proj, d, d2, z, normals, n_dot_d)
     # Ambient shading with the normal turned towards the viewer (planes are two-sided).
     ld = scene.light_dir
     n_dot_l = normals[0] * f32(ld[0]) + normals[1] * f32(ld[1]) + normals[2] * f32(ld[2])
@@ -232,4 +234,20 @@ def _shade(prim, scene: Scene, o, o_proj, d, z, face, pixel_angle: float = 0.0):
         spec = _environment(reflected, scene.light_dir)
     else:
         spec = None
-    return albedo, proj.astype(np.float32, copy=False), shade.astype(np.float32, copy=False), spec
+    return albedo, proj, shade.astype(np.float32, copy=False), spec
+
+
+def _projector_incidence(o, o_proj, d, d2, z, normals, n_dot_d) -> np.ndarray:
+    """cos(i) / r^2 of the projector's light at the hits o + z d (normals (3, ...))."""
+    f32 = np.float32
+    # Vector from the projector to the point: z d + b, b = o - o_proj (0 in the left view).
+    b = (np.asarray(o, np.float64) - o_proj).astype(np.float32)
+    if np.any(b != 0):
+        d_dot_b = d[0] * b[0] + d[1] * b[1] + d[2] * b[2]
+        n_dot_b = normals[0] * b[0] + normals[1] * b[1] + normals[2] * b[2]
+        r2 = z * z * d2 + f32(2.0) * z * d_dot_b + f32(b @ b)
+        n_dot_p = z * n_dot_d + n_dot_b
+    else:
+        r2 = z * z * d2
+        n_dot_p = z * n_dot_d
+    return (np.abs(n_dot_p) / (r2 * np.sqrt(r2))).astype(np.float32, copy=False)

@@ -41,6 +41,11 @@ class DepthConfig:
             its depth (0 disables the check).
         texture_window: window of the texture check, pixels at 848 px wide.
         mode: SGBM mode, one of SGBM_MODES.
+        subpixel_refine: refine SGBM's disparity with one Lucas-Kanade step on the IR pair
+            (a ``refine_window`` window, where its mean squared gradient exceeds
+            ``refine_min_gradient2``): SGBM's parabola fit pulls disparities towards whole
+            pixels (about 0.2 px of bias); the refinement removes most of it, like the
+            D435i's sub-pixel engine.
     """
 
     min_depth: float = 0.3
@@ -53,6 +58,9 @@ class DepthConfig:
     texture_threshold: float = 1.0
     texture_window: int = 9
     mode: str = "3way"
+    subpixel_refine: bool = True
+    refine_window: int = 7
+    refine_min_gradient2: float = 4.0
 
     def __post_init__(self) -> None:
         if self.mode not in SGBM_MODES:
@@ -80,6 +88,9 @@ class SensorDepth:
         self.num_disparities = int(np.ceil((d_max + 1) / 16.0)) * 16
         scale = calib.width / 848.0
         b = config.block_size
+        self._cols: np.ndarray | None = None
+        self._rows: np.ndarray | None = None
+        self._refine_window = max(int(round(config.refine_window * scale)) | 1, 3)
         self._matcher = cv2.StereoSGBM_create(
             minDisparity=0,
             numDisparities=self.num_disparities,
@@ -98,6 +109,31 @@ class SensorDepth:
         """SGBM disparity (H, W) float32 in pixels; <= 0 where SGBM found none."""
         return self._matcher.compute(left, right).astype(np.float32) / 16.0
 
+    def refine(self, left: np.ndarray, right: np.ndarray, disp: np.ndarray) -> np.ndarray:
+        """One Lucas-Kanade step on the disparity (H, W) float32 px: with the right image
+        warped by d, R_w(u) = R(u - d), the step is sum(g e) / sum(g^2) over the window,
+        g = dR_w/du, e = R_w - L; clamped to +-0.5 px, skipped where texture is weak."""
+        h, w = disp.shape
+        if self._cols is None or self._cols.shape != disp.shape:
+            self._cols = np.repeat(np.arange(w, dtype=np.float32)[None, :], h, axis=0)
+            self._rows = np.repeat(np.arange(h, dtype=np.float32)[:, None], w, axis=1)
+        warped = cv2.remap(
+            right.astype(np.float32),
+            self._cols - disp,
+            self._rows,
+            cv2.INTER_LINEAR,
+            borderMode=cv2.BORDER_REPLICATE,
+        )
+        g = cv2.Sobel(warped, cv2.CV_32F, 1, 0, ksize=3) / np.float32(8.0)
+        e = warped - left.astype(np.float32)
+        win = self._refine_window
+        num = cv2.boxFilter(g * e, -1, (win, win))
+        den = cv2.boxFilter(g * g, -1, (win, win))
+        strong = den > np.float32(self.config.refine_min_gradient2)
+        step = np.zeros_like(disp)
+        np.divide(num, den, out=step, where=strong)
+        return disp + np.clip(step, -0.5, 0.5)
+
     def texture_mask(self, left: np.ndarray) -> np.ndarray:
         """(H, W) bool: the block around the pixel has enough horizontal texture."""
         gx = cv2.Sobel(left, cv2.CV_32F, 1, 0, ksize=3) / 8.0
@@ -109,6 +145,9 @@ class SensorDepth:
         """z16 depth (H, W) uint16 in depth units; 0 = no depth."""
         disp = self.disparity(left, right)
         cfg = self.config
+        if cfg.subpixel_refine:
+            found = disp > 0
+            disp = np.where(found, self.refine(left, right, disp), disp)
         valid = disp >= self.fb / cfg.max_depth
         valid &= disp <= self.fb / cfg.min_depth
         if cfg.texture_threshold > 0:

@@ -168,6 +168,9 @@ def handheld(rng: np.random.Generator, lo: np.ndarray, hi: np.ndarray) -> Trajec
     centre[2] = float(np.clip(1.45, lo[2] + half[2], max(hi[2] - half[2], lo[2] + half[2])))
     freqs = rng.uniform(0.06, 0.22, 3)
     amp = _bounded_amplitudes(rng, half, freqs)
+    # Walking pace: keep the peak speed (the sum of the sinusoids' speeds) under 1.1 m/s.
+    peak_speed = np.linalg.norm(np.sum(np.abs(amp) * 2 * np.pi * freqs[:, None], axis=0))
+    amp *= min(1.0, 1.1 / max(peak_speed, 1e-9))
     shake_f = rng.uniform(1.0, 2.5, 1)
     shake = rng.normal(0.0, 0.004, (1, 3))
     position = Sinusoids(

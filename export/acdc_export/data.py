@@ -138,16 +138,16 @@ class Framing:
 
     @staticmethod
     def make(data_w: int, data_h: int, size: list[int] | None) -> Framing:
-        if size is None:  # crop the data's size down to multiples of 32 (848 -> 832)
+        """None: crop to multiples of 32 (848x480 -> 832x480, as the paper evaluates);
+        [W, H]: scale the recording to cover W x H, then crop the centre."""
+        if size is None:
             w, h = data_w // 32 * 32, data_h // 32 * 32
-        else:
-            w, h = int(size[0]), int(size[1])
-            if w % 16 or h % 16:
-                raise ValueError(f"data.size must be multiples of 16, got {w}x{h}")
-        s = max(w / data_w, h / data_h, 0.0)
-        s = 1.0 if size is None else s
-        sw, sh = round(data_w * s), round(data_h * s)
-        return Framing(s, (sw - w) // 2, (sh - h) // 2, w, h)
+            return Framing(1.0, (data_w - w) // 2, (data_h - h) // 2, w, h)
+        w, h = int(size[0]), int(size[1])
+        if w % 16 or h % 16:
+            raise ValueError(f"data.size must be multiples of 16, got {w}x{h}")
+        s = max(w / data_w, h / data_h)
+        return Framing(s, (round(data_w * s) - w) // 2, (round(data_h * s) - h) // 2, w, h)
 
     def image(self, img: np.ndarray, nearest: bool = False) -> np.ndarray:
         if self.scale != 1.0:

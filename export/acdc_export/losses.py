@@ -127,11 +127,10 @@ def l_photo(batch: dict, depth: torch.Tensor, conf: dict, valid: torch.Tensor | 
         identity = identity_losses(batch, conf["ssim_weight"])
     identity = identity if conf["auto_mask"] else None
     extra = valid if valid is not None else torch.ones_like(on_valid)
+    off, off_valid = min_passive(losses, identity)
     if conf["passive_min"] == "all":
-        off, off_valid = min_passive(losses, identity)
         both, both_valid = per_pixel_min([(off, off_valid), (on, on_valid)])
         return masked_mean(both, both_valid & extra)
-    off, off_valid = min_passive(losses, identity)
     return masked_mean(on, on_valid & extra) + conf["beta"] * masked_mean(off, off_valid & extra)
 
 

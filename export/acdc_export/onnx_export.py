@@ -306,6 +306,13 @@ def model_card(
     full_conf = ckpt.get("train_conf")
     train_conf = full_conf.get("train", {}) if isinstance(full_conf, dict) else {}
     epoch = ckpt.get("epoch")
+    data = ckpt.get("data")
+    data_seed = None  # the simulator seed the training data was written with
+    if isinstance(data, dict) and data.get("root"):
+        try:
+            data_seed = json.loads((Path(data["root"]) / "splits.json").read_text()).get("seed")
+        except (OSError, ValueError):
+            pass
     card = {
         "contract": CONTRACT_VERSION,
         "version": f"acdc-export {__version__}",
@@ -322,7 +329,8 @@ def model_card(
         "ir_normalisation": [conf.get("ir_mean"), conf.get("ir_std")],
         "trained": bool(ckpt) and epoch is not None and epoch >= 0 and "model" in ckpt,
         "training": {
-            "data": ckpt.get("data"),
+            "data": data,
+            "data_seed": data_seed,
             "seed": ckpt.get("seed", train_conf.get("seed")),
             "epoch": epoch,
             "partial_epoch": ckpt.get("partial_epoch"),
@@ -415,7 +423,16 @@ def to_onnx(
             )
         proto = onnx.load(str(raw))
     slim = onnxslim.slim(proto)
-    return slim if isinstance(slim, onnx.ModelProto) else proto
+    proto = slim if isinstance(slim, onnx.ModelProto) else proto
+    # declare the output as the contract's (1, 1, H, W): shape inference through the
+    # branch reshape may leave N and C symbolic
+    dims = proto.graph.output[0].type.tensor_type.shape.dim
+    for d, value in zip(dims, (1, 1, *(("H", "W") if dynamic else size)), strict=True):
+        if isinstance(value, int):
+            d.dim_value = value
+        else:
+            d.dim_param = value
+    return proto
 
 
 def ort_session(path_or_bytes: str | Path | bytes):

@@ -6,7 +6,6 @@ from __future__ import annotations
 import numpy as np
 import pytest
 import torch
-
 from acdc_export import losses
 from acdc_export.config import default_conf, make_conf, merge_conf
 from acdc_export.data import (
@@ -145,3 +144,18 @@ def test_cli_wires_train():
 
     assert args._run.__module__ == "acdc_export.train"
     assert parse_overrides(args.set) == {"train": {"lr": 0.01}}
+
+
+def test_framing_crops_like_the_paper():
+    from acdc_edge.calibration import D435I_848x480
+    from acdc_export.data import Framing
+
+    fr = Framing.make(848, 480, None)  # 848x480 -> the centre 832x480
+    assert (fr.x0, fr.y0, fr.width, fr.height) == (8, 0, 832, 480)
+    calib = fr.calibration(D435I_848x480)
+    assert calib.cx == pytest.approx(424.9 - 8) and calib.fx == pytest.approx(427.1)
+    uvz = fr.points(np.array([[8.0, 5.0, 2.0]]))
+    np.testing.assert_allclose(uvz, [[0.0, 5.0, 2.0]])
+    half = Framing.make(848, 480, [416, 240])  # scale 0.5 to 424x240, crop 4 px a side
+    assert (half.scale, half.x0, half.width) == (0.5, 4, 416)
+    np.testing.assert_allclose(half.points(np.array([[9.5, 1.5, 1.0]])), [[0.5, 0.5, 1.0]])

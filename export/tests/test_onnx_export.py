@@ -171,6 +171,9 @@ def test_dynamic_export_runs_at_other_sizes(tmp_path):
         ref = model(*f.tensors()).numpy()
     assert np.max(np.abs(sess.run(["depth_out"], f.feeds())[0] - ref)) <= 1e-3
     assert E.read_card(report.path)["input_size"] is None
+    rt = AcdcRuntime(report.path, providers="cpu")
+    assert rt.input_size is None
+    np.testing.assert_allclose(rt.complete(f.ir, f.depth, f.sparse), ref[0, 0], atol=1e-3)
 
 
 def test_fp16_variant_keeps_float32_io(tmp_path):

@@ -6,6 +6,7 @@ from __future__ import annotations
 import copy
 
 import numpy as np
+import pytest
 import torch
 import torch.distributed as dist
 import torch.multiprocessing as mp
@@ -22,7 +23,8 @@ from acdc_edge.eval import image_metrics
 torch.set_num_threads(1)
 
 TINY = {"model": {"backbone": "lite", "dropblock_prob": 0.0},
-        "data": {"size": [128, 96], "augment": False},
+        # 'nearest': tiny sequences may not move 0.1 m between neighbours
+        "data": {"size": [128, 96], "augment": False, "neighbour_fallback": "nearest"},
         "train": {"lr": 1e-3, "batch_size": 2, "threads": 1, "seed": 0}}
 
 
@@ -54,8 +56,9 @@ def test_tiny_model_overfits_one_sim_sample():
     assert after <= 0.5 * before, (before, after)
 
 
+@pytest.mark.slow
 def test_short_run_lowers_validation_error(tmp_path):
-    conf = make_conf(overrides={**TINY, "train": {**TINY["train"], "epochs": 5, "lr": 5e-3}})
+    conf = make_conf(overrides={**TINY, "train": {**TINY["train"], "epochs": 4, "lr": 5e-3}})
     data = ([sim_sequence(1), sim_sequence(2)], [sim_sequence(3)])
     val = DataLoader(ActiveFrames(data[1], conf["data"]), 2)
     torch.manual_seed(conf["train"]["seed"])

@@ -124,13 +124,23 @@ std::vector<Corner> CornerDetector::detect(const ImageU8View& im,
     if (cf >= 0 && rf >= 0 && cf < cols && rf < rows)
       ++count[static_cast<std::size_t>(rf) * cols + static_cast<std::size_t>(cf)];
   }
+  if (barren_cols_ != cols || barren_rows_ != rows || row_stride == 1) {
+    barren_.assign(count.size(), 0);
+    barren_cols_ = cols;
+    barren_rows_ = rows;
+  }
   // Candidates (3x3 local maxima) of every cell that needs corners.
   std::vector<std::vector<Candidate>> cell_cands(count.size());
   float max_resp = 0.0f;
   for (int r = 0; r < rows; ++r) {
     if (r % row_stride != ((row_phase % row_stride) + row_stride) % row_stride) continue;
     for (int c = 0; c < cols; ++c) {
-      if (count[static_cast<std::size_t>(r) * cols + c] >= config_.max_per_cell) continue;
+      const std::size_t cell = static_cast<std::size_t>(r) * cols + c;
+      if (count[cell] >= config_.max_per_cell) continue;
+      if (barren_[cell] > 0) {
+        --barren_[cell];
+        continue;
+      }
       const int x0 = gx0 + c * cs, y0 = gy0 + r * cs;
       const int x1 = std::min(gx1, x0 + cs), y1 = std::min(gy1, y0 + cs);
       response_in(im, x0, y0, x1, y1);
@@ -151,6 +161,9 @@ std::vector<Corner> CornerDetector::detect(const ImageU8View& im,
           max_resp = std::max(max_resp, v);
         }
       }
+      float cell_max = 0.0f;
+      for (const Candidate& cd : cands) cell_max = std::max(cell_max, cd.response);
+      barren_[cell] = cell_max < config_.min_response ? std::max(0, config_.barren_skip) : 0;
     }
   }
   const float thresh =

@@ -16,6 +16,8 @@ struct CornerConfig {
   double min_response = 0.5;   // absolute floor, (grey levels / pixel)^2
   double min_distance = 8.0;   // pixels between corners (new and existing)
   int border = 8;              // no corner closer than this to the image edge
+  int barren_skip = 3;         // a top-up skips a cell this many visits after it held no
+                               // response above min_response (black or flat regions)
 };
 
 struct Corner {
@@ -31,7 +33,8 @@ class CornerDetector {
   // `existing`, at least min_distance from every existing point and from each other;
   // strongest first.
   // With row_stride > 1 only the grid rows r with r % row_stride == row_phase are
-  // searched (a top-up spread over several frames).
+  // searched (a top-up spread over several frames), and barren cells are skipped for a
+  // few visits; row_stride == 1 searches every cell.
   std::vector<Corner> detect(const ImageU8View& image, const std::vector<Vec2>& existing,
                              int max_new, int row_phase = 0, int row_stride = 1);
 
@@ -44,6 +47,8 @@ class CornerDetector {
   CornerConfig config_;
   std::vector<float> response_;
   std::vector<std::int32_t> gxx_, gxy_, gyy_;
+  std::vector<int> barren_;  // per cell: top-up visits left to skip
+  int barren_cols_ = 0, barren_rows_ = 0;
 };
 
 }  // namespace acdc
