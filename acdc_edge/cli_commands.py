@@ -155,3 +155,48 @@ def add_run(p: argparse.ArgumentParser):
         return 0
 
     return run
+
+
+@command("eval", "evaluate the model and classical baselines on a dataset split")
+def add_eval(p: argparse.ArgumentParser):
+    from acdc_edge.eval.evaluate import METHODS
+
+    p.add_argument("--data", required=True, type=Path, help="dataset folder (acdc-edge synth)")
+    p.add_argument("--split", default="test", help="split of splits.json, or 'all' (default test)")
+    p.add_argument(
+        "--methods",
+        default=",".join(METHODS),
+        help=f"comma-separated, from {','.join(METHODS)} (default all)",
+    )
+    p.add_argument("--model", type=Path, default=None, help="ONNX model (default: shipped)")
+    p.add_argument(
+        "--max-frames",
+        type=_positive_int("--max-frames", 1),
+        default=None,
+        help="active frames per sequence at most",
+    )
+    p.add_argument("--json", type=Path, default=None, help="also write the results here")
+
+    def run(args: argparse.Namespace) -> int:
+        import json
+
+        from acdc_edge.eval.evaluate import evaluate, format_table
+
+        methods = [m.strip() for m in args.methods.split(",") if m.strip()]
+        results = evaluate(
+            args.data,
+            None if args.split == "all" else args.split,
+            methods,
+            model=args.model,
+            max_frames=args.max_frames,
+        )
+        frames = next(iter(results.values()))["frames"]
+        for split in ("all", "with_initial", "without_initial"):
+            print(f"\n{split} pixels ({frames} active frames)")
+            print(format_table(results, split))
+        if args.json:
+            args.json.parent.mkdir(parents=True, exist_ok=True)
+            args.json.write_text(json.dumps(results, indent=2))
+        return 0
+
+    return run

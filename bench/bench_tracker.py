@@ -113,8 +113,10 @@ def time_sparse(tracker: LandmarkTracker, t_ns: int, runs: int = 200) -> float:
     return best
 
 
-def run(frames: int, scene: str, seed: int, use_imu: bool, trajectory: str) -> dict:
-    cam = SimulatedD435i(SimConfig(seed=seed, scene=scene, trajectory=trajectory))
+def run(frames: int, scene: str, seed: int, use_imu: bool, trajectory: str,
+        ambient: float | None = None) -> dict:
+    cam = SimulatedD435i(SimConfig(seed=seed, scene=scene, trajectory=trajectory,
+                                   ambient=ambient))
     cal = cam.calibration
     tracker = LandmarkTracker(cal)
     first_passive = 0 if not cam.emitter_on(0) else 1
@@ -170,9 +172,14 @@ def run(frames: int, scene: str, seed: int, use_imu: bool, trajectory: str) -> d
     seg = longest_segment(states)
     part = drift(est[seg[0]:seg[1]], gt[seg[0]:seg[1]])
     t_err, r_err = whole["t_err"], whole["r_err"]
+    # And the longest stretch with at least 150 landmarks (a well-observed scene).
+    rich = longest_segment([s if n >= 150 else "lost" for s, n in zip(states, n_landmarks,
+                                                                      strict=True)])
+    well = drift(est[rich[0]:rich[1]], gt[rich[0]:rich[1]])
     return {
         "scene": scene,
         "trajectory": trajectory,
+        "ambient": ambient,
         "seed": seed,
         "imu": use_imu,
         "passive_frames": frames,
@@ -185,8 +192,12 @@ def run(frames: int, scene: str, seed: int, use_imu: bool, trajectory: str) -> d
         "path_length_m": part["path"],
         "translation_drift": part["t_drift"],
         "rotation_drift_deg_per_100": part["r_drift"],
-        "translation_error_max_m": float(part["t_err"].max()),
-        "rotation_error_max_deg": float(part["r_err"].max()),
+        "translation_error_max_m": float(np.max(part["t_err"], initial=0.0)),
+        "rotation_error_max_deg": float(np.max(part["r_err"], initial=0.0)),
+        "rich_segment": [int(rich[0]), int(rich[1])],
+        "rich_translation_drift": well["t_drift"],
+        "rich_path_length_m": well["path"],
+        "rich_rotation_drift_deg_per_100": well["r_drift"],
         "whole_run_from_frame": int(start),
         "whole_run_path_length_m": whole["path"],
         "whole_run_translation_drift": whole["t_drift"],
@@ -253,16 +264,19 @@ def main() -> None:
     ap.add_argument("--trajectory", default="handheld")
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--no-imu", action="store_true")
+    ap.add_argument("--ambient", type=float, default=None,
+                    help="override the scene's ambient IR level (0..1; brighter passive frames)")
     args = ap.parse_args()
     cv2.setNumThreads(1)
     t0 = time.time()
-    r = run(args.frames, args.scene, args.seed, not args.no_imu, args.trajectory)
+    r = run(args.frames, args.scene, args.seed, not args.no_imu, args.trajectory, args.ambient)
     cal = SimulatedD435i(SimConfig(seed=args.seed, scene=args.scene)).calibration
     r["ms_project_rasterise_300"], r["landmarks_in_timing"] = synthetic_sparse_timing(cal)
     r["wall_s"] = time.time() - t0
     r["machine"] = platform.processor() or platform.machine()
     print(f"tracker on sim scene={r['scene']} trajectory={r['trajectory']} seed={r['seed']} "
-          f"imu={r['imu']} passive frames={r['passive_frames']} states={r['states']}")
+          f"ambient={r['ambient']} imu={r['imu']} passive frames={r['passive_frames']} "
+          f"states={r['states']}")
     print(f"{'metric':32s} {'value':>12s}  goal")
     for key, (op, goal) in GOALS.items():
         v = r[key]
@@ -272,6 +286,10 @@ def main() -> None:
           f"whole run from frame {r['whole_run_from_frame']}: translation "
           f"{r['whole_run_translation_drift']:.4f} of {r['whole_run_path_length_m']:.2f} m, "
           f"rotation {r['whole_run_rotation_drift_deg_per_100']:.3f} deg / 100 frames")
+    print(f"  drift over frames {r['rich_segment'][0]}..{r['rich_segment'][1]} (longest stretch "
+          f"with >= 150 landmarks): translation {r['rich_translation_drift']:.4f} of "
+          f"{r['rich_path_length_m']:.2f} m, rotation {r['rich_rotation_drift_deg_per_100']:.3f} "
+          "deg / 100 frames")
     for key in ("landmarks_per_frame_min", "translation_error_max_m", "rotation_error_max_deg",
                 "path_length_m", "ms_per_passive_frame_cpu", "ms_per_passive_frame_p90",
                 "ms_per_passive_frame_in_run_median", "load_average",

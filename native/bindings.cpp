@@ -216,6 +216,7 @@ const std::vector<Knob>& knobs() {
       ACDC_KNOB("klt_epsilon", 1e-6, 10, false, klt.epsilon),
       ACDC_KNOB("klt_min_eigenvalue", 0, 1e6, false, klt.min_eigenvalue),
       ACDC_KNOB("fb_threshold", 0, 100, false, klt.fb_threshold),
+      ACDC_KNOB("klt_brightness_offset", 0, 1, true, klt.brightness_offset),
       ACDC_KNOB("ransac_iterations", 1, 10000, true, pose.ransac_iterations),
       ACDC_KNOB("inlier_px", 0.01, 100, false, pose.inlier_px),
       ACDC_KNOB("huber_px", 0.01, 100, false, pose.huber_px),
@@ -228,10 +229,13 @@ const std::vector<Knob>& knobs() {
       ACDC_KNOB("min_inliers", 3, 100000, true, min_inliers),
       ACDC_KNOB("topup_fraction", 0, 1, false, topup_fraction),
       ACDC_KNOB("topup_row_stride", 1, 64, true, topup_row_stride),
+      ACDC_KNOB("topup_max_new", 1, 100000, true, topup_max_new),
+      ACDC_KNOB("detect_half_resolution", 0, 1, true, detect_half_resolution),
       ACDC_KNOB("min_depth", 1e-3, 1e3, false, min_depth),
       ACDC_KNOB("max_depth", 1e-3, 1e4, false, max_depth),
       ACDC_KNOB("track_search_px", 0, 1000, false, track_search_px),
       ACDC_KNOB("disparity_sigma_px", 1e-4, 100, false, disparity_sigma_px),
+      ACDC_KNOB("fuse_max_observations", 1, 1000000, true, fuse_max_observations),
       ACDC_KNOB("max_predict_s", 1e-3, 3600, false, max_predict_s),
   };
   return k;
@@ -461,7 +465,8 @@ py::array_t<float> detect_corners(const py::object& image, int max_corners, doub
 
 py::tuple track_klt(const py::object& prev, const py::object& next, const py::object& points,
                     const py::object& guesses, int half_window, int levels, int iterations,
-                    double epsilon, double min_eigenvalue, double fb_threshold) {
+                    double epsilon, double min_eigenvalue, double fb_threshold,
+                    bool brightness_offset) {
   const U8Array a = as_image(prev, "prev", 0, 0);
   const U8Array b = as_image(next, "next", a.shape(0), a.shape(1));
   const auto pts = as_rows(points, "points", 2);
@@ -480,6 +485,7 @@ py::tuple track_klt(const py::object& prev, const py::object& next, const py::ob
   c.epsilon = epsilon;
   c.min_eigenvalue = min_eigenvalue;
   c.fb_threshold = fb_threshold;
+  c.brightness_offset = brightness_offset ? 1 : 0;
   const auto n = static_cast<std::size_t>(pts.shape(0));
   std::vector<acdc::Vec2> p(n), g(n), out;
   std::vector<std::uint8_t> status;
@@ -621,8 +627,9 @@ PYBIND11_MODULE(_native, m) {
   m.def("track_klt", &track_klt, py::arg("prev"), py::arg("next"), py::arg("points"),
         py::arg("guesses") = py::none(), py::arg("half_window") = 7, py::arg("levels") = 4,
         py::arg("iterations") = 30, py::arg("epsilon") = 0.01, py::arg("min_eigenvalue") = 0.2,
-        py::arg("fb_threshold") = 0.5,
-        "Pyramidal LK with a forward-backward check: ((N, 2) points, (N,) bool status).");
+        py::arg("fb_threshold") = 0.5, py::arg("brightness_offset") = true,
+        "Pyramidal LK with a forward-backward check: ((N, 2) points, (N,) bool status).\n"
+        "brightness_offset also estimates an additive brightness change (False: as OpenCV).");
   m.def("stereo_match", &stereo_match, py::arg("left"), py::arg("right"), py::arg("points"),
         py::arg("min_disparity") = 1.0, py::arg("max_disparity") = 110.0,
         py::arg("half_patch") = 4, py::arg("min_zncc") = 0.7, py::arg("uniqueness") = 0.03,

@@ -26,6 +26,7 @@ import torch.nn.functional as F
 from torch import nn
 
 from acdc_export.config import default_conf
+from acdc_export.networks.depth_prior import DepthPrior
 from acdc_export.networks.exchange import BranchBatchNorm2d
 from acdc_export.networks.refinenet_decoder import RefineNetDecoder
 from acdc_export.networks.resnet_encoder import ResNetEncoder, load_imagenet_weights
@@ -73,7 +74,18 @@ class AcdcNet(nn.Module):
         self.decoder = RefineNetDecoder(self.encoder.channels, list(channels), kernel)
         self.alpha = nn.Parameter(torch.zeros(self.branches))  # branch scores, softmaxed
         self.register_buffer("ir_stats", torch.tensor([conf["ir_mean"], conf["ir_std"]]))
-        if conf["init_depth"]:
+        if conf["prior"] not in ("none", "pushpull"):
+            raise ValueError(f"prior must be 'none' or 'pushpull', got {conf['prior']!r}")
+        self.prior = None
+        if conf["prior"] == "pushpull":
+            # residual on a classical fill (not in the paper; see networks/depth_prior.py):
+            # zero heads, so the untrained net answers the prior itself
+            self.prior = DepthPrior(conf["min_depth"], conf["max_depth"])
+            with torch.no_grad():
+                for head in self.decoder.heads:
+                    head.weight.zero_()
+                    head.bias.zero_()
+        elif conf["init_depth"]:
             self.init_output_depth(conf["init_depth"])
         if conf["pretrained"]:
             load_imagenet_weights(self.encoder, conf["pretrained"])
@@ -111,8 +123,17 @@ class AcdcNet(nn.Module):
             check_inputs(ir, depth, sparse)
         size = (ir.shape[-2], ir.shape[-1])
         logits = self.decoder(self.encoder(self.normalise(ir, depth, sparse)))
-        disps = [torch.sigmoid(self.combine(x)) for x in logits]
         lo, hi = self.conf["min_depth"], self.conf["max_depth"]
+        if self.prior is not None:
+            # every scale is a full-size residual on the prior's logit (the prior keeps
+            # the sensor's detail that a stride-4 head would blur away)
+            prior = self.prior(depth, sparse)
+            if not self.training:
+                return disp_to_depth(torch.sigmoid(upsample(self.combine(logits[0]), size)
+                                                   + prior), lo, hi)
+            disps = [torch.sigmoid(upsample(self.combine(x), size) + prior) for x in logits]
+            return {"disp": disps, "depth": [disp_to_depth(d, lo, hi) for d in disps]}
+        disps = [torch.sigmoid(self.combine(x)) for x in logits]
         if not self.training:
             return disp_to_depth(upsample(disps[0], size), lo, hi)
         return {"disp": disps, "depth": [disp_to_depth(upsample(d, size), lo, hi) for d in disps]}

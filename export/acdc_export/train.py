@@ -118,7 +118,8 @@ def make_loaders(conf: dict, data, rank: int, world: int):
     sampler = DistributedSampler(train_set, world, rank, seed=seed) if world > 1 else None
     bs = max(1, conf["train"]["batch_size"] // world)
     train = DataLoader(train_set, bs, shuffle=sampler is None, sampler=sampler, drop_last=True,
-                       num_workers=conf["train"]["workers"], generator=torch.Generator())
+                       num_workers=conf["train"]["workers"], generator=torch.Generator(),
+                       worker_init_fn=seed_worker)
     val = DataLoader(val_set, bs, num_workers=conf["train"]["workers"]) if val_set else None
     info = {"root": str(data) if isinstance(data, (str, Path)) else "",
             "train_sequences": [str(s) for s in train_seqs],
@@ -129,6 +130,12 @@ def make_loaders(conf: dict, data, rank: int, world: int):
     if len(train) == 0:
         raise ValueError(f"{len(train_set)} training samples < batch size {bs}")
     return train, val, sampler, info
+
+
+def seed_worker(worker_id: int) -> None:
+    """Each loader worker augments with its own stream (torch seeds workers per epoch)."""
+    info = torch.utils.data.get_worker_info()
+    info.dataset.generator.manual_seed(torch.initial_seed() % 2**63)
 
 
 def seed_epoch(loader: DataLoader, seed: int, epoch: int, rank: int) -> None:

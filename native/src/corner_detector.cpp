@@ -7,46 +7,53 @@ namespace acdc {
 
 namespace {
 
-struct Candidate {
-  float response;
-  int x, y;
-};
-
 // Minimum eigenvalue of [[a, b], [b, c]] (the tensor summed over the 3x3 block).
 inline float min_eig(float a, float b, float c) {
   const float h = 0.5f * (a - c);
   return 0.5f * (a + c) - std::sqrt(h * h + b * b);
 }
 
-// Spatial hash of accepted points for the min-distance test.
+// Spatial hash of accepted points for the min-distance test: flat bins of min_distance
+// size, a few slots each (points min_distance apart fit 4 to a bin; a full bin counts as
+// occupied, which only errs towards fewer corners). No allocation per point.
 class PointGrid {
  public:
-  PointGrid(int width, int height, double cell)
-      : cell_(std::max(1.0, cell)),
-        cols_(static_cast<int>(width / cell_) + 1),
-        rows_(static_cast<int>(height / cell_) + 1),
-        bins_(static_cast<std::size_t>(cols_) * rows_) {}
+  static constexpr int kSlots = 8;
+  void reset(int width, int height, double cell) {
+    cell_ = std::max(1.0, cell);
+    cols_ = static_cast<int>(width / cell_) + 1;
+    rows_ = static_cast<int>(height / cell_) + 1;
+    count_.assign(static_cast<std::size_t>(cols_) * rows_, 0);
+    pts_.resize(count_.size() * kSlots);
+  }
   int col(double x) const { return static_cast<int>(std::clamp(x / cell_, 0.0, cols_ - 1.0)); }
   int row(double y) const { return static_cast<int>(std::clamp(y / cell_, 0.0, rows_ - 1.0)); }
   void add(double x, double y) {
-    const int c = col(x), r = row(y);
-    bins_[static_cast<std::size_t>(r) * cols_ + c].push_back({x, y});
+    const std::size_t b = static_cast<std::size_t>(row(y)) * cols_ + col(x);
+    if (count_[b] < kSlots) pts_[b * kSlots + count_[b]++] = {x, y};
+    else full_ = true;
   }
   bool free(double x, double y, double d2) const {
     const int c = col(x), r = row(y);
     for (int rr = std::max(0, r - 1); rr <= std::min(rows_ - 1, r + 1); ++rr)
-      for (int cc = std::max(0, c - 1); cc <= std::min(cols_ - 1, c + 1); ++cc)
-        for (const Vec2& p : bins_[static_cast<std::size_t>(rr) * cols_ + cc]) {
+      for (int cc = std::max(0, c - 1); cc <= std::min(cols_ - 1, c + 1); ++cc) {
+        const std::size_t b = static_cast<std::size_t>(rr) * cols_ + cc;
+        if (count_[b] >= kSlots) return false;
+        for (int k = 0; k < count_[b]; ++k) {
+          const Vec2& p = pts_[b * kSlots + k];
           const double dx = p.x - x, dy = p.y - y;
           if (dx * dx + dy * dy < d2) return false;
         }
+      }
     return true;
   }
 
  private:
-  double cell_;
-  int cols_, rows_;
-  std::vector<std::vector<Vec2>> bins_;
+  double cell_ = 1.0;
+  int cols_ = 1, rows_ = 1;
+  bool full_ = false;
+  std::vector<std::uint8_t> count_;
+  std::vector<Vec2> pts_;
 };
 
 }  // namespace
@@ -116,7 +123,8 @@ std::vector<Corner> CornerDetector::detect(const ImageU8View& im,
   const int cols = (gx1 - gx0 + cs - 1) / cs, rows = (gy1 - gy0 + cs - 1) / cs;
   std::vector<int> count(static_cast<std::size_t>(cols) * rows, 0);
   const double md = std::max(0.0, config_.min_distance);
-  PointGrid grid(im.width, im.height, md > 0 ? md : 16.0);
+  PointGrid grid;
+  grid.reset(im.width, im.height, md > 0 ? md : 16.0);
   for (const Vec2& p : existing) {
     if (!std::isfinite(p.x) || !std::isfinite(p.y)) continue;
     grid.add(p.x, p.y);
@@ -129,8 +137,10 @@ std::vector<Corner> CornerDetector::detect(const ImageU8View& im,
     barren_cols_ = cols;
     barren_rows_ = rows;
   }
-  // Candidates (3x3 local maxima) of every cell that needs corners.
-  std::vector<std::vector<Candidate>> cell_cands(count.size());
+  // CornerCandidates (3x3 local maxima) of every cell that needs corners.
+  std::vector<std::vector<CornerCandidate>>& cell_cands = cands_;
+  cell_cands.resize(count.size());
+  for (auto& v : cell_cands) v.clear();
   float max_resp = 0.0f;
   for (int r = 0; r < rows; ++r) {
     if (r % row_stride != ((row_phase % row_stride) + row_stride) % row_stride) continue;
@@ -162,7 +172,7 @@ std::vector<Corner> CornerDetector::detect(const ImageU8View& im,
         }
       }
       float cell_max = 0.0f;
-      for (const Candidate& cd : cands) cell_max = std::max(cell_max, cd.response);
+      for (const CornerCandidate& cd : cands) cell_max = std::max(cell_max, cd.response);
       barren_[cell] = cell_max < config_.min_response ? std::max(0, config_.barren_skip) : 0;
     }
   }
@@ -172,12 +182,12 @@ std::vector<Corner> CornerDetector::detect(const ImageU8View& im,
   for (std::size_t k = 0; k < cell_cands.size(); ++k) {
     auto& cands = cell_cands[k];
     if (cands.empty()) continue;
-    std::sort(cands.begin(), cands.end(), [](const Candidate& a, const Candidate& b) {
+    std::sort(cands.begin(), cands.end(), [](const CornerCandidate& a, const CornerCandidate& b) {
       if (a.response != b.response) return a.response > b.response;
       return a.y != b.y ? a.y < b.y : a.x < b.x;
     });
     int need = config_.max_per_cell - count[k];
-    for (const Candidate& cd : cands) {
+    for (const CornerCandidate& cd : cands) {
       if (need <= 0 || cd.response < thresh) break;
       if (md2 > 0 && !grid.free(cd.x, cd.y, md2)) continue;
       grid.add(cd.x, cd.y);

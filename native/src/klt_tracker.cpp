@@ -13,10 +13,11 @@ constexpr int kMaxSide = 2 * kMaxHalf + 3;
 }  // namespace
 
 bool KltTracker::track_point(const ImagePyramid& prev, const ImagePyramid& next, Vec2 point,
-                             Vec2 guess, Vec2& out) const {
+                             Vec2 guess, Vec2& out, int levels_wanted) const {
   const int h = std::clamp(config_.half_window, 1, kMaxHalf);
   const int n = 2 * h + 1, ng = n + 2;
-  const int levels = std::max(1, std::min({config_.levels, prev.levels(), next.levels()}));
+  const int want = levels_wanted > 0 ? levels_wanted : config_.levels;
+  const int levels = std::max(1, std::min({want, prev.levels(), next.levels()}));
   if (!std::isfinite(point.x) || !std::isfinite(point.y) || !std::isfinite(guess.x) ||
       !std::isfinite(guess.y))
     return false;
@@ -41,7 +42,7 @@ bool KltTracker::track_point(const ImagePyramid& prev, const ImagePyramid& next,
     }
     // Template and its central-difference gradients from an (n+2)^2 grid.
     sample_grid(I, static_cast<float>(px - h - 1), static_cast<float>(py - h - 1), ng, ng, tgt);
-    double a11 = 0, a12 = 0, a22 = 0;
+    double a11 = 0, a12 = 0, a22 = 0, sgx = 0, sgy = 0;
     for (int j = 0; j < n; ++j)
       for (int i = 0; i < n; ++i) {
         const int k = (j + 1) * ng + (i + 1);
@@ -54,8 +55,17 @@ bool KltTracker::track_point(const ImagePyramid& prev, const ImagePyramid& next,
         a11 += dx * dx;
         a12 += dx * dy;
         a22 += dy * dy;
+        sgx += dx;
+        sgy += dy;
       }
     const double area = static_cast<double>(n) * n;
+    const bool offset = config_.brightness_offset != 0;
+    if (offset) {
+      // The brightness offset solved jointly and eliminated (Schur complement).
+      a11 -= sgx * sgx / area;
+      a12 -= sgx * sgy / area;
+      a22 -= sgy * sgy / area;
+    }
     const double mineig = (a11 + a22 - std::sqrt((a11 - a22) * (a11 - a22) + 4 * a12 * a12)) /
                           (2.0 * area);
     const double det = a11 * a22 - a12 * a12;
@@ -70,11 +80,16 @@ bool KltTracker::track_point(const ImagePyramid& prev, const ImagePyramid& next,
         break;
       }
       sample_grid(J, static_cast<float>(gxn - h), static_cast<float>(gyn - h), n, n, tgt);
-      double b1 = 0, b2 = 0;
+      double b1 = 0, b2 = 0, es = 0;
       for (int k = 0; k < n * n; ++k) {
         const double e = tgt[k] - tpl[k];
         b1 += e * gx[k];
         b2 += e * gy[k];
+        es += e;
+      }
+      if (offset) {
+        b1 -= es * sgx / area;
+        b2 -= es * sgy / area;
       }
       const double dx = -(a22 * b1 - a12 * b2) * inv;
       const double dy = -(a11 * b2 - a12 * b1) * inv;
@@ -102,7 +117,9 @@ void KltTracker::track(const ImagePyramid& prev, const ImagePyramid& next,
     if (!track_point(prev, next, points[i], g, fw)) continue;
     if (config_.fb_threshold > 0) {
       Vec2 bw;
-      if (!track_point(next, prev, fw, points[i], bw)) continue;
+      // The way back starts at the true answer when the forward track is right, so two
+      // levels are enough (a wrong forward track still fails to come back).
+      if (!track_point(next, prev, fw, points[i], bw, 2)) continue;
       const double ex = bw.x - points[i].x, ey = bw.y - points[i].y;
       if (ex * ex + ey * ey > config_.fb_threshold * config_.fb_threshold) continue;
     }

@@ -11,6 +11,13 @@ namespace {
 
 PinholeCamera pinhole(const StereoCamera& c) { return {c.fx, c.fy, c.cx, c.cy, c.baseline}; }
 
+CornerConfig halved(CornerConfig c) {
+  c.cell_size = std::max(4, c.cell_size / 2);
+  c.min_distance *= 0.5;
+  c.border = std::max(2, (c.border + 1) / 2);
+  return c;
+}
+
 // Milliseconds since `since`, and restarts it.
 double lap(std::chrono::steady_clock::time_point& since) {
   const auto now = std::chrono::steady_clock::now();
@@ -25,6 +32,7 @@ LandmarkTracker::LandmarkTracker(const StereoCamera& camera, const TrackerConfig
     : camera_(camera),
       config_(config),
       detector_(config.corners),
+      detector_half_(halved(config.corners)),
       matcher_(config.stereo),
       klt_(config.klt),
       pose_(pinhole(camera), config.pose) {}
@@ -73,8 +81,10 @@ bool LandmarkTracker::stereo_point(const ImageU8View& left, const ImageU8View& r
 void LandmarkTracker::add_new_landmarks(const ImageU8View& left, const ImageU8View& right,
                                         const Pose& T_wc, bool topup, int& n_new) {
   n_new = 0;
-  const int room = config_.max_landmarks - static_cast<int>(store_.size());
+  int room = config_.max_landmarks - static_cast<int>(store_.size());
   if (room <= 0) return;
+  // Bounded work per tracked frame: each corner costs a full-range stereo search.
+  if (topup) room = std::min(room, std::max(1, config_.topup_max_new));
   // Hysteresis: a tracked frame detects only once enough tracks are gone, so the corner
   // search runs every few frames rather than for every lost track.
   if (topup && store_.size() >= config_.topup_fraction * config_.max_landmarks) return;
@@ -85,8 +95,28 @@ void LandmarkTracker::add_new_landmarks(const ImageU8View& left, const ImageU8Vi
   // A top-up searches a rotating subset of the grid rows (bounded cost per frame); a
   // (re)initialisation searches them all.
   const int stride = topup ? std::max(1, config_.topup_row_stride) : 1;
-  const std::vector<Corner> corners =
-      detector_.detect(left, existing, 2 * room, topup_phase_++ % stride, stride);
+  std::vector<Corner> corners;
+  if (config_.detect_half_resolution && left.width >= 64 && left.height >= 64) {
+    // 2x2 box average: half-res pixel (x, y) is centred on full-res (2x + 0.5, 2y + 0.5).
+    const int hw = left.width / 2, hh = left.height / 2;
+    half_.resize(static_cast<std::size_t>(hw) * hh);
+    for (int y = 0; y < hh; ++y) {
+      const std::uint8_t* r0 = left.data + (2 * y) * left.stride;
+      const std::uint8_t* r1 = r0 + left.stride;
+      std::uint8_t* o = &half_[static_cast<std::size_t>(y) * hw];
+      for (int x = 0; x < hw; ++x)
+        o[x] = static_cast<std::uint8_t>((r0[2 * x] + r0[2 * x + 1] + r1[2 * x] + r1[2 * x + 1] + 2) >> 2);
+    }
+    for (Vec2& p : existing) p = {(p.x - 0.5) * 0.5, (p.y - 0.5) * 0.5};
+    const ImageU8View hv{half_.data(), hw, hh, hw};
+    corners = detector_half_.detect(hv, existing, 2 * room, topup_phase_++ % stride, stride);
+    for (Corner& c : corners) {
+      c.x = 2.0f * c.x + 0.5f;
+      c.y = 2.0f * c.y + 0.5f;
+    }
+  } else {
+    corners = detector_.detect(left, existing, 2 * room, topup_phase_++ % stride, stride);
+  }
   const double sd = config_.disparity_sigma_px;
   const double fb = camera_.fx * camera_.baseline;
   for (const Corner& c : corners) {
@@ -183,7 +213,7 @@ TrackOutput LandmarkTracker::track(const ImageU8View& left, const ImageU8View& r
         lm.uv = obs[k].uv;
         lm.observations += 1;
         lm.disparity = obs[k].has_depth ? obs[k].disparity : 0.0;
-        if (obs[k].has_depth) {
+        if (obs[k].has_depth && lm.observations <= config_.fuse_max_observations) {
           const double sz = obs[k].p_cam.z * obs[k].p_cam.z * sd / fb;
           const Vec3 pw = T_wc * obs[k].p_cam;
           // Fuse only observations consistent with the estimate (3 sigma + 1 cm).

@@ -121,8 +121,8 @@ StereoMatch StereoMatcher::match(const ImageU8View& left, const ImageU8View& rig
   // one over the configured limits.
   int blo = dlo, bhi = dhi;
   if (dhi - dlo < 16) {
-    blo = std::max(static_cast<int>(std::ceil(config_.min_disparity)), fw.best_d - 8);
-    bhi = std::min(static_cast<int>(std::floor(config_.max_disparity)), fw.best_d + 8);
+    blo = std::max(static_cast<int>(std::ceil(config_.min_disparity)), fw.best_d - 4);
+    bhi = std::min(static_cast<int>(std::floor(config_.max_disparity)), fw.best_d + 4);
   }
   const SearchResult bw = search(b, sb, left, xr, r, h, blo, bhi, +1, scores);
   if (bw.best <= -2.0 || std::abs(bw.best_d - fw.best_d) > config_.max_lr_difference) return out;

@@ -20,6 +20,12 @@ struct CornerConfig {
                                // response above min_response (black or flat regions)
 };
 
+// A 3x3 local maximum of the response (internal to the detector's search).
+struct CornerCandidate {
+  float response;
+  int x, y;
+};
+
 struct Corner {
   float x = 0, y = 0;      // pixel centre coordinates
   float response = 0;      // minimum eigenvalue, (grey / px)^2
@@ -48,6 +54,7 @@ class CornerDetector {
   std::vector<float> response_;
   std::vector<std::int32_t> gxx_, gxy_, gyy_;
   std::vector<int> barren_;  // per cell: top-up visits left to skip
+  std::vector<std::vector<CornerCandidate>> cands_;  // per cell, reused between calls
   int barren_cols_ = 0, barren_rows_ = 0;
 };
 

@@ -17,6 +17,8 @@ struct KltConfig {
   double epsilon = 0.01;       // stop when the step is below this, pixels
   double min_eigenvalue = 0.2; // of the mean structure tensor, (grey / px)^2
   double fb_threshold = 0.5;   // forward-backward distance, pixels (<= 0 disables)
+  int brightness_offset = 1;   // 1: also estimate an additive brightness change per patch
+                               // (vignetting, gain); 0: plain LK as OpenCV
 };
 
 class KltTracker {
@@ -29,9 +31,10 @@ class KltTracker {
              const std::vector<Vec2>& guesses, std::vector<Vec2>& tracked,
              std::vector<std::uint8_t>& status) const;
 
-  // One direction, no forward-backward check.
+  // One direction, no forward-backward check, coarse to fine over `levels` (<= 0: all
+  // configured levels).
   bool track_point(const ImagePyramid& prev, const ImagePyramid& next, Vec2 point, Vec2 guess,
-                   Vec2& out) const;
+                   Vec2& out, int levels = 0) const;
 
   const KltConfig& config() const { return config_; }
 

@@ -33,11 +33,14 @@ struct TrackerConfig {
   int min_landmarks = 20;         // needed to (re)initialise
   double topup_fraction = 0.9;    // detect new corners once below this share of max_landmarks
   int topup_row_stride = 3;       // a top-up searches every n-th grid row, rotating
+  int topup_max_new = 40;         // landmarks a top-up may add (stereo-matched) per frame
+  int detect_half_resolution = 1; // 1: find corners on the 2x2-averaged image (4x cheaper)
   int min_inliers = 12;           // pose inliers needed to call a frame tracked
   double min_depth = 0.2;         // metres
   double max_depth = 20.0;        // metres
   double track_search_px = 3.0;   // disparity search around a tracked landmark's last one
   double disparity_sigma_px = 0.15;  // stereo noise used to weight the fusion
+  int fuse_max_observations = 1000;  // refine a landmark's position over its first n views
   double max_predict_s = 1.0;     // longest prediction of landmarks_at / a frame gap
 };
 
@@ -95,7 +98,8 @@ class LandmarkTracker {
 
   StereoCamera camera_;
   TrackerConfig config_;
-  CornerDetector detector_;
+  CornerDetector detector_;       // full resolution
+  CornerDetector detector_half_;  // on the 2x2-averaged image, cells and distances halved
   StereoMatcher matcher_;
   KltTracker klt_;
   PoseEstimator pose_;
@@ -103,6 +107,7 @@ class LandmarkTracker {
   LandmarkStore store_;
 
   ImagePyramid prev_left_, cur_left_, cur_right_;
+  std::vector<std::uint8_t> half_;  // 2x2-averaged left image for detection
   bool has_prev_ = false;
   std::int64_t t_prev_ = 0;
   Pose T_wc_prev_;
