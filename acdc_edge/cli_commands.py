@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import argparse
 import logging
-import time
 from pathlib import Path
 
 from acdc_edge.cli import command
@@ -98,60 +97,97 @@ def add_synth(p: argparse.ArgumentParser):
     return run
 
 
-@command("run", "run the pipeline on a device (for now: --device sim, a short preview)")
+@command("run", "complete depth on a live stream: the simulated D435i (--device sim)")
 def add_run(p: argparse.ArgumentParser):
-    p.add_argument("--device", choices=("sim",), default="sim", help="camera source")
+    p.add_argument(
+        "--device",
+        default="sim",
+        help="camera source: 'sim' (the simulated interleaved D435i, the default)",
+    )
     p.add_argument("--out", type=Path, default=Path("out/run"), help="output folder")
     p.add_argument(
         "--frames",
         type=_positive_int("--frames", 3),
-        default=30,
-        help="frames to simulate (default 30)",
+        default=40,
+        help="frames to stream (default 40: 20 emitter ON, 20 OFF)",
     )
-    p.add_argument("--seed", type=int, default=0, help="random seed")
-    p.add_argument(
-        "--width", type=_positive_int("--width", 16), default=848, help="image width in px"
-    )
-    p.add_argument(
-        "--height", type=_positive_int("--height", 16), default=480, help="image height in px"
-    )
+    p.add_argument("--seed", type=int, default=0, help="random seed of the simulated device")
+    p.add_argument("--model", type=Path, default=None, help="ONNX model (default: shipped)")
+    p.add_argument("--providers", default="auto", help="onnxruntime providers (default auto)")
+    p.add_argument("--threads", type=_positive_int("--threads", 1), default=None,
+                   help="onnxruntime intra-op threads (default: onnxruntime's)")
+    p.add_argument("--no-landmarks", action="store_true", help="complete without landmarks")
+    p.add_argument("--save-depth", action="store_true",
+                   help="also write depth/<timestamp>.png (uint16 millimetres) per ON frame")
 
     def run(args: argparse.Namespace) -> int:
+        import json
+
+        import cv2
         import numpy as np
+        from tqdm import tqdm
 
         from acdc_edge.data.writer import ensure_writable_dir
+        from acdc_edge.eval.metrics import DepthMetrics
+        from acdc_edge.pipeline import Pipeline, sim_stream
+        from acdc_edge.runtime import AcdcRuntime
         from acdc_edge.sim import SimConfig, SimulatedD435i
-        from acdc_edge.sim.preview import preview_sheet, write_preview
+        from acdc_edge.sim.preview import completion_sheet, write_preview
 
+        if args.device != "sim":
+            raise ValueError(
+                f"--device {args.device!r} is not available in this version: use --device sim"
+            )
         out = ensure_writable_dir(args.out, "--out")
-        cam = SimulatedD435i(SimConfig(seed=args.seed, width=args.width, height=args.height))
-        t0 = time.perf_counter()
-        cover = {True: [], False: []}
-        first: dict[bool, object] = {}
-        for f in cam.frames(args.frames):
-            cover[f.emitter_on].append(float(np.mean(f.depth > 0)))
-            first.setdefault(f.emitter_on, f)
-        dt = (time.perf_counter() - t0) / args.frames
-        ts = [cam.timestamp_ns(0), cam.timestamp_ns(args.frames)]
-        imu = cam.imu_between(*ts)
-        on, off = first[True], first[False]
-        sheet = preview_sheet(
-            on.ir_left, off.ir_left, on.depth * cam.calibration.depth_scale, on.gt_depth, "sim"
-        )
-        path = out / "preview.png"
-        write_preview(path, sheet)
+        providers = [p.strip() for p in args.providers.split(",")] if "," in args.providers \
+            else args.providers
+        runtime = AcdcRuntime(args.model, providers=providers, threads=args.threads)
+        cam = SimulatedD435i(SimConfig(seed=args.seed))
+        pipe = Pipeline(cam.calibration, runtime, use_landmarks=not args.no_landmarks)
+        scale = cam.calibration.depth_scale
+        metrics = {"sensor": DepthMetrics(), "acdc-edge": DepthMetrics()}
+        state: dict = {}
+        if args.save_depth:
+            (out / "depth").mkdir(exist_ok=True)
+
+        def sink(done) -> None:
+            f = done.frame
+            sensor = f.depth.astype(np.float32) * np.float32(scale)
+            metrics["sensor"].add(sensor, f.gt_depth, sensor)
+            metrics["acdc-edge"].add(done.dense, f.gt_depth, sensor)
+            if args.save_depth:
+                mm = np.clip(np.round(done.dense / scale), 0, 65535).astype(np.uint16)
+                cv2.imwrite(str(out / "depth" / f"{f.timestamp_ns}.png"), mm)
+            state["last"] = (done, sensor)
+
+        bar = tqdm(sim_stream(cam, args.frames), total=args.frames, unit="frame", desc="run")
+        stats = pipe.run(bar, [sink])
+        done, sensor = state["last"]
+        sheet = completion_sheet(done.frame.ir_left, sensor, done.dense, done.frame.gt_depth,
+                                 done.landmarks, "sim")
+        write_preview(out / "preview.png", sheet)
+        summary = stats.summary()
+        summary["model"] = {k: runtime.model_card.get(k) for k in ("name", "backbone",
+                                                                    "precision", "trained")}
+        summary["providers"] = runtime.providers
+        summary["metrics"] = {k: m.mean() for k, m in metrics.items()}
+        (out / "summary.json").write_text(json.dumps(summary, indent=2))
         c = cam.calibration
-        print(f"device sim: D435i {c.width}x{c.height}, fx {c.fx:.1f}, baseline {c.baseline} m")
-        print(
-            f"frames: {args.frames} ({len(cover[True])} emitter ON, {len(cover[False])} OFF), "
-            f"{dt * 1000:.0f} ms/frame simulated"
-        )
-        print(
-            f"sensor depth coverage: ON {100 * np.mean(cover[True]):.0f}%, "
-            f"OFF {100 * np.mean(cover[False]):.0f}%"
-        )
-        print(f"imu: {len(imu)} samples at {cam.config.imu_rate_hz:.0f} Hz")
-        print(f"preview: {path}")
+        print(f"device sim: D435i {c.width}x{c.height} interleaved, model "
+              f"{runtime.model_path.name} on {runtime.providers[0]}")
+        print(f"frames {stats.frames}: {stats.active} ON completed, {stats.passive} OFF tracked "
+              f"({dict(stats.tracker_states)}), emitter from {dict(stats.emitter_sources)}")
+        print(f"landmarks per ON frame {summary['landmarks_per_active_frame']:.0f}; "
+              f"complete() p50 {summary['complete_ms_p50']:.1f} ms, "
+              f"p99 {summary['complete_ms_p99']:.1f} ms")
+        for name, m in summary["metrics"].items():
+            a = m.get("all", {})
+            w = m.get("without_initial", {})
+            print(f"{name:>10}: abs_rel {a.get('abs_rel', float('nan')):.3f}  rmse "
+                  f"{a.get('rmse', float('nan')):.3f} m  delta1 {a.get('delta1', float('nan')):.3f}"
+                  f"  valid {100 * a.get('completeness', 0):.0f}%  holes abs_rel "
+                  f"{w.get('abs_rel', float('nan')):.3f}")
+        print(f"preview: {out / 'preview.png'}, summary: {out / 'summary.json'}")
         return 0
 
     return run

@@ -67,3 +67,51 @@ def preview_sheet(
 def write_preview(path, sheet: np.ndarray) -> None:
     if not cv2.imwrite(str(path), sheet):
         raise OSError(f"could not write preview {path}")
+
+
+def error_map(pred_m: np.ndarray, gt_m: np.ndarray, max_rel: float = 0.2) -> np.ndarray:
+    """|pred - gt| / gt as a (H, W, 3) BGR image: black = exact, white >= ``max_rel``;
+    pixels without ground truth are dark blue, pixels without a prediction grey."""
+    gt = np.asarray(gt_m, np.float32)
+    pred = np.asarray(pred_m, np.float32)
+    valid = np.isfinite(gt) & (gt > 0)
+    predicted = np.isfinite(pred) & (pred > 0)
+    rel = np.where(valid & predicted, np.abs(pred - gt) / np.where(valid, gt, 1), 0)
+    grey = (np.clip(rel / max_rel, 0, 1) * 255).astype(np.uint8)
+    out = cv2.applyColorMap(grey, cv2.COLORMAP_INFERNO)
+    out[~predicted] = (80, 80, 80)
+    out[~valid] = (96, 32, 0)
+    return out
+
+
+def completion_sheet(
+    ir_on: np.ndarray,
+    sensor_m: np.ndarray,
+    dense_m: np.ndarray,
+    gt_m: np.ndarray | None,
+    landmarks: np.ndarray | None = None,
+    title: str = "",
+) -> np.ndarray:
+    """A 2x3 BGR sheet: IR ON (+ landmarks) | sensor depth | completed depth /
+    GT | sensor error | completed error (relative, 0..20 %). Without GT, 1x3."""
+    ref = gt_m if gt_m is not None and np.any(gt_m > 0) else dense_m
+    ref_valid = ref[(ref > 0) & np.isfinite(ref)]
+    vmax = float(np.percentile(ref_valid, 95)) if ref_valid.size else 5.0
+    ir = cv2.cvtColor(ir_on, cv2.COLOR_GRAY2BGR)
+    for u, v, _ in (landmarks if landmarks is not None else np.zeros((0, 3))):
+        cv2.circle(ir, (int(round(u)), int(round(v))), 3, (0, 255, 0), 1, cv2.LINE_AA)
+    n = 0 if landmarks is None else len(landmarks)
+    top = [
+        _label(ir, f"IR ON {title} ({n} landmarks)"),
+        _label(colourise_depth(sensor_m, vmax), f"sensor {100 * np.mean(sensor_m > 0):.0f}% valid"),
+        _label(colourise_depth(dense_m, vmax), f"acdc-edge {100 * np.mean(dense_m > 0):.0f}%"),
+    ]
+    rows = [np.concatenate(top, axis=1)]
+    if gt_m is not None:
+        bottom = [
+            _label(colourise_depth(gt_m, vmax), f"ground truth 0-{vmax:.1f} m"),
+            _label(error_map(sensor_m, gt_m), "sensor |error|/gt (0-20%)"),
+            _label(error_map(dense_m, gt_m), "acdc-edge |error|/gt (0-20%)"),
+        ]
+        rows.append(np.concatenate(bottom, axis=1))
+    return np.concatenate(rows, axis=0)

@@ -83,7 +83,11 @@ void LandmarkTracker::add_new_landmarks(const ImageU8View& left, const ImageU8Vi
   n_new = 0;
   int room = config_.max_landmarks - static_cast<int>(store_.size());
   if (room <= 0) return;
-  // Bounded work per tracked frame: each corner costs a full-range stereo search.
+  // Bounded work per tracked frame (each corner costs a full-range stereo search), unless
+  // the map is starving: below half of max_landmarks every cell is searched, uncapped,
+  // since a thin map is what makes the pose drift.
+  const bool starving = 2 * static_cast<int>(store_.size()) < config_.max_landmarks;
+  if (topup && starving) topup = false;
   if (topup) room = std::min(room, std::max(1, config_.topup_max_new));
   // Hysteresis: a tracked frame detects only once enough tracks are gone, so the corner
   // search runs every few frames rather than for every lost track.

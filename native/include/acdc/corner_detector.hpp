@@ -11,7 +11,7 @@ namespace acdc {
 
 struct CornerConfig {
   int cell_size = 32;          // bucketing grid cell, pixels
-  int max_per_cell = 2;        // corners kept per cell (existing tracks count)
+  int max_per_cell = 3;        // corners kept per cell (existing tracks count)
   double quality = 0.01;       // relative to the strongest response in the searched cells
   double min_response = 0.5;   // absolute floor, (grey levels / pixel)^2
   double min_distance = 8.0;   // pixels between corners (new and existing)

@@ -1,0 +1,90 @@
+"""The pipeline on the simulated interleaved D435i with the shipped model (all real parts:
+the native tracker, onnxruntime, the demultiplexer), and the `run` command."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+
+from acdc_edge.cli import main
+from acdc_edge.pipeline import Pipeline, StreamFrame, sim_stream
+from acdc_edge.runtime import AcdcRuntime
+from acdc_edge.sim import SimConfig, SimulatedD435i
+
+
+@pytest.fixture(scope="module")
+def runtime():
+    return AcdcRuntime(threads=1)
+
+
+@pytest.fixture(scope="module")
+def camera():
+    return SimulatedD435i(SimConfig(seed=0))
+
+
+def test_interleaved_stream_is_split_tracked_and_completed(runtime, camera):
+    pipe = Pipeline(camera.calibration, runtime)
+    done = []
+    stats = pipe.run(sim_stream(camera, 8), [done.append])
+    assert (stats.frames, stats.active, stats.passive) == (8, 4, 4)
+    assert len(done) == 4
+    assert all(c.frame.emitter_on for c in done)
+    assert all(c.dense.shape == (480, 848) and c.dense.dtype == np.float32 for c in done)
+    assert all(np.isfinite(c.dense).all() and (c.dense > 0).all() for c in done)
+    # the first ON frame comes before any passive frame: no landmarks yet; later ones have
+    # the tracker's, inside the image and in front of the camera
+    assert len(done[0].landmarks) == 0
+    later = done[-1].landmarks
+    assert len(later) > 50
+    assert (later[:, 0] >= -0.5).all() and (later[:, 0] < 847.5).all()
+    assert (later[:, 2] > 0).all()
+    assert sum(stats.tracker_states.values()) == 4
+
+
+def test_landmarks_match_ground_truth_depth(runtime, camera):
+    pipe = Pipeline(camera.calibration, runtime)
+    frames = list(sim_stream(camera, 6))
+    completed = [pipe.push(f) for f in frames]
+    last = completed[-2]  # frame 4: ON, after two passive frames
+    assert last is not None
+    u, v, z = last.landmarks.T
+    gt = last.frame.gt_depth[np.round(v).astype(int), np.round(u).astype(int)]
+    ok = gt > 0
+    assert np.median(np.abs(z[ok] - gt[ok]) / gt[ok]) < 0.03
+
+
+def test_missing_metadata_falls_back_to_the_image(runtime, camera):
+    pipe = Pipeline(camera.calibration, runtime)
+    truth = []
+    for f in sim_stream(camera, 6):
+        truth.append(f.emitter_on)
+        f.emitter_on = None
+        pipe.push(f)
+    assert pipe.stats.emitter_sources["image"] >= 4
+    assert pipe.stats.active == sum(truth)
+
+
+def test_bad_frame_is_a_clear_error(runtime, camera):
+    pipe = Pipeline(camera.calibration, runtime)
+    bad = StreamFrame(0, np.zeros((480, 848, 3), np.uint8), np.zeros((480, 848), np.uint8),
+                      np.zeros((480, 848), np.uint16), True)
+    with pytest.raises(ValueError, match="ir"):
+        pipe.push(bad)
+
+
+def test_run_command_writes_preview_and_summary(tmp_path, capsys):
+    assert main(["run", "--device", "sim", "--out", str(tmp_path), "--frames", "6",
+                 "--threads", "1", "--save-depth"]) == 0
+    summary = json.loads((tmp_path / "summary.json").read_text())
+    assert summary["active"] == 3 and summary["passive"] == 3
+    assert (tmp_path / "preview.png").stat().st_size > 10_000
+    assert len(list((tmp_path / "depth").glob("*.png"))) == 3
+    assert summary["metrics"]["acdc-edge"]["all"]["completeness"] == 1.0
+    assert "complete() p50" in capsys.readouterr().out
+
+
+def test_run_unknown_device(tmp_path, capsys):
+    assert main(["run", "--device", "oak", "--out", str(tmp_path)]) == 1
+    assert "--device 'oak'" in capsys.readouterr().err
