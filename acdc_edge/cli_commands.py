@@ -60,9 +60,10 @@ def add_synth(p: argparse.ArgumentParser):
     )
     p.add_argument(
         "--landmarks",
-        choices=("none", "oracle"),
-        default="none",
-        help="seen_features/ + position_ssw/: none, or GT stand-ins (oracle)",
+        choices=("tracker", "oracle", "none"),
+        default="tracker",
+        help="seen_features/ + position_ssw/: the native tracker's (default), ground-truth "
+        "stand-ins (oracle), or none",
     )
     p.add_argument("--preview", action="store_true", help="write previews/<seq>.png sheets")
 
@@ -71,6 +72,11 @@ def add_synth(p: argparse.ArgumentParser):
 
         from acdc_edge.sim.dataset import make_dataset
 
+        landmarks = {"none": None, "oracle": "oracle"}.get(args.landmarks)
+        if args.landmarks == "tracker":
+            from acdc_edge.data.track_sequence import track_sequence
+
+            landmarks = track_sequence
         total = args.sequences * args.frames
         with tqdm(total=total, unit="frame", desc="synth") as bar:
             summary = make_dataset(
@@ -82,7 +88,7 @@ def add_synth(p: argparse.ArgumentParser):
                 height=args.height,
                 preview=args.preview,
                 sequences_per_scene=args.per_scene,
-                landmarks=None if args.landmarks == "none" else args.landmarks,
+                landmarks=landmarks,
                 on_frame=lambda name, i: bar.update(1),
             )
         splits = ", ".join(f"{k} {len(v)}" for k, v in summary.splits.items())

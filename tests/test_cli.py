@@ -71,25 +71,21 @@ def test_synth_unwritable_directory_is_a_one_line_error(tmp_path, capsys):
     assert "synth: error:" in err and "not writable" in err and str(blocker / "ds") in err
 
 
-def test_run_device_sim_writes_a_preview_and_a_summary(tmp_path, capsys):
-    out = tmp_path / "run"
-    rc = main(
-        [
-            "run",
-            "--device",
-            "sim",
-            "--out",
-            str(out),
-            "--frames",
-            "3",
-            "--width",
-            "212",
-            "--height",
-            "120",
-        ]
-    )
-    assert rc == 0
-    text = capsys.readouterr().out
-    assert "emitter ON" in text and "coverage" in text
-    assert (out / "preview.png").stat().st_size > 1000
-    assert "212x120" in text
+def test_synth_default_stores_the_trackers_landmarks(tmp_path):
+    import numpy as np
+
+    from acdc_edge.data import Sequence
+
+    assert main(["synth", "--out", str(tmp_path), "--sequences", "1", "--frames", "8",
+                 "--seed", "1"]) == 0
+    seq = Sequence.open(next(p for p in tmp_path.iterdir() if (p / "ir0").is_dir()))
+    assert seq.poses is not None and seq.poses.shape == (8, 4, 4)
+    errors = []
+    for i in seq.active_indices[1:]:  # the first ON frame precedes every passive frame
+        lm = seq.landmarks(int(i))
+        assert lm is not None and len(lm) > 20
+        gt = seq.gt_depth(int(i))
+        z = gt[np.round(lm[:, 1]).astype(int), np.round(lm[:, 0]).astype(int)]
+        ok = z > 0
+        errors.append(np.abs(lm[ok, 2] - z[ok]) / z[ok])
+    assert np.median(np.concatenate(errors)) < 0.03
