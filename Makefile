@@ -21,14 +21,14 @@ run: $(STAMPS)/runtime
 	$(PY) -m acdc_edge run --device sim --out $(OUT)/run
 
 test: $(STAMPS)/dev
-	$(PY) -m ruff check acdc_edge export tests bench
+	$(PY) -m ruff check acdc_edge export tests bench docs
 	$(PY) -m pytest -q -n 2 --dist loadfile
 
 bench: $(STAMPS)/dev
 	$(PY) bench/run_all.py
 
 lint: $(STAMPS)/dev
-	$(PY) -m ruff check acdc_edge export tests bench
+	$(PY) -m ruff check acdc_edge export tests bench docs
 
 # The extension built with AddressSanitizer + UBSan into build/asan; tests/test_sanitizers.py
 # runs the native tests against it.

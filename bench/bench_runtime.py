@@ -95,9 +95,14 @@ def overhead(rt: AcdcRuntime, calls: int, warmup: int) -> dict:
 
 def latency(rt: AcdcRuntime, width: int, calls: int, warmup: int) -> dict:
     ir, depth, rows = frame(width, seed=1)
+    cpu0 = time.process_time()
     ms = time_calls(lambda: rt.complete(ir, depth, rows), calls, warmup)
+    cpu = (time.process_time() - cpu0) * 1e3 / (calls + warmup)
     return {
         "median_ms": float(np.median(ms)),
+        # CPU time of this process per call (all threads): unlike wall time it hardly
+        # moves when other processes share the cores
+        "cpu_ms_per_call": float(cpu),
         "p90_ms": float(np.percentile(ms, 90)),
         "min_ms": float(ms.min()),
         "calls": calls,
@@ -134,6 +139,7 @@ def trivial_graph(folder: Path) -> Path:
 
 def export_r18(folder: Path) -> Path:
     import torch
+
     from acdc_export.model import AcdcNet
     from acdc_export.onnx_export import export_onnx, synthetic_frames
 
@@ -186,6 +192,7 @@ def main(argv: list[str] | None = None) -> int:
             results["r18_fp32"] = latency(r18, W, args.calls, args.warmup)
             del r18
 
+    results["machine"]["load_average_at_end"] = os.getloadavg()
     o = results["overhead_lite_fp32"]
     t = results["overhead_trivial_graph"]
     rows = [
@@ -209,9 +216,16 @@ def main(argv: list[str] | None = None) -> int:
         f"AcdcRuntime at {W}x{H}, {results['machine']['cpu']}, {os.cpu_count()} cores, "
         f"{lite.providers[0]}; medians over {args.calls} calls"
     )
+    print(
+        f"load average {results['machine']['load_average_at_start'][0]:.2f} at start, "
+        f"{results['machine']['load_average_at_end'][0]:.2f} at end"
+    )
     print(f"{'':34s} {'ms':>9s}")
     for name, value, note in rows:
         print(f"{name:34s} {value:9.3f}  {note}")
+    for key in ("lite_fp32", "lite_int8", "r18_fp32"):
+        if key in results:
+            print(f"{key}: CPU time {results[key]['cpu_ms_per_call']:.1f} ms per call")
     out = Path(args.out)
     out.parent.mkdir(parents=True, exist_ok=True)
     out.write_text(json.dumps(results, indent=1) + "\n")

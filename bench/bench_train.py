@@ -17,6 +17,7 @@ import time
 from pathlib import Path
 
 import torch
+
 from acdc_export.config import make_conf
 from acdc_export.geometry import stereo_pose
 from acdc_export.model import AcdcNet
@@ -59,7 +60,7 @@ def bench(backbone: str, width: int, height: int, batch: int, iters: int) -> dic
     step = sorted(times)[len(times) // 2]
     return {"backbone": backbone, "size": f"{width}x{height}", "batch": batch,
             "step_s": round(step, 3), "samples_per_s": round(batch / step, 2),
-            "loss_finite": math.isfinite(float(loss))}
+            "loss_finite": math.isfinite(float(loss.detach()))}
 
 
 def main() -> int:

@@ -6,6 +6,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 import torch
+
 from acdc_export import losses
 from acdc_export.config import default_conf, make_conf, merge_conf
 from acdc_export.data import (

@@ -35,16 +35,19 @@ def test_hole_values_stay_within_the_boundary_range():
     torch.testing.assert_close(out[w > 0], x[w > 0])
 
 
-def test_prior_keeps_sensor_depth_and_uses_landmarks_in_holes():
+def test_prior_keeps_sensor_depth_and_landmarks():
     prior = DepthPrior(0.3, 20.0)
     depth = torch.full((1, 1, 48, 64), 2.0)
     depth[..., 10:40, 10:50] = 0
     sparse = torch.zeros_like(depth)
-    sparse[..., 25, 30] = 1.0
+    sparse[..., 25, 30] = 1.0  # in the hole
+    sparse[..., 5, 5] = 2.5  # on the sensor's depth: the landmark wins
     disp = torch.sigmoid(prior(depth, sparse))
     z = 1.0 / (1 / 20 + (1 / 0.3 - 1 / 20) * disp)
-    torch.testing.assert_close(z[depth > 0], depth[depth > 0], rtol=1e-4, atol=1e-4)
-    assert abs(z[0, 0, 25, 30].item() - 1.0) < 1e-3  # the landmark's own pixel
+    keep = (depth > 0) & (sparse == 0)
+    torch.testing.assert_close(z[keep], depth[keep], rtol=1e-4, atol=1e-4)
+    assert abs(z[0, 0, 25, 30].item() - 1.0) < 1e-3  # the landmarks' own pixels
+    assert abs(z[0, 0, 5, 5].item() - 2.5) < 1e-3
     # no depth at all: a finite answer inside the range
     z0 = prior(torch.zeros_like(depth), torch.zeros_like(depth))
     assert torch.isfinite(z0).all()

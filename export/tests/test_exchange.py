@@ -7,6 +7,7 @@ import re
 
 import pytest
 import torch
+
 from acdc_export.model import AcdcNet, disp_to_depth, upsample
 from acdc_export.networks.exchange import BranchBatchNorm2d
 from acdc_export.networks.refinenet_decoder import RefineNetDecoder

@@ -4,10 +4,11 @@ from __future__ import annotations
 
 import numpy as np
 import torch
+from skimage.metrics import structural_similarity
+
 from acdc_export import geometry, losses
 from acdc_export.config import default_conf
 from acdc_export.model import AcdcNet
-from skimage.metrics import structural_similarity
 
 
 def test_ssim_matches_skimage():

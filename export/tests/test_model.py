@@ -8,6 +8,7 @@ import re
 import numpy as np
 import pytest
 import torch
+
 from acdc_export.model import AcdcNet, disp_to_depth, load_checkpoint, save_checkpoint
 
 torch.set_num_threads(1)

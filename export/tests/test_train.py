@@ -10,15 +10,15 @@ import pytest
 import torch
 import torch.distributed as dist
 import torch.multiprocessing as mp
-from acdc_export.config import make_conf
-from acdc_export.data import ActiveFrames
-from acdc_export.model import AcdcNet, load_checkpoint
-from acdc_export.train import train, train_step, validate
 from sim_sequences import sim_sequence
 from torch.nn.parallel import DistributedDataParallel
 from torch.utils.data import DataLoader
 
 from acdc_edge.eval import image_metrics
+from acdc_export.config import make_conf
+from acdc_export.data import ActiveFrames
+from acdc_export.model import AcdcNet, load_checkpoint
+from acdc_export.train import train, train_step, validate
 
 torch.set_num_threads(1)
 
@@ -58,13 +58,13 @@ def test_tiny_model_overfits_one_sim_sample():
 
 @pytest.mark.slow
 def test_short_run_lowers_validation_error(tmp_path):
-    conf = make_conf(overrides={**TINY, "train": {**TINY["train"], "epochs": 4, "lr": 5e-3}})
+    conf = make_conf(overrides={**TINY, "train": {**TINY["train"], "epochs": 4, "lr": 1e-3}})
     data = ([sim_sequence(1), sim_sequence(2)], [sim_sequence(3)])
     val = DataLoader(ActiveFrames(data[1], conf["data"]), 2)
     torch.manual_seed(conf["train"]["seed"])
     before = validate(AcdcNet(conf["model"]), val, "cpu")[0]["all"]["abs_rel"]
     after = train(conf, data, str(tmp_path))["all"]["abs_rel"]
-    assert after < 0.8 * before, (before, after)
+    assert after < 0.7 * before, (before, after)
     _, ckpt = load_checkpoint(tmp_path / "best.pt")
     assert ckpt["metrics"]["all"]["abs_rel"] <= after + 1e-9
     assert (tmp_path / "tb").is_dir()

@@ -1,8 +1,8 @@
 """A classical depth prior inside the network: push-pull hole filling of the inputs.
 
 Not in the paper (a measured change, see the model card): the network refines a dense
-first guess instead of predicting depth from nothing. The guess fills the holes of the
-sensor depth (with the landmarks' depth where the sensor has none) by push-pull
+first guess instead of predicting depth from nothing. The guess takes the landmarks'
+depth at their pixels and the sensor's elsewhere, and fills the holes by push-pull
 interpolation of INVERSE depth over an image pyramid (Gortler et al., "The Lumigraph",
 1996): push averages the valid samples down the pyramid, pull fills every empty pixel
 from the next coarser level. All of it is pooling, division and bilinear resizing, so it
@@ -51,8 +51,10 @@ class DepthPrior(nn.Module):
 
     def forward(self, depth: torch.Tensor, sparse: torch.Tensor) -> torch.Tensor:
         ok = lambda d: (d >= self.min_depth) & (d <= self.max_depth)  # noqa: E731
-        use_depth = ok(depth)
-        merged = torch.where(use_depth, depth, torch.where(ok(sparse), sparse, 0.0))
+        # landmarks win over the sensor: tracked and refined over several views, they are
+        # the more reliable depth (the paper's reason for the sparse input), and the
+        # sensor's own errors sit at edges and corners, where the landmarks are
+        merged = torch.where(ok(sparse), sparse, torch.where(ok(depth), depth, 0.0))
         weight = (merged > 0).to(depth.dtype)
         inv = torch.where(merged > 0, 1.0 / merged.clamp_min(self.min_depth), 0.0)
         # an image with no depth at all: the far end of the range's geometric middle
