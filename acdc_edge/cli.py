@@ -48,8 +48,9 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
-def main(argv: Sequence[str] | None = None) -> int:
-    parser = build_parser()
+def run_parsed(parser: argparse.ArgumentParser, argv: Sequence[str] | None, prog: str) -> int:
+    """Parse, set up logging, run the chosen subcommand; a user error is one line on
+    stderr and exit code 1 (the traceback with -vv). Shared with ``acdc-export``."""
     args = parser.parse_args(argv)
     level = [logging.WARNING, logging.INFO, logging.DEBUG][min(args.verbose, 2)]
     logging.basicConfig(level=level, format="%(levelname)s %(name)s: %(message)s")
@@ -59,13 +60,16 @@ def main(argv: Sequence[str] | None = None) -> int:
     try:
         return int(args._run(args) or 0)
     except (ValueError, TypeError, OSError, RuntimeError) as exc:
-        # A clear one-line error for the user; the traceback with -vv.
         log.debug("traceback", exc_info=True)
-        print(f"acdc-edge {args.command}: error: {exc}", file=sys.stderr)
+        print(f"{prog} {args.command}: error: {exc}", file=sys.stderr)
         return 1
     except KeyboardInterrupt:
         print("interrupted", file=sys.stderr)
         return 130
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    return run_parsed(build_parser(), argv, "acdc-edge")
 
 
 if __name__ == "__main__":  # pragma: no cover

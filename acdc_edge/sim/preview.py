@@ -35,6 +35,14 @@ def _label(img: np.ndarray, text: str) -> np.ndarray:
     return out
 
 
+def _colour_range(gt_m: np.ndarray | None, fallback_m: np.ndarray) -> float:
+    """The far end of a sheet's depth colours: the 95th percentile of the ground truth
+    (or of ``fallback_m`` without one), metres."""
+    ref = gt_m if gt_m is not None and np.any(gt_m > 0) else fallback_m
+    ref_valid = ref[(ref > 0) & np.isfinite(ref)]
+    return float(np.percentile(ref_valid, 95)) if ref_valid.size else 5.0
+
+
 def preview_sheet(
     ir_on: np.ndarray,
     ir_off: np.ndarray,
@@ -43,10 +51,7 @@ def preview_sheet(
     title: str = "",
 ) -> np.ndarray:
     """A 2x2 BGR sheet: IR on | IR off / sensor depth (on) | GT depth, (2H, 2W, 3) uint8."""
-    valid_gt = gt_depth_m is not None and np.any(gt_depth_m > 0)
-    ref = gt_depth_m if valid_gt else depth_on_m
-    ref_valid = ref[(ref > 0) & np.isfinite(ref)]
-    vmax = float(np.percentile(ref_valid, 95)) if ref_valid.size else 5.0
+    vmax = _colour_range(gt_depth_m, depth_on_m)
     coverage = float(np.mean(depth_on_m > 0)) * 100
     tiles = [
         _label(cv2.cvtColor(ir_on, cv2.COLOR_GRAY2BGR), f"IR emitter ON {title}"),
@@ -94,9 +99,7 @@ def completion_sheet(
 ) -> np.ndarray:
     """A 2x3 BGR sheet: IR ON (+ landmarks) | sensor depth | completed depth /
     GT | sensor error | completed error (relative, 0..20 %). Without GT, 1x3."""
-    ref = gt_m if gt_m is not None and np.any(gt_m > 0) else dense_m
-    ref_valid = ref[(ref > 0) & np.isfinite(ref)]
-    vmax = float(np.percentile(ref_valid, 95)) if ref_valid.size else 5.0
+    vmax = _colour_range(gt_m, dense_m)
     ir = cv2.cvtColor(ir_on, cv2.COLOR_GRAY2BGR)
     for u, v, _ in (landmarks if landmarks is not None else np.zeros((0, 3))):
         cv2.circle(ir, (int(round(u)), int(round(v))), 3, (0, 255, 0), 1, cv2.LINE_AA)

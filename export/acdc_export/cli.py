@@ -8,10 +8,10 @@ from __future__ import annotations
 
 import argparse
 import importlib
-import logging
 import sys
 from collections.abc import Sequence
 
+from acdc_edge.cli import run_parsed
 from acdc_export import __version__
 
 # subcommand modules, each defining add_cli(subparsers) that registers its parser
@@ -36,19 +36,7 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    parser = build_parser()
-    args = parser.parse_args(argv)
-    level = [logging.WARNING, logging.INFO, logging.DEBUG][min(args.verbose, 2)]
-    logging.basicConfig(level=level, format="%(levelname)s %(name)s: %(message)s")
-    if not getattr(args, "_run", None):
-        parser.print_help()
-        return 2
-    try:
-        return int(args._run(args) or 0)
-    except (ValueError, TypeError, OSError, RuntimeError) as exc:
-        logging.getLogger("acdc_export").debug("traceback", exc_info=True)
-        print(f"acdc-export {args.command}: error: {exc}", file=sys.stderr)
-        return 1
+    return run_parsed(build_parser(), argv, "acdc-export")
 
 
 if __name__ == "__main__":  # pragma: no cover
