@@ -186,6 +186,15 @@ def main(argv: list[str] | None = None) -> int:
         lite8 = AcdcRuntime("lite-int8")
         results["lite_int8"] = latency(lite8, W, args.calls, args.warmup)
         results["lite_int8"]["card"] = _card_line(lite8)
+    # one intra-op thread: what an integrator gets when other work shares the cores (a
+    # spinning 2-thread pool stalls whenever one core is taken)
+    results["lite_fp32_1thread"] = latency(
+        AcdcRuntime("lite", threads=1), W, args.calls, args.warmup
+    )
+    if shipped_models()["lite-int8"].is_file():
+        results["lite_int8_1thread"] = latency(
+            AcdcRuntime("lite-int8", threads=1), W, args.calls, args.warmup
+        )
     if not args.no_r18:
         with tempfile.TemporaryDirectory() as tmp:
             r18 = AcdcRuntime(export_r18(Path(tmp)))
@@ -210,6 +219,11 @@ def main(argv: list[str] | None = None) -> int:
     ]
     if "lite_int8" in results:
         rows.append(("lite int8 complete()", results["lite_int8"]["median_ms"], "goal <= 30 ms"))
+    rows.append(("lite fp32 complete(), 1 thread", results["lite_fp32_1thread"]["median_ms"], ""))
+    if "lite_int8_1thread" in results:
+        rows.append(
+            ("lite int8 complete(), 1 thread", results["lite_int8_1thread"]["median_ms"], "")
+        )
     if "r18_fp32" in results:
         rows.append(("R18 fp32 complete()", results["r18_fp32"]["median_ms"], "(benchmark only)"))
     print(
@@ -223,7 +237,7 @@ def main(argv: list[str] | None = None) -> int:
     print(f"{'':34s} {'ms':>9s}")
     for name, value, note in rows:
         print(f"{name:34s} {value:9.3f}  {note}")
-    for key in ("lite_fp32", "lite_int8", "r18_fp32"):
+    for key in ("lite_fp32", "lite_int8", "lite_fp32_1thread", "lite_int8_1thread", "r18_fp32"):
         if key in results:
             print(f"{key}: CPU time {results[key]['cpu_ms_per_call']:.1f} ms per call")
     out = Path(args.out)

@@ -29,6 +29,7 @@ default_conf: dict[str, Any] = {
         "decoder_channels": None,  # per level, finest first; None -> the backbone's default
         "rcu_kernel": None,  # RCU conv size; None -> 3, or 1 for 'lite' (the 30 ms budget)
         "prior": "none",  # 'none' (the paper) | 'pushpull': refine a classical fill (ours)
+        "prior_saturation": 100.0,  # push-pull: keep cells with any sample (4: classic)
         "init_depth": None,  # metres: heads biased to answer this untrained (None: d = 0.5)
         "pretrained": None,  # optional local ImageNet checkpoint (torchvision key names)
     },

@@ -80,7 +80,8 @@ class AcdcNet(nn.Module):
         if conf["prior"] == "pushpull":
             # residual on a classical fill (not in the paper; see networks/depth_prior.py):
             # zero heads, so the untrained net answers the prior itself
-            self.prior = DepthPrior(conf["min_depth"], conf["max_depth"])
+            self.prior = DepthPrior(conf["min_depth"], conf["max_depth"],
+                                    saturation=conf["prior_saturation"])
             with torch.no_grad():
                 for head in self.decoder.heads:
                     head.weight.zero_()

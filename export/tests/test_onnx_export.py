@@ -10,11 +10,11 @@ import onnx
 import onnxruntime as ort
 import pytest
 import torch
+
+from acdc_edge.runtime import AcdcRuntime
 from acdc_export import onnx_export as E
 from acdc_export.model import AcdcNet, save_checkpoint
 from acdc_export.networks.exchange import BranchBatchNorm2d
-
-from acdc_edge.runtime import AcdcRuntime
 
 SMALL = (64, 96)
 

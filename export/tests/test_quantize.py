@@ -7,11 +7,11 @@ import onnx
 import onnxruntime as ort
 import pytest
 import torch
+
+from acdc_edge.runtime import AcdcRuntime
 from acdc_export import onnx_export as E
 from acdc_export import quantize as Q
 from acdc_export.model import AcdcNet
-
-from acdc_edge.runtime import AcdcRuntime
 
 SMALL = (64, 96)
 

@@ -20,12 +20,15 @@ import torch.nn.functional as F
 from torch import nn
 
 
-def pushpull_fill(value: torch.Tensor, weight: torch.Tensor, levels: int) -> torch.Tensor:
+def pushpull_fill(value: torch.Tensor, weight: torch.Tensor, levels: int,
+                  saturation: float = 100.0) -> torch.Tensor:
     """Fill (B, 1, H, W) ``value`` where ``weight`` (0..1) is 0, from coarser levels.
 
     Push: value and weight averaged 2x2 down ``levels`` times (ceil-mode, any size).
     Pull: at each finer level, a pixel keeps its own average in proportion to its
-    saturated weight min(1, 4 w) and takes the upsampled coarser answer otherwise."""
+    saturated weight min(1, saturation * w) and takes the upsampled coarser answer
+    otherwise. A high saturation keeps every cell that holds any sample (less blending
+    across depth edges); 4 is the classic choice (a full 2x2 block's share of one)."""
     values, weights = [value * weight], [weight]
     for _ in range(levels):
         weights.append(F.avg_pool2d(weights[-1], 2, ceil_mode=True))
@@ -34,7 +37,7 @@ def pushpull_fill(value: torch.Tensor, weight: torch.Tensor, levels: int) -> tor
     for vw, w in zip(reversed(values[:-1]), reversed(weights[:-1]), strict=True):
         coarse = F.interpolate(filled, size=vw.shape[-2:], mode="bilinear", align_corners=False)
         own = vw / w.clamp_min(1e-6)
-        alpha = (4.0 * w).clamp(max=1.0)
+        alpha = (saturation * w).clamp(max=1.0)
         filled = alpha * own + (1.0 - alpha) * coarse
     return filled
 
@@ -43,8 +46,10 @@ class DepthPrior(nn.Module):
     """(B, 1, H, W) sensor depth and sparse depth (metres, 0 = none) -> prior disparity
     logit (B, 1, H, W) in the model's sigmoid space, and the prior's depth."""
 
-    def __init__(self, min_depth: float, max_depth: float, levels: int = 9):
+    def __init__(self, min_depth: float, max_depth: float, levels: int = 9,
+                 saturation: float = 100.0):
         super().__init__()
+        self.saturation = float(saturation)
         self.dmin, self.dmax = 1.0 / max_depth, 1.0 / min_depth
         self.min_depth, self.max_depth = min_depth, max_depth
         self.levels = levels
@@ -58,8 +63,9 @@ class DepthPrior(nn.Module):
         weight = (merged > 0).to(depth.dtype)
         inv = torch.where(merged > 0, 1.0 / merged.clamp_min(self.min_depth), 0.0)
         # an image with no depth at all: the far end of the range's geometric middle
-        inv = pushpull_fill(inv, weight, self.levels)
+        inv = pushpull_fill(inv, weight, self.levels, self.saturation)
         empty = weight.sum(dim=(1, 2, 3), keepdim=True) == 0
-        inv = torch.where(empty, torch.full_like(inv, (self.dmin * self.dmax) ** 0.5), inv)
+        # a scalar, not full_like: no HxW constant folded into the exported graph
+        inv = torch.where(empty, inv.new_tensor((self.dmin * self.dmax) ** 0.5), inv)
         disp = ((inv - self.dmin) / (self.dmax - self.dmin)).clamp(1e-4, 1 - 1e-4)
         return torch.logit(disp)
