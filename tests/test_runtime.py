@@ -9,12 +9,12 @@ No torch here: the runtime never needs it.
 from __future__ import annotations
 
 import logging
-import threading
 from pathlib import Path
 
 import numpy as np
 import onnx
 import pytest
+from concurrency import assert_threads_match_serial
 from onnx import TensorProto, helper, numpy_helper
 
 import acdc_edge.runtime as runtime_mod
@@ -289,21 +289,8 @@ def test_model_card_is_read_from_metadata(tmp_path):
 
 def test_four_threads_give_the_serial_answers(static_rt):
     frames = [frame(H, 848, seed=s) for s in range(8)]
-    rows = [np.array([[s * 10.0, 5.0, 1.0 + s]]) for s in range(8)]
-    serial = [static_rt.complete(i, d, r) for (i, d), r in zip(frames, rows, strict=True)]
-    results: dict[int, list[np.ndarray]] = {}
-
-    def work(t):
-        results[t] = [static_rt.complete(*frames[(t + k) % 8], rows[(t + k) % 8]) for k in range(8)]
-
-    threads = [threading.Thread(target=work, args=(t,)) for t in range(4)]
-    for th in threads:
-        th.start()
-    for th in threads:
-        th.join()
-    for t in range(4):
-        for k in range(8):
-            np.testing.assert_array_equal(results[t][k], serial[(t + k) % 8])
+    inputs = [(i, d, np.array([[s * 10.0, 5.0, 1.0 + s]])) for s, (i, d) in enumerate(frames)]
+    assert_threads_match_serial(static_rt.complete, inputs, threads=4, calls=8)
 
 
 def test_io_binding_path_gives_the_same_answer(graphs):

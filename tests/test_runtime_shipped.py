@@ -5,11 +5,11 @@ from __future__ import annotations
 
 import subprocess
 import sys
-import threading
 from pathlib import Path
 
 import numpy as np
 import pytest
+from concurrency import assert_threads_match_serial
 
 import acdc_edge
 from acdc_edge.runtime import AcdcRuntime, shipped_models
@@ -68,21 +68,8 @@ def test_d435_frame_in_d435_frame_out(rt):
 
 
 def test_four_threads_give_the_serial_answers(rt):
-    frames = [d435_frame(s) for s in range(4)]
-    serial = [rt.complete(*f) for f in frames]
-    got: dict[int, list[np.ndarray]] = {}
-
-    def work(t):
-        got[t] = [rt.complete(*frames[(t + k) % 4]) for k in range(3)]
-
-    threads = [threading.Thread(target=work, args=(t,)) for t in range(4)]
-    for th in threads:
-        th.start()
-    for th in threads:
-        th.join()
-    for t in range(4):
-        for k in range(3):
-            np.testing.assert_array_equal(got[t][k], serial[(t + k) % 4])
+    assert_threads_match_serial(rt.complete, [d435_frame(s) for s in range(4)], threads=4,
+                                calls=3)
 
 
 def test_the_int8_model_loads_by_name():

@@ -2,8 +2,6 @@
 
 from __future__ import annotations
 
-from dataclasses import dataclass
-
 import numpy as np
 import pytest
 from test_tracker_scene import gyro_samples, noise_texture, render_stereo, trajectory_pose
@@ -11,21 +9,11 @@ from test_tracker_scene import gyro_samples, noise_texture, render_stereo, traje
 from acdc_edge.calibration import StereoCalibration
 from acdc_edge.data import Sequence, SequenceWriter
 from acdc_edge.data.track_sequence import track_sequence
+from acdc_edge.sim import SimFrame
 
 CAL = StereoCalibration()
 FRAME_NS = 33_333_333  # 30 fps, emitter toggling every frame
 N = 12
-
-
-@dataclass
-class Frame:
-    timestamp_ns: int
-    emitter_on: bool
-    ir_left: np.ndarray
-    ir_right: np.ndarray
-    depth: np.ndarray
-    gt_depth: np.ndarray
-    T_world_cam: np.ndarray
 
 
 @pytest.fixture(scope="module")
@@ -38,7 +26,7 @@ def sequence_dir(tmp_path_factory):
         t = t0 + i * FRAME_NS
         T = trajectory_pose((t - t0) * 1e-9)
         left, right, depth = render_stereo(CAL, T, tex)
-        w.add_frame(Frame(t, i % 2 == 0, left, right, np.zeros_like(left, np.uint16),
+        w.add_frame(SimFrame(i, t, i % 2 == 0, left, right, np.zeros_like(left, np.uint16),
                           depth.astype(np.float32), T))
     imu = gyro_samples(0, (N + 1) * FRAME_NS)
     imu[:, 0] += t0
