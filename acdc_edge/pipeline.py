@@ -110,8 +110,13 @@ class Pipeline:
         self.stats.frames += 1
         decision = self.demux.push(frame.ir_left, frame.emitter_on)
         self.stats.emitter_sources[decision.source] += 1
-        if frame.imu is not None and len(frame.imu):
-            self._imu.append(np.asarray(frame.imu, np.float64))
+        if frame.imu is not None:
+            rows = np.asarray(frame.imu, np.float64)
+            if rows.ndim != 2 or rows.shape[1] != 7:
+                raise ValueError(f"frame.imu must be (N, 7) rows of (t_ns, gyro xyz rad/s, "
+                                 f"accel xyz m/s^2), got shape {rows.shape}")
+            if len(rows):
+                self._imu.append(rows)
         imu = np.concatenate(self._imu) if self._imu else None
         self._imu.clear()
         if not decision.emitter_on:

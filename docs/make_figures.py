@@ -22,7 +22,7 @@ from acdc_edge.eval.baselines import BASELINES
 from acdc_edge.pipeline import Pipeline, sim_stream
 from acdc_edge.runtime import AcdcRuntime
 from acdc_edge.sim import SimConfig, SimulatedD435i
-from acdc_edge.sim.preview import _label, colourise_depth, completion_sheet, error_map
+from acdc_edge.sim.preview import colourise_depth, completion_sheet, error_map, label_tile
 
 HERE = Path(__file__).resolve().parent
 OUT = HERE / "images"
@@ -47,13 +47,13 @@ def comparison(runtime: AcdcRuntime) -> None:
     methods = {"nearest fill": BASELINES["nearest"](sensor),
                "morphological (Ku 2018)": BASELINES["morphological"](sensor),
                "acdc-edge": done.dense}
-    cols = [np.concatenate([_label(colourise_depth(sensor, vmax), "sensor"),
-                            _label(error_map(sensor, gt), "error 0-20%")], axis=0)]
+    cols = [np.concatenate([label_tile(colourise_depth(sensor, vmax), "sensor"),
+                            label_tile(error_map(sensor, gt), "error 0-20%")], axis=0)]
     for name, pred in methods.items():
         valid = (gt > 0.3) & (gt < 10)
         rel = float(np.mean(np.abs(pred[valid] - gt[valid]) / gt[valid]))
-        cols.append(np.concatenate([_label(colourise_depth(pred, vmax), name),
-                                    _label(error_map(pred, gt), f"abs_rel {rel:.3f}")], axis=0))
+        cols.append(np.concatenate([label_tile(colourise_depth(pred, vmax), name),
+                                    label_tile(error_map(pred, gt), f"abs_rel {rel:.3f}")], axis=0))
     sheet = np.concatenate(cols, axis=1)
     cv2.imwrite(str(OUT / "comparison.png"), cv2.resize(sheet, None, fx=0.5, fy=0.5,
                                                         interpolation=cv2.INTER_AREA))

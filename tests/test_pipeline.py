@@ -72,6 +72,10 @@ def test_bad_frame_is_a_clear_error(runtime, camera):
                       np.zeros((480, 848), np.uint16), True)
     with pytest.raises(ValueError, match="ir"):
         pipe.push(bad)
+    ok = next(iter(sim_stream(camera, 1)))
+    ok.imu = np.zeros((3, 6))
+    with pytest.raises(ValueError, match=r"frame.imu must be \(N, 7\)"):
+        pipe.push(ok)
 
 
 def test_run_command_writes_preview_and_summary(tmp_path, capsys):

@@ -19,7 +19,8 @@ def colourise_depth(depth_m: np.ndarray, max_depth: float | None = None) -> np.n
     return colour
 
 
-def _label(img: np.ndarray, text: str) -> np.ndarray:
+def label_tile(img: np.ndarray, text: str) -> np.ndarray:
+    """A copy of the (H, W, 3) tile with ``text`` written in its top-left corner."""
     out = img.copy()
     scale = max(img.shape[1] / 848.0, 0.35)
     cv2.putText(
@@ -54,10 +55,10 @@ def preview_sheet(
     vmax = _colour_range(gt_depth_m, depth_on_m)
     coverage = float(np.mean(depth_on_m > 0)) * 100
     tiles = [
-        _label(cv2.cvtColor(ir_on, cv2.COLOR_GRAY2BGR), f"IR emitter ON {title}"),
-        _label(cv2.cvtColor(ir_off, cv2.COLOR_GRAY2BGR), "IR emitter OFF"),
-        _label(colourise_depth(depth_on_m, vmax), f"sensor depth (ON) {coverage:.0f}% valid"),
-        _label(
+        label_tile(cv2.cvtColor(ir_on, cv2.COLOR_GRAY2BGR), f"IR emitter ON {title}"),
+        label_tile(cv2.cvtColor(ir_off, cv2.COLOR_GRAY2BGR), "IR emitter OFF"),
+        label_tile(colourise_depth(depth_on_m, vmax), f"sensor depth (ON) {coverage:.0f}% valid"),
+        label_tile(
             colourise_depth(
                 gt_depth_m if gt_depth_m is not None else np.zeros_like(ir_on, np.float32), vmax
             ),
@@ -105,16 +106,17 @@ def completion_sheet(
         cv2.circle(ir, (int(round(u)), int(round(v))), 3, (0, 255, 0), 1, cv2.LINE_AA)
     n = 0 if landmarks is None else len(landmarks)
     top = [
-        _label(ir, f"IR ON {title} ({n} landmarks)"),
-        _label(colourise_depth(sensor_m, vmax), f"sensor {100 * np.mean(sensor_m > 0):.0f}% valid"),
-        _label(colourise_depth(dense_m, vmax), f"acdc-edge {100 * np.mean(dense_m > 0):.0f}%"),
+        label_tile(ir, f"IR ON {title} ({n} landmarks)"),
+        label_tile(colourise_depth(sensor_m, vmax),
+                   f"sensor {100 * np.mean(sensor_m > 0):.0f}% valid"),
+        label_tile(colourise_depth(dense_m, vmax), f"acdc-edge {100 * np.mean(dense_m > 0):.0f}%"),
     ]
     rows = [np.concatenate(top, axis=1)]
     if gt_m is not None:
         bottom = [
-            _label(colourise_depth(gt_m, vmax), f"ground truth 0-{vmax:.1f} m"),
-            _label(error_map(sensor_m, gt_m), "sensor |error|/gt (0-20%)"),
-            _label(error_map(dense_m, gt_m), "acdc-edge |error|/gt (0-20%)"),
+            label_tile(colourise_depth(gt_m, vmax), f"ground truth 0-{vmax:.1f} m"),
+            label_tile(error_map(sensor_m, gt_m), "sensor |error|/gt (0-20%)"),
+            label_tile(error_map(dense_m, gt_m), "acdc-edge |error|/gt (0-20%)"),
         ]
         rows.append(np.concatenate(bottom, axis=1))
     return np.concatenate(rows, axis=0)
