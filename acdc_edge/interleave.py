@@ -3,21 +3,38 @@
 With ``emitter_on_off = 1`` the D435i toggles its projector every frame: ON (active)
 frames are completed, OFF (passive) frames feed the landmark tracker. Each frame's
 metadata should say which it is, but metadata is missing on stock kernels, absent on
-some frames, and has been reported inverted on some hosts (DEVICES.md). So the state is
-decided, in this order, from:
+some frames, and has been reported inverted on some hosts; frames are dropped, and the
+alternation is not always regular (DEVICES.md). A wrong label is worse than no label (an
+OFF frame completed as ON has no dots; an ON frame fed to the tracker breaks its
+matching), so a frame the evidence does not settle is *skipped*, never guessed. Each
+frame is decided, in this order:
 
-1. the metadata, when present, checked against the image: the dots raise the IR image's
-   high-frequency contrast (:func:`dot_contrast`); metadata that keeps disagreeing
-   with the image is taken as inverted, with a warning;
-2. the image alone: its contrast against the frame before's (the scene changes slowly,
-   the dots switch every frame);
-3. the phase: the state alternates, so a frame the image cannot decide takes the
-   opposite of the frame before.
+0. its frame number: a number seen before is a duplicate, one below the last a
+   reordered frame; both are skipped. A gap counts the frames dropped.
+1. the image: the dots raise the IR image's high-frequency contrast
+   (:func:`dot_contrast`). The vote compares the frame with the one just before (the
+   scene changes slowly, the dots switch every frame) and with the ON and OFF contrast
+   levels learnt from the frames labelled so far; a vote inside the dead zone between
+   the levels, or two votes that disagree, is no vote.
+2. the metadata, when present: taken when the image agrees (which confirms it), skipped
+   as a conflict when the image disagrees; metadata that keeps disagreeing is taken as
+   inverted, with a warning. Metadata without an image vote is taken once the image has
+   confirmed it, or once ``trust_metadata_after`` frames have passed without the image
+   being able to tell (dots invisible: sunlight, far or black surfaces).
+3. the image vote alone, when there is no metadata.
+4. the phase: with neither, a frame takes the state of the last labelled frame flipped
+   once per frame number since, but only while the stream is known to alternate (never
+   before the first labelled frame, never while the emitter looks stuck).
+
+An emitter that stays on or off (``stuck_after`` labelled frames in a row in one state)
+is reported once per episode; its frames keep their (single) state, and the phase is not
+used until the stream alternates again.
 """
 
 from __future__ import annotations
 
 import logging
+import math
 from collections import deque
 from dataclasses import dataclass
 
@@ -25,6 +42,10 @@ import cv2
 import numpy as np
 
 log = logging.getLogger(__name__)
+
+#: Sources of a label (the frame is used) and reasons for a skip (emitter_on is None).
+LABEL_SOURCES = ("metadata", "image", "phase")
+SKIP_REASONS = ("duplicate", "reordered", "conflict", "unconfirmed", "undecided")
 
 
 def dot_contrast(ir: np.ndarray) -> float:
@@ -42,45 +63,89 @@ def dot_contrast(ir: np.ndarray) -> float:
 
 @dataclass(frozen=True)
 class EmitterDecision:
-    """The state given to one frame and what it was decided from."""
+    """The state given to one frame and what it was decided from.
 
-    emitter_on: bool
-    source: str  # "metadata" | "image" | "phase"
+    ``emitter_on`` is None for a skipped frame; ``source`` is then one of
+    :data:`SKIP_REASONS`, else one of :data:`LABEL_SOURCES`."""
+
+    emitter_on: bool | None
+    source: str
     contrast: float
+
+    @property
+    def skipped(self) -> bool:
+        return self.emitter_on is None
 
 
 class Demultiplexer:
-    """Labels each frame of an interleaved stream ON or OFF (see the module docstring).
+    """Labels each frame of an interleaved stream ON, OFF or skipped (see the module
+    docstring for the decision order).
 
     Args:
-        history: metadata-labelled frames over which disagreements are counted.
-        margin: the image decides only when its contrast differs from the frame
-            before's by more than this ratio (1 + margin).
-        disagree_limit: of the last ``history`` metadata-labelled frames, how many must
-            contradict the image before the metadata is taken as inverted.
+        history: metadata-and-image frames over which disagreements are counted.
+        margin: the image votes only when its contrast differs from the frame before's
+            by more than this ratio (1 + margin), and the ON and OFF levels count as
+            learnt only when they are that far apart.
+        disagree_limit: of the last ``history`` such frames, how many must contradict
+            the image before the metadata is taken as inverted.
+        stuck_after: labelled frames in a row in one state that report a stuck emitter.
+        trust_metadata_after: frames after which metadata the image cannot check is
+            taken anyway.
+        level_rate: weight of a new frame in the ON / OFF contrast levels (an EMA).
     """
 
-    def __init__(self, history: int = 8, margin: float = 0.15, disagree_limit: int = 6):
+    def __init__(self, history: int = 8, margin: float = 0.15, disagree_limit: int = 6,
+                 stuck_after: int = 8, trust_metadata_after: int = 30,
+                 level_rate: float = 0.3):
         if history < 2:
             raise ValueError(f"history must be >= 2, got {history}")
         if not 1 <= disagree_limit <= history:
             raise ValueError(f"disagree_limit must be in 1..history, got {disagree_limit}")
+        if margin <= 0:
+            raise ValueError(f"margin must be > 0, got {margin}")
+        if stuck_after < 2:
+            raise ValueError(f"stuck_after must be >= 2, got {stuck_after}")
+        if not 0 < level_rate <= 1:
+            raise ValueError(f"level_rate must be in (0, 1], got {level_rate}")
         self.margin = margin
         self.disagree_limit = disagree_limit
+        self.stuck_after = stuck_after
+        self.trust_metadata_after = trust_metadata_after
+        self.level_rate = level_rate
         self._disagree: deque[bool] = deque(maxlen=history)
         self.metadata_inverted = False
-        self.counts = {"metadata": 0, "image": 0, "phase": 0, "disagreements": 0}
-        self._last: bool | None = None
-        self._last_contrast: float | None = None
+        self.metadata_confirmed = False
+        self.stuck: bool | None = None  # the state the emitter is stuck in, or None
+        self.counts = dict.fromkeys(
+            (*LABEL_SOURCES, *SKIP_REASONS, "dropped", "disagreements", "inversions",
+             "stuck_episodes"), 0)
+        self._levels: dict[bool, float] = {}  # state -> EMA of log contrast
+        self._last: tuple[bool, int | None, int] | None = None  # label, number, arrival
+        self._arrivals = 0
+        self._prev: tuple[float, int | None] | None = None  # last frame's contrast, number
+        self._max_number: int | None = None
+        self._seen: deque[int] = deque(maxlen=64)
+        self._run = (None, 0)  # (state, labelled frames in a row in it)
+        self._unchecked = 0  # frames with metadata the image could not check
 
-    def _image_vote(self, c: float) -> bool | None:
-        """True/False when the image is clear about the state, None when it is not.
+    # -- the image ---------------------------------------------------------------------
+    def _levels_vote(self, lc: float) -> bool | None:
+        on, off = self._levels.get(True), self._levels.get(False)
+        if on is None or off is None or on - off < math.log1p(self.margin):
+            return None
+        mid, dead = (on + off) / 2, (on - off) / 4
+        if lc > mid + dead:
+            return True
+        if lc < mid - dead:
+            return False
+        return None
 
-        Consecutive frames see nearly the same scene, so this frame's contrast is judged
-        against the frame before: the scene's own texture changes slowly, the dots
-        switch every frame."""
-        prev = self._last_contrast
-        if prev is None or max(c, prev) < 1e-4:  # nothing to compare, or black frames
+    def _pair_vote(self, c: float, gap: int | None) -> bool | None:
+        """Against the frame just before (only when it is the previous frame number)."""
+        if self._prev is None or gap not in (None, 1):
+            return None
+        prev = self._prev[0]
+        if max(c, prev) < 1e-4:  # black frames
             return None
         ratio = c / max(prev, 1e-9)
         if ratio > 1 + self.margin:
@@ -89,31 +154,125 @@ class Demultiplexer:
             return False
         return None
 
-    def push(self, ir: np.ndarray, emitter_on: bool | None = None) -> EmitterDecision:
-        """Decide one frame. ``emitter_on`` is the frame's metadata, or None without it."""
+    def _image_vote(self, c: float, gap: int | None) -> bool | None:
+        votes = {v for v in (self._pair_vote(c, gap), self._levels_vote(math.log(c + 1e-6)))
+                 if v is not None}
+        return votes.pop() if len(votes) == 1 else None
+
+    def _learn(self, state: bool, c: float) -> None:
+        lc = math.log(c + 1e-6)
+        old = self._levels.get(state)
+        self._levels[state] = lc if old is None else old + self.level_rate * (lc - old)
+
+    # -- the frame number --------------------------------------------------------------
+    def _order(self, frame_number: int | None) -> tuple[str | None, int | None]:
+        """(skip reason or None, gap to the last frame number or None when unknown)."""
+        if frame_number is None:
+            return None, None
+        n = int(frame_number)
+        if n in self._seen:
+            return "duplicate", None
+        if self._max_number is not None and n < self._max_number:
+            return "reordered", None
+        gap = None if self._max_number is None else n - self._max_number
+        if gap is not None and gap > 1:
+            self.counts["dropped"] += gap - 1
+        self._seen.append(n)
+        self._max_number = n
+        return None, gap
+
+    # -- the decision ------------------------------------------------------------------
+    def _metadata(self, meta: bool, vote: bool | None) -> tuple[bool | None, str]:
+        if vote is None:
+            self._unchecked += 1
+            if self.metadata_confirmed or self._unchecked > self.trust_metadata_after:
+                return meta, "metadata"
+            return None, "unconfirmed"
+        self._unchecked = 0
+        self._disagree.append(vote != meta)
+        if vote == meta:
+            self.metadata_confirmed = True
+            return meta, "metadata"
+        self.counts["disagreements"] += 1
+        if sum(self._disagree) >= self.disagree_limit:
+            self.metadata_inverted = not self.metadata_inverted
+            self.metadata_confirmed = False
+            self.counts["inversions"] += 1
+            log.warning("emitter metadata disagrees with the image on %d of the last %d "
+                        "frames: taking it as %s", sum(self._disagree), len(self._disagree),
+                        "inverted" if self.metadata_inverted else "not inverted")
+            self._disagree.clear()
+        return None, "conflict"
+
+    def _steps(self, frame_number: int | None) -> int | None:
+        """Frames since the last labelled one (by frame number, else by arrival)."""
+        if self._last is None:
+            return None
+        _, number, arrival = self._last
+        if frame_number is None or number is None:
+            return self._arrivals - arrival
+        return int(frame_number) - number
+
+    def _phase(self, steps: int | None) -> bool | None:
+        if steps is None or self.stuck is not None:
+            return None
+        state = self._last[0]
+        return state if steps % 2 == 0 else not state
+
+    def _note_run(self, state: bool, steps: int | None) -> None:
+        prev, length = self._run
+        if steps is not None and steps % 2 == 0:  # the same state was due: no evidence
+            length = length if prev == state else 1
+        else:
+            length = length + 1 if prev == state else 1
+        self._run = (state, length)
+        if length >= self.stuck_after and self.stuck is None:
+            self.stuck = state
+            self.counts["stuck_episodes"] += 1
+            log.warning("the emitter has been %s for %d frames in a row: it is not "
+                        "alternating (emitter_on_off not set, or HDR / emitter_always_on "
+                        "on?)", "ON" if state else "OFF", length)
+        elif length == 1 and self.stuck is not None:
+            log.info("the emitter alternates again")
+            self.stuck = None
+
+    def push(self, ir: np.ndarray, emitter_on: bool | None = None,
+             frame_number: int | None = None) -> EmitterDecision:
+        """Decide one frame.
+
+        Args:
+            ir: the left IR image, HxW uint8.
+            emitter_on: the frame's metadata, or None without it.
+            frame_number: the camera's frame counter (increments by one per frame of
+                this stream), or None when unknown.
+        """
         c = dot_contrast(ir)
-        vote = self._image_vote(c)
+        self._arrivals += 1
+        skip, gap = self._order(frame_number)
+        if skip is not None:
+            self.counts[skip] += 1
+            return EmitterDecision(None, skip, c)
+        vote = self._image_vote(c, gap)
+        if vote is not None and len(self._levels) < 2 and self._prev is not None:
+            self._learn(not vote, self._prev[0])  # a clear pair teaches both levels
         if emitter_on is not None:
-            meta = bool(emitter_on) != self.metadata_inverted
-            if vote is not None:
-                self._disagree.append(vote != meta)
-                if vote != meta:
-                    self.counts["disagreements"] += 1
-                if sum(self._disagree) >= self.disagree_limit:
-                    self.metadata_inverted = not self.metadata_inverted
-                    log.warning("emitter metadata disagrees with the image on %d of the last "
-                                "%d frames: taking it as %s", sum(self._disagree),
-                                len(self._disagree),
-                                "inverted" if self.metadata_inverted else "not inverted")
-                    self._disagree.clear()
-                    meta = not meta
-            state, source = meta, "metadata"
+            state, source = self._metadata(bool(emitter_on) != self.metadata_inverted, vote)
         elif vote is not None:
             state, source = vote, "image"
-        elif self._last is not None:
-            state, source = not self._last, "phase"
         else:
-            state, source = True, "phase"  # the first frame, undecided: the D435i starts ON
-        self._last, self._last_contrast = state, c
+            state = self._phase(self._steps(frame_number))
+            source = "phase" if state is not None else "undecided"
+        self._prev = (c, None if frame_number is None else int(frame_number))
         self.counts[source] += 1
+        if state is not None:
+            if source != "phase":
+                self._learn(state, c)
+            self._note_run(state, self._steps(frame_number))
+            number = None if frame_number is None else int(frame_number)
+            self._last = (state, number, self._arrivals)
         return EmitterDecision(state, source, c)
+
+    @property
+    def frames(self) -> int:
+        """Frames pushed so far (every one is counted under one source or reason)."""
+        return sum(self.counts[k] for k in (*LABEL_SOURCES, *SKIP_REASONS))

@@ -1,19 +1,25 @@
 """source -> demultiplex -> tracker -> complete -> sinks.
 
-One interleaved stream goes through: each frame is labelled ON or OFF
+One interleaved stream goes through: each frame is labelled ON, OFF or skipped
 (:class:`~acdc_edge.interleave.Demultiplexer`); OFF (passive) stereo frames update the
 landmark tracker with the IMU samples since the last call; ON (active) frames get the
-tracker's landmarks at their timestamp and are completed by the runtime. Sinks receive
-each :class:`CompletedFrame`. The loop is synchronous and holds one frame at a time, so
-memory stays flat and a slow sink slows the stream rather than piling frames up; a
-camera source that drops frames is the camera's own bounded queue.
+tracker's landmarks at their timestamp and are completed by the runtime; skipped frames
+(duplicates, reordered, undecided) only pass their IMU samples on. Sinks receive each
+:class:`CompletedFrame`.
+
+The loop itself is synchronous and holds one frame at a time. A live camera runs
+ahead of it in its own thread (:class:`~acdc_edge.sources.capture.CaptureThread`, a
+bounded queue where the freshest frame wins), so a slow model drops frames instead of
+making latency grow; :meth:`Pipeline.run` times every stage, from the frame's arrival
+to its completed depth, and reports a status line while it runs.
 """
 
 from __future__ import annotations
 
 import logging
+import threading
 import time
-from collections import Counter
+from collections import Counter, deque
 from collections.abc import Callable, Iterable
 from dataclasses import dataclass, field
 
@@ -25,15 +31,20 @@ from acdc_edge.landmarks import LandmarkTracker
 
 log = logging.getLogger(__name__)
 
+STAGES = ("demux", "track", "complete", "sinks", "end_to_end")
+_KEEP = 100_000  # timings kept per stage for the percentiles (bounded memory)
+
 
 @dataclass
 class StreamFrame:
     """One frame of an interleaved stereo IR stream, as a source gives it.
 
-    ``depth`` is HxW uint16 in depth units (``depth_scale`` metres each; 0 = none);
-    ``emitter_on`` the metadata (None when the host gives none); ``imu`` the (N, 7) rows
-    (t_ns, gyro rad/s, accel m/s^2, camera frame) since the previous frame, or None;
-    ``gt_depth`` (simulator only) HxW float32 metres."""
+    ``depth`` is HxW uint16 in depth units (the source's ``depth_scale`` metres each;
+    0 = none); ``emitter_on`` the metadata (None when the host gives none); ``imu`` the
+    (N, 7) rows (t_ns, gyro rad/s, accel m/s^2, camera frame) since the previous frame,
+    or None; ``gt_depth`` (simulator only) HxW float32 metres; ``frame_number`` the
+    camera's frame counter (None when unknown); ``arrival_s`` when the host received it
+    (``time.perf_counter()``; None when not measured)."""
 
     timestamp_ns: int
     ir_left: np.ndarray
@@ -42,6 +53,8 @@ class StreamFrame:
     emitter_on: bool | None = None
     imu: np.ndarray | None = None
     gt_depth: np.ndarray | None = None
+    frame_number: int | None = None
+    arrival_s: float | None = None
 
 
 @dataclass
@@ -55,31 +68,72 @@ class CompletedFrame:
     tracker_state: str
 
 
+def _percentile(values, q: float) -> float:
+    return float(np.percentile(np.asarray(values), q)) if len(values) else float("nan")
+
+
 @dataclass
 class PipelineStats:
-    """What a run did: counts, the tracker's states and the completion latency."""
+    """What a run did: counts, the tracker's states and the per-stage timings (ms)."""
 
     frames: int = 0
     active: int = 0
     passive: int = 0
+    skipped: int = 0
     emitter_sources: Counter = field(default_factory=Counter)
     tracker_states: Counter = field(default_factory=Counter)
-    landmarks: list[int] = field(default_factory=list)
-    latency_ms: list[float] = field(default_factory=list)
+    landmarks: deque = field(default_factory=lambda: deque(maxlen=_KEEP))
+    latency_ms: deque = field(default_factory=lambda: deque(maxlen=_KEEP))
+    stage_ms: dict = field(default_factory=lambda: {s: deque(maxlen=_KEEP) for s in STAGES})
+    imu_late: int = 0  # IMU rows not after the last one passed on (dropped)
+    capture_drops: int = 0  # frames the capture queue dropped (a slow consumer)
+    demux: dict = field(default_factory=dict)  # the demultiplexer's counts
+    stuck: bool | None = None
+    metadata_inverted: bool = False
     errors: list[str] = field(default_factory=list)
+    wall_s: float = 0.0
+
+    def completed_fps(self) -> float:
+        return self.active / self.wall_s if self.wall_s > 0 else float("nan")
+
+    def status_line(self) -> str:
+        """One line: completed fps, p50/p99 of the stages, drops, landmarks per frame."""
+        parts = [f"{self.frames} frames", f"{self.active} ON at {self.completed_fps():.1f}/s"]
+        for stage in ("complete", "end_to_end"):
+            v = list(self.stage_ms[stage])[-300:]
+            if v:
+                parts.append(f"{stage} p50 {_percentile(v, 50):.0f} p99 "
+                             f"{_percentile(v, 99):.0f} ms")
+        drops = self.capture_drops + self.demux.get("dropped", 0)
+        parts.append(f"drops {drops}, skipped {self.skipped}")
+        if self.landmarks:
+            parts.append(f"landmarks {np.mean(list(self.landmarks)[-30:]):.0f}")
+        if self.stuck is not None:
+            parts.append(f"EMITTER STUCK {'ON' if self.stuck else 'OFF'}")
+        return " | ".join(parts)
 
     def summary(self) -> dict:
-        lat = np.asarray(self.latency_ms) if self.latency_ms else np.full(1, np.nan)
         return {
             "frames": self.frames,
             "active": self.active,
             "passive": self.passive,
+            "skipped": self.skipped,
             "emitter_sources": dict(self.emitter_sources),
+            "demux": dict(self.demux),
+            "metadata_inverted": self.metadata_inverted,
+            "emitter_stuck": None if self.stuck is None else ("on" if self.stuck else "off"),
             "tracker_states": dict(self.tracker_states),
             "landmarks_per_active_frame": float(np.mean(self.landmarks)) if self.landmarks
             else 0.0,
-            "complete_ms_p50": float(np.percentile(lat, 50)),
-            "complete_ms_p99": float(np.percentile(lat, 99)),
+            "complete_ms_p50": _percentile(self.latency_ms, 50),
+            "complete_ms_p99": _percentile(self.latency_ms, 99),
+            "stage_ms": {s: {"p50": _percentile(v, 50), "p99": _percentile(v, 99)}
+                         for s, v in self.stage_ms.items() if len(v)},
+            "capture_drops": self.capture_drops,
+            "camera_drops": self.demux.get("dropped", 0),
+            "imu_late_rows": self.imu_late,
+            "wall_s": self.wall_s,
+            "completed_per_s": self.completed_fps(),
             "errors": list(self.errors),
         }
 
@@ -93,23 +147,22 @@ class Pipeline:
             ``complete(ir, depth, landmarks, depth_scale=...)``).
         tracker: a :class:`~acdc_edge.landmarks.LandmarkTracker`; None makes one.
         use_landmarks: False completes without landmarks (the paper's 0 % ablation).
+        demux: a :class:`~acdc_edge.interleave.Demultiplexer`; None makes one.
     """
 
     def __init__(self, calibration: StereoCalibration, runtime, tracker=None,
-                 use_landmarks: bool = True):
+                 use_landmarks: bool = True, demux: Demultiplexer | None = None):
         self.calibration = calibration
         self.runtime = runtime
         self.tracker = tracker if tracker is not None else LandmarkTracker(calibration)
-        self.demux = Demultiplexer()
+        self.demux = demux if demux is not None else Demultiplexer()
         self.use_landmarks = use_landmarks
         self.stats = PipelineStats()
         self._imu: list[np.ndarray] = []
+        self._imu_t_last = -np.inf
 
-    def push(self, frame: StreamFrame) -> CompletedFrame | None:
-        """One frame in; the completed frame out when it was an active one."""
-        self.stats.frames += 1
-        decision = self.demux.push(frame.ir_left, frame.emitter_on)
-        self.stats.emitter_sources[decision.source] += 1
+    def _take_imu(self, frame: StreamFrame) -> np.ndarray | None:
+        """The IMU rows since the last call, sorted, none older than those passed on."""
         if frame.imu is not None:
             rows = np.asarray(frame.imu, np.float64)
             if rows.ndim != 2 or rows.shape[1] != 7:
@@ -117,12 +170,42 @@ class Pipeline:
                                  f"accel xyz m/s^2), got shape {rows.shape}")
             if len(rows):
                 self._imu.append(rows)
-        imu = np.concatenate(self._imu) if self._imu else None
+        if not self._imu:
+            return None
+        imu = np.concatenate(self._imu)
         self._imu.clear()
+        imu = imu[np.argsort(imu[:, 0], kind="stable")]
+        late = imu[:, 0] <= self._imu_t_last
+        if late.any():
+            self.stats.imu_late += int(late.sum())
+            imu = imu[~late]
+        if len(imu):
+            self._imu_t_last = imu[-1, 0]
+        return imu if len(imu) else None
+
+    def push(self, frame: StreamFrame) -> CompletedFrame | None:
+        """One frame in; the completed frame out when it was an active one."""
+        t0 = time.perf_counter()
+        self.stats.frames += 1
+        decision = self.demux.push(frame.ir_left, frame.emitter_on, frame.frame_number)
+        self.stats.emitter_sources[decision.source] += 1
+        self.stats.demux = self.demux.counts
+        self.stats.stuck = self.demux.stuck
+        self.stats.metadata_inverted = self.demux.metadata_inverted
+        t1 = time.perf_counter()
+        self.stats.stage_ms["demux"].append((t1 - t0) * 1e3)
+        if decision.emitter_on is None:
+            self.stats.skipped += 1
+            if frame.imu is not None and len(frame.imu):
+                self._imu.append(np.asarray(frame.imu, np.float64))  # for the next frame
+            return None
+        imu_t_before = self._imu_t_last
+        imu = self._take_imu(frame)
         if not decision.emitter_on:
             self.stats.passive += 1
             result = self.tracker.track(frame.ir_left, frame.ir_right, frame.timestamp_ns, imu)
             self.stats.tracker_states[result.state] += 1
+            self.stats.stage_ms["track"].append((time.perf_counter() - t1) * 1e3)
             return None
         self.stats.active += 1
         landmarks = np.zeros((0, 3))
@@ -132,25 +215,56 @@ class Pipeline:
                 landmarks = self.tracker.landmarks_at(frame.timestamp_ns, imu)
             except ValueError as exc:  # too long since the last passive frame
                 self.stats.errors.append(f"landmarks at {frame.timestamp_ns}: {exc}")
+                del self.stats.errors[:-100]
         elif imu is not None:
             self._imu.append(imu)  # keep the samples for the first passive frame
+            self._imu_t_last = imu_t_before
         self.stats.landmarks.append(len(landmarks))
-        t0 = time.perf_counter()
+        t2 = time.perf_counter()
         dense = self.runtime.complete(frame.ir_left, frame.depth, landmarks,
                                       depth_scale=self.calibration.depth_scale)
-        ms = (time.perf_counter() - t0) * 1e3
+        ms = (time.perf_counter() - t2) * 1e3
         self.stats.latency_ms.append(ms)
+        self.stats.stage_ms["complete"].append(ms)
         return CompletedFrame(frame, dense, landmarks, ms, last.state if last else "none")
 
     def run(self, frames: Iterable[StreamFrame],
-            sinks: Iterable[Callable[[CompletedFrame], None]] = ()) -> PipelineStats:
-        """Push every frame; give each completed one to every sink."""
+            sinks: Iterable[Callable[[CompletedFrame], None]] = (),
+            stop: threading.Event | None = None,
+            on_status: Callable[[PipelineStats], None] | None = None,
+            status_every_s: float = 1.0) -> PipelineStats:
+        """Push every frame; give each completed one to every sink.
+
+        Ends when ``frames`` ends or ``stop`` is set; ``on_status(stats)`` is called about
+        every ``status_every_s`` seconds and once at the end. Exceptions from the source,
+        the model or a sink propagate (the stats so far stay in :attr:`stats`)."""
         sinks = list(sinks)
-        for frame in frames:
-            done = self.push(frame)
-            if done is not None:
-                for sink in sinks:
-                    sink(done)
+        start = time.perf_counter()
+        next_status = start + status_every_s
+        try:
+            for frame in frames:
+                done = self.push(frame)
+                if done is not None:
+                    t0 = time.perf_counter()
+                    for sink in sinks:
+                        sink(done)
+                    t1 = time.perf_counter()
+                    self.stats.stage_ms["sinks"].append((t1 - t0) * 1e3)
+                    if frame.arrival_s is not None:
+                        self.stats.stage_ms["end_to_end"].append((t1 - frame.arrival_s) * 1e3)
+                self.stats.capture_drops = int(getattr(frames, "drops", 0))
+                now = time.perf_counter()
+                self.stats.wall_s = now - start
+                if on_status is not None and now >= next_status:
+                    on_status(self.stats)
+                    next_status = now + status_every_s
+                if stop is not None and stop.is_set():
+                    break
+        finally:
+            self.stats.capture_drops = int(getattr(frames, "drops", 0))
+            self.stats.wall_s = time.perf_counter() - start
+        if on_status is not None:
+            on_status(self.stats)
         return self.stats
 
 
@@ -162,4 +276,4 @@ def sim_stream(camera, n: int) -> Iterable[StreamFrame]:
         imu = camera.imu_between(prev_t, f.timestamp_ns) if prev_t is not None else None
         prev_t = f.timestamp_ns
         yield StreamFrame(f.timestamp_ns, f.ir_left, f.ir_right, f.depth, f.emitter_on, imu,
-                          f.gt_depth)
+                          f.gt_depth, frame_number=f.index)

@@ -1,0 +1,67 @@
+"""Frame sources: each yields :class:`~acdc_edge.pipeline.StreamFrame` and carries the
+:class:`~acdc_edge.calibration.StereoCalibration` it was captured with (read from the
+device or the file, never typed in).
+
+``open_source(spec)`` takes what ``acdc-edge run --device`` takes:
+
+- ``sim``: the simulated interleaved D435i (:mod:`acdc_edge.sources.sim`);
+- ``realsense`` / ``realsense:SERIAL``: a live RealSense through pyrealsense2;
+- ``replay:FILE``: a librealsense recording (.db3, legacy .bag);
+- ``oak`` / ``oak:MXID``: an OAK-D Pro through depthai 3.x;
+- ``dataset:DIR``: a sequence of our dataset layout or the released ACDC data.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+from acdc_edge.sources.base import DeviceInfo, FrameSource, SourceError
+
+__all__ = ["DeviceInfo", "FrameSource", "SourceError", "open_source", "parse_device"]
+
+KINDS = ("sim", "realsense", "replay", "oak", "dataset")
+
+
+def parse_device(spec: str) -> tuple[str, str | None]:
+    """'realsense:123' -> ('realsense', '123'); 'sim' -> ('sim', None). Raises ValueError
+    naming the accepted forms."""
+    kind, _, arg = str(spec).partition(":")
+    kind = kind.strip().lower()
+    if kind not in KINDS:
+        raise ValueError(f"--device {spec!r}: expected sim, realsense[:SERIAL], "
+                         f"replay:FILE, oak[:MXID] or dataset:DIR")
+    if kind in ("replay", "dataset") and not arg:
+        raise ValueError(f"--device {kind}: needs a path ({kind}:PATH)")
+    if kind == "sim" and arg:
+        raise ValueError(f"--device {spec!r}: sim takes no argument")
+    return kind, (arg or None)
+
+
+def open_source(spec: str, *, frames: int | None = None, realtime: bool = False,
+                seed: int = 0, width: int = 848, height: int = 480, fps: int = 30,
+                imu: bool = True) -> FrameSource:
+    """The source named by ``spec`` (see the module docstring), opened and streaming.
+
+    ``frames`` bounds the simulator (it has no endless mode; default 40); ``realtime``
+    paces a recording or a dataset by its timestamps; ``width``/``height``/``fps`` pick a
+    live camera's mode."""
+    kind, arg = parse_device(spec)
+    if kind == "sim":
+        from acdc_edge.sources.sim import SimSource
+
+        return SimSource(frames or 40, seed=seed)
+    if kind == "replay":
+        from acdc_edge.sources.realsense import ReplaySource
+
+        return ReplaySource(Path(arg), realtime=realtime, imu=imu)
+    if kind == "realsense":
+        from acdc_edge.sources.realsense import RealSenseSource
+
+        return RealSenseSource(arg, width, height, fps, imu=imu)
+    if kind == "oak":
+        from acdc_edge.sources.oak import OakSource
+
+        return OakSource(arg, width=width, height=height, fps=fps)
+    from acdc_edge.sources.dataset import DatasetSource
+
+    return DatasetSource(Path(arg), realtime=realtime)

@@ -1,0 +1,36 @@
+"""The simulated interleaved D435i as a source (``--device sim``)."""
+
+from __future__ import annotations
+
+from collections.abc import Iterator
+
+from acdc_edge.pipeline import StreamFrame, sim_stream
+from acdc_edge.sources.base import DeviceInfo, FrameSource
+
+
+class SimSource(FrameSource):
+    """Frames 0 .. ``frames`` - 1 of a :class:`~acdc_edge.sim.SimulatedD435i` (with the
+    IMU rows since the frame before, the ground truth and the frame number).
+
+    Args:
+        frames: how many frames (the simulator renders each; there is no endless mode).
+        camera: a SimulatedD435i; None makes one from ``config`` / ``seed``.
+    """
+
+    realtime = False
+
+    def __init__(self, frames: int, camera=None, seed: int = 0, config=None):
+        from acdc_edge.sim import SimConfig, SimulatedD435i
+
+        if frames < 1:
+            raise ValueError(f"frames must be >= 1, got {frames}")
+        self.camera = camera if camera is not None else SimulatedD435i(
+            config if config is not None else SimConfig(seed=seed))
+        self.frames = int(frames)
+        self.calibration = self.camera.calibration
+        cfg = self.camera.config
+        self.info = DeviceInfo("sim", "acdc-edge simulated D435i", f"SIM{cfg.seed:06d}",
+                               extra={"fps": cfg.fps, "imu_rate_hz": cfg.imu_rate_hz})
+
+    def _frames(self) -> Iterator[StreamFrame]:
+        return iter(sim_stream(self.camera, self.frames))
