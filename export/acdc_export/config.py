@@ -19,6 +19,7 @@ default_conf: dict[str, Any] = {
         "fusion": "branches",  # 'branches' (ACDC: 3 sub-networks) | 'concat' (one, 3-ch input)
         "exchange": "max",  # 'max' (the paper) | 'mean' (CEN) | 'none'
         "exchange_threshold": 2e-2,  # |gamma| below this -> channel exchanged (official code)
+        "exchange_after": "bn2",  # which BN of a residual block exchanges (official: bn2)
         "min_depth": 0.3,  # metres; 1 / Dmax, Dmax = 1/0.3
         "max_depth": 20.0,  # metres; 1 / Dmin, Dmin = 1/20
         "ir_mean": 85.0,  # IR input normalisation (official configs), raw 0..255 in
@@ -30,6 +31,10 @@ default_conf: dict[str, Any] = {
         "rcu_kernel": None,  # RCU conv size; None -> 3, or 1 for 'lite' (the 30 ms budget)
         "prior": "none",  # 'none' (the paper) | 'pushpull': refine a classical fill (ours)
         "prior_saturation": 100.0,  # push-pull: keep cells with any sample (4: classic)
+        "net_scale": 1.0,  # the network runs on inputs resized by this (0.5: 832x480 -> 416x240);
+        # the prior and the output stay at the input size (ours: the 20 ms budget)
+        "residual_gate": "none",  # 'none' | 'holes': the residual only where the sensor has
+        # no depth, so the sensor's measurements pass through (ours; pushpull prior only)
         "init_depth": None,  # metres: heads biased to answer this untrained (None: d = 0.5)
         "pretrained": None,  # optional local ImageNet checkpoint (torchvision key names)
     },
@@ -44,6 +49,9 @@ default_conf: dict[str, Any] = {
         "w_sparse": 1.0,
         "w_smooth": 1e-5,
         "w_gamma": 2e-6,
+        "photo_scales": None,  # photometric term on the finest N scales (None: all 4)
+        "w_holdout": 0.0,  # ours: relative error on sensor pixels hidden from the input
+        "w_supervised": 0.0,  # DIAGNOSTIC upper bound on simulator GT; never shipped
     },
     "data": {
         "size": None,  # [W, H] network size (multiples of 16); None: the data cropped to 32s
@@ -56,6 +64,10 @@ default_conf: dict[str, Any] = {
         "neighbour_fallback": "skip",  # 'skip' frames with no such pair | 'nearest'
         "val_sequences": 1,  # the last N sequences (sorted by name) validate
         "median_kernel": 9,  # L_smooth's edges from the 9x9-median-filtered IR (no dots)
+        "crop": None,  # [W, H]: random crops of the framed frame (K shifted); None: whole
+        "holdout": None,  # ours: {"blocks": [lo, hi], "size": [lo, hi] px, "prob": p}:
+        # hide random blocks of the sensor depth from the network's input (L_holdout)
+        "cache": True,  # decode each sequence once into an uncompressed .npy cache
         "augment": True,
         "aug_prob": 0.5,  # each augmentation with 50% chance, network inputs only
         "brightness": [0.8, 1.2],
@@ -73,7 +85,8 @@ default_conf: dict[str, Any] = {
         "dropblock_ramp_epochs": 1,  # ... linearly over this many epochs
         "seed": 0,
         "workers": 0,
-        "threads": None,  # torch.set_num_threads; None leaves torch's default
+        "threads": None,  # torch.set_num_threads; None: 1 (safe beside other processes)
+        "val_max_samples": None,  # validate on this many evenly spaced samples (None: all)
         "log_images_every": 1,  # epochs between TensorBoard image grids
         "stop_at": None,  # ISO-8601 UTC time: checkpoint and stop cleanly by then
         "max_minutes": None,  # wall-time budget for this invocation

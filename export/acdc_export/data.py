@@ -12,8 +12,11 @@ NETWORK inputs ('ir', 'depth', 'sparse'); the loss images stay as recorded, and
 
 from __future__ import annotations
 
+import dataclasses
+import hashlib
 import logging
 import math
+import os
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -193,6 +196,121 @@ def corner_points(ir: np.ndarray, depth: np.ndarray, count: int) -> np.ndarray:
     return np.column_stack([iu[keep], iv[keep], z[keep]]).astype(np.float64)
 
 
+class FrameCache:
+    """A sequence's frames decoded once into uncompressed .npy files beside it
+    (``<seq>/.acdc_cache/``), then read through memory maps: a training sample reads each
+    of its seven images as a copy instead of a PNG decode (about 5 ms each at 848x480).
+
+    The cache is keyed by the sequence's timestamps and image size; a stale or damaged
+    cache is rebuilt, and where the folder is not writable the PNGs are read directly.
+    Same interface as ``Sequence`` for what training reads: ir0, ir1, depth0, gt_depth,
+    and every other attribute passed through."""
+
+    FILES = ("ir0", "ir1", "depth0", "gt")
+
+    def __init__(self, seq):
+        self._seq = seq
+        self._maps: dict[str, np.ndarray] | None = None
+        self._has_gt: np.ndarray | None = None
+
+    def __getattr__(self, name):
+        if name.startswith("_"):
+            raise AttributeError(name)
+        return getattr(self._seq, name)
+
+    def _key(self) -> str:
+        h = hashlib.sha1(np.asarray(self._seq.timestamps, np.int64).tobytes())
+        h.update(f"{self._seq.calibration.width}x{self._seq.calibration.height}".encode())
+        return h.hexdigest()[:16]
+
+    def _open(self) -> dict[str, np.ndarray] | None:
+        if self._maps is not None:
+            return self._maps or None
+        folder = Path(self._seq.path) / ".acdc_cache" / self._key()
+        try:
+            if not (folder / "complete").is_file():
+                self._build(folder)
+            self._maps = {k: np.load(folder / f"{k}.npy", mmap_mode="r") for k in self.FILES}
+            self._has_gt = np.load(folder / "has_gt.npy")
+            n = len(self._seq)
+            if any(m.shape[0] != n for m in self._maps.values()) or len(self._has_gt) != n:
+                raise ValueError("frame count differs")
+        except (OSError, ValueError, AttributeError) as exc:
+            log.warning("%s: no frame cache (%s); decoding the PNGs", seq_name(self._seq), exc)
+            self._maps = {}
+            return None
+        return self._maps
+
+    def _build(self, folder: Path) -> None:
+        seq, n = self._seq, len(self._seq)
+        h, w = seq.calibration.height, seq.calibration.width
+        tmp = folder.with_name(folder.name + f".tmp{os.getpid()}")
+        tmp.mkdir(parents=True, exist_ok=True)
+        arrays = {
+            "ir0": np.lib.format.open_memmap(tmp / "ir0.npy", "w+", np.uint8, (n, h, w)),
+            "ir1": np.lib.format.open_memmap(tmp / "ir1.npy", "w+", np.uint8, (n, h, w)),
+            "depth0": np.lib.format.open_memmap(tmp / "depth0.npy", "w+", np.uint16, (n, h, w)),
+            "gt": np.lib.format.open_memmap(tmp / "gt.npy", "w+", np.float32, (n, h, w)),
+        }
+        has_gt = np.zeros(n, bool)
+        for i in range(n):
+            arrays["ir0"][i], arrays["ir1"][i] = seq.ir0(i), seq.ir1(i)
+            arrays["depth0"][i] = seq.depth0(i)
+            gt = seq.gt_depth(i)
+            has_gt[i] = gt is not None
+            arrays["gt"][i] = 0.0 if gt is None else gt
+        for a in arrays.values():
+            a.flush()
+        np.save(tmp / "has_gt.npy", has_gt)
+        (tmp / "complete").write_text("ok\n")
+        if folder.exists():
+            import shutil
+
+            shutil.rmtree(folder)
+        tmp.replace(folder)
+        log.info("%s: frame cache written (%d frames)", seq.path, n)
+
+    def _get(self, key: str, i: int, fallback):
+        maps = self._open()
+        return fallback(i) if maps is None else np.array(maps[key][i])
+
+    def ir0(self, i: int) -> np.ndarray:
+        return self._get("ir0", i, self._seq.ir0)
+
+    def ir1(self, i: int) -> np.ndarray:
+        return self._get("ir1", i, self._seq.ir1)
+
+    def depth0(self, i: int) -> np.ndarray:
+        return self._get("depth0", i, self._seq.depth0)
+
+    def gt_depth(self, i: int) -> np.ndarray | None:
+        maps = self._open()
+        if maps is None:
+            return self._seq.gt_depth(i)
+        return np.array(maps["gt"][i]) if self._has_gt[i] else None
+
+
+def holdout_mask(height: int, width: int, conf: dict, g: torch.Generator) -> np.ndarray:
+    """(H, W) bool: random rectangles and ellipses to hide from the network's depth input.
+
+    ``conf``: {"blocks": [lo, hi], "size": [lo, hi] (px, each side), "prob": p}."""
+    mask = np.zeros((height, width), np.uint8)
+    if torch.rand((), generator=g) >= float(conf.get("prob", 1.0)):
+        return mask.astype(bool)
+    lo, hi = conf.get("blocks", [1, 4])
+    smin, smax = conf.get("size", [16, 96])
+    n = int(torch.randint(int(lo), int(hi) + 1, (), generator=g))
+    for _ in range(n):
+        bw, bh = (int(torch.randint(int(smin), int(smax) + 1, (), generator=g)) for _ in "wh")
+        cx = int(torch.randint(0, width, (), generator=g))
+        cy = int(torch.randint(0, height, (), generator=g))
+        if torch.rand((), generator=g) < 0.5:
+            cv2.rectangle(mask, (cx - bw // 2, cy - bh // 2), (cx + bw // 2, cy + bh // 2), 1, -1)
+        else:
+            cv2.ellipse(mask, (cx, cy), (bw // 2, bh // 2), 0, 0, 360, 1, -1)
+    return mask.astype(bool)
+
+
 class ActiveFrames(Dataset):
     """Samples (active frame + passive neighbours) over one or more sequences.
 
@@ -209,6 +327,10 @@ class ActiveFrames(Dataset):
         self.augment = augment and self.conf["augment"]
         self.generator = torch.Generator().manual_seed(seed)
         self.seqs = [open_sequence(s) for s in sequences]
+        if self.conf["cache"]:
+            # on-disk sequences only (tests hand in in-memory ones)
+            self.seqs = [FrameCache(s) if hasattr(s, "path") and not isinstance(s, FrameCache)
+                         else s for s in self.seqs]
         self.items: list[tuple[int, int, int, int]] = []
         self.poses = []
         for k, seq in enumerate(self.seqs):
@@ -230,13 +352,32 @@ class ActiveFrames(Dataset):
                 "use data.neighbour_fallback='nearest' or lower data.min_baseline")
         calib = self.seqs[0].calibration
         self.framing = Framing.make(calib.width, calib.height, self.conf["size"])
+        self.crop = None
+        if self.conf["crop"] is not None and augment:
+            cw, ch = (int(v) for v in self.conf["crop"])
+            if cw % 16 or ch % 16 or cw > self.framing.width or ch > self.framing.height:
+                raise ValueError(f"data.crop must be multiples of 16 within the "
+                                 f"{self.framing.width}x{self.framing.height} frame, got "
+                                 f"{cw}x{ch}")
+            self.crop = (cw, ch)
+
+    def sample_framing(self) -> Framing:
+        """The framing of one sample: the whole framed image, or (training with
+        ``data.crop``) a random crop of it, its intrinsics shifted with it."""
+        fr = self.framing
+        if self.crop is None:
+            return fr
+        cw, ch = self.crop
+        dx = int(torch.randint(0, fr.width - cw + 1, (), generator=self.generator))
+        dy = int(torch.randint(0, fr.height - ch + 1, (), generator=self.generator))
+        return dataclasses.replace(fr, x0=fr.x0 + dx, y0=fr.y0 + dy, width=cw, height=ch)
 
     def __len__(self) -> int:
         return len(self.items)
 
     def __getitem__(self, index: int) -> dict[str, torch.Tensor]:
         k, t, prev, nxt = self.items[index]
-        seq, poses, fr = self.seqs[k], self.poses[k], self.framing
+        seq, poses, fr = self.seqs[k], self.poses[k], self.sample_framing()
         calib = fr.calibration(seq.calibration)
         ir_on = fr.image(seq.ir0(t))
         depth = fr.image(seq.depth0(t).astype(np.float32) * seq.calibration.depth_scale, True)
@@ -258,7 +399,13 @@ class ActiveFrames(Dataset):
             "T_next_t": torch.as_tensor(np.linalg.inv(poses[nxt]) @ poses[t], dtype=torch.float32),
             "T_right_left": torch.as_tensor(np.linalg.inv(calib.T_left_right), dtype=torch.float32),
         })
-        out.update(self.network_inputs(image_tensor(ir_on), out["depth_sd"], out["sparse_s"]))
+        net_depth = out["depth_sd"]
+        if self.augment and self.conf["holdout"]:
+            hidden = holdout_mask(fr.height, fr.width, self.conf["holdout"], self.generator)
+            hidden &= depth > 0
+            out["holdout"] = image_tensor(hidden.astype(np.float32))
+            net_depth = net_depth * (1.0 - out["holdout"])
+        out.update(self.network_inputs(image_tensor(ir_on), net_depth, out["sparse_s"]))
         return out
 
     def sparse_points(self, seq, t: int) -> np.ndarray:
@@ -331,7 +478,10 @@ def undo_augmentation(x: torch.Tensor, flip: torch.Tensor, angle: torch.Tensor):
     """Map a (B, C, H, W) prediction made on augmented inputs back to the recorded frame.
 
     Returns (x, valid): valid (B, 1, H, W) marks the pixels the rotated input covered."""
-    back = rotate(x, -angle)
-    valid = rotate(torch.ones_like(x[:, :1]), -angle) > 0.999
+    if bool((angle == 0).all()):  # nothing rotated: no resampling (it costs a grid_sample)
+        back, valid = x, torch.ones_like(x[:, :1], dtype=torch.bool)
+    else:
+        back = rotate(x, -angle)
+        valid = rotate(torch.ones_like(x[:, :1]), -angle) > 0.999
     f = flip.reshape(-1, 1, 1, 1)
     return torch.where(f, back.flip(-1), back), torch.where(f, valid.flip(-1), valid)

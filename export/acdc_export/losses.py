@@ -19,13 +19,20 @@ PASSIVE = ("temp_R", "temp_L", "stereo_prev", "stereo_next")
 def ssim(x: torch.Tensor, y: torch.Tensor, c1: float = 0.01**2, c2: float = 0.03**2):
     """Per-pixel SSIM over 3x3 windows (monodepth2), reflection padding, images 0..1."""
     x, y = F.pad(x, [1, 1, 1, 1], mode="reflect"), F.pad(y, [1, 1, 1, 1], mode="reflect")
-    mu_x, mu_y = F.avg_pool2d(x, 3, 1), F.avg_pool2d(y, 3, 1)
-    sigma_x = F.avg_pool2d(x * x, 3, 1) - mu_x**2
-    sigma_y = F.avg_pool2d(y * y, 3, 1) - mu_y**2
-    sigma_xy = F.avg_pool2d(x * y, 3, 1) - mu_x * mu_y
+    mu_x, mu_y = box3(x), box3(y)
+    sigma_x = box3(x * x) - mu_x**2
+    sigma_y = box3(y * y) - mu_y**2
+    sigma_xy = box3(x * y) - mu_x * mu_y
     num = (2 * mu_x * mu_y + c1) * (2 * sigma_xy + c2)
     den = (mu_x**2 + mu_y**2 + c1) * (sigma_x + sigma_y + c2)
     return num / den
+
+
+def box3(x: torch.Tensor) -> torch.Tensor:
+    """The 3x3 mean of (B, C, H, W), valid part only (H-2, W-2): ``avg_pool2d(x, 3, 1)``
+    as separable shifted adds, several times faster than the pooling kernel on a CPU."""
+    rows = x[..., :-2, :] + x[..., 1:-1, :] + x[..., 2:, :]
+    return (rows[..., :-2] + rows[..., 1:-1] + rows[..., 2:]) * (1.0 / 9.0)
 
 
 def pe(a: torch.Tensor, b: torch.Tensor, ssim_weight: float = 0.85) -> torch.Tensor:
@@ -95,10 +102,11 @@ def per_pixel_min(entries: list[tuple[torch.Tensor, torch.Tensor]]):
     """Per-pixel min over (map, valid) entries; an invalid entry never wins.
 
     Returns (min map, valid): valid where at least one entry is usable."""
-    maps = [torch.where(v, m, torch.full_like(m, float("inf"))) for m, v in entries]
-    best = torch.cat(maps, dim=1).amin(dim=1, keepdim=True)
-    valid = torch.cat([v for _, v in entries], dim=1).any(dim=1, keepdim=True)
-    return torch.where(valid, best, torch.zeros_like(best)), valid
+    maps = torch.cat([m for m, _ in entries], dim=1)
+    valids = torch.cat([v for _, v in entries], dim=1)
+    best = maps.masked_fill(~valids, float("inf")).amin(dim=1, keepdim=True)
+    valid = valids.any(dim=1, keepdim=True)
+    return best.masked_fill(~valid, 0.0), valid
 
 
 def min_passive(losses: dict, identity: dict | None = None):
@@ -149,7 +157,8 @@ def l_s(depth: torch.Tensor, sparse: torch.Tensor) -> torch.Tensor:
 def l_smooth(disp: torch.Tensor, image: torch.Tensor) -> torch.Tensor:
     """Edge-aware smoothness of the mean-normalised disparity (monodepth2); ``image`` is
     the 9x9-median-filtered IR (the dots removed), resized here to disp's size."""
-    image = F.interpolate(image, size=disp.shape[-2:], mode="area")
+    if image.shape[-2:] != disp.shape[-2:]:
+        image = F.interpolate(image, size=disp.shape[-2:], mode="area")
     d = disp / (disp.mean(dim=(2, 3), keepdim=True) + 1e-7)
     dx, dy = (d[..., :, :-1] - d[..., :, 1:]).abs(), (d[..., :-1, :] - d[..., 1:, :]).abs()
     ix = (image[..., :, :-1] - image[..., :, 1:]).abs().mean(1, keepdim=True)
@@ -171,27 +180,64 @@ def scale_weight(l: int, rule: str = "inverse_square") -> float:
     return 1.0 / l**2 if rule == "inverse_square" else 1.0
 
 
+def l_holdout(depth: torch.Tensor, depth_sd: torch.Tensor, holdout: torch.Tensor):
+    """Hold-out completion loss (ours, self-supervised): the mean relative error
+    |D_sd - D_hat| / D_sd over the sensor pixels that were hidden from the network's input
+    (``holdout`` (B, 1, H, W) bool). The target is the sensor's own depth, never ground
+    truth: the network learns to fill holes shaped like the sensor's from what is around."""
+    valid = holdout & (depth_sd > 0)
+    return masked_mean((depth_sd - depth).abs() / depth_sd.clamp(min=1e-3), valid)
+
+
+def l_supervised(depth: torch.Tensor, gt: torch.Tensor) -> torch.Tensor:
+    """DIAGNOSTIC ONLY (an upper bound, never shipped as self-supervised): mean relative
+    error against the simulator's ground truth depth over pixels that have it."""
+    valid = gt > 0
+    return masked_mean((gt - depth).abs() / gt.clamp(min=1e-3), valid)
+
+
 def total_loss(batch: dict, outputs: dict, model: torch.nn.Module, conf: dict):
-    """L = sum_l (w1 L_photo + w2 L_sd + w3 L_s + w4 L_smooth) / l^2 + w5 L_gamma (eq. 7).
+    """L = sum_l (w1 L_photo + w2 L_sd + w3 L_s + w4 L_smooth + w_holdout L_holdout) / l^2
+    + w5 L_gamma (eq. 7, plus our hold-out term when ``w_holdout`` > 0).
 
     ``outputs``: the model's train-mode dict ('depth' at full size, 'disp' per scale)
     in the loss images' geometry, with an optional 'valid' (B, 1, H, W) mask.
+    ``conf['photo_scales']``: the photometric term on the finest N scales only (the dots
+    wash out at the coarse ones; each term costs five warps and five SSIMs).
     Returns (loss, {term: float}) for logging."""
     valid = outputs.get("valid")
     terms = {"photo": 0.0, "sd": 0.0, "sparse": 0.0, "smooth": 0.0}
     total = 0.0
-    identity = identity_losses(batch, conf["ssim_weight"]) if conf["auto_mask"] else None
+    photo_scales = conf.get("photo_scales") or len(outputs["depth"])
+    use_photo = conf["w_photo"] > 0
+    identity = (identity_losses(batch, conf["ssim_weight"])
+                if conf["auto_mask"] and use_photo else None)
+    holdout = batch.get("holdout")
+    if holdout is not None:
+        holdout = holdout > 0.5
+        terms["holdout"] = 0.0
+    if conf.get("w_supervised", 0.0) > 0:
+        terms["supervised"] = 0.0
     for i, (depth, disp) in enumerate(zip(outputs["depth"], outputs["disp"], strict=True)):
         sd_target = batch["depth_sd"] if valid is None else batch["depth_sd"] * valid
         s_target = batch["sparse_s"] if valid is None else batch["sparse_s"] * valid
         parts = {
-            "photo": l_photo(batch, depth, conf, valid, identity),
+            "photo": (l_photo(batch, depth, conf, valid, identity)
+                      if use_photo and i < photo_scales else depth.new_zeros(())),
             "sd": l_sd(depth, sd_target),
             "sparse": l_s(depth, s_target),
             "smooth": l_smooth(disp, batch["ir_median"]),
         }
         weighted = (conf["w_photo"] * parts["photo"] + conf["w_sd"] * parts["sd"]
                     + conf["w_sparse"] * parts["sparse"] + conf["w_smooth"] * parts["smooth"])
+        if holdout is not None and conf.get("w_holdout", 0.0) > 0:
+            mask = holdout if valid is None else holdout & valid
+            parts["holdout"] = l_holdout(depth, batch["depth_sd"], mask)
+            weighted = weighted + conf["w_holdout"] * parts["holdout"]
+        if conf.get("w_supervised", 0.0) > 0:
+            gt = batch["gt_depth"] if valid is None else batch["gt_depth"] * valid
+            parts["supervised"] = l_supervised(depth, gt)
+            weighted = weighted + conf["w_supervised"] * parts["supervised"]
         total = total + scale_weight(i + 1, conf["scale_weight"]) * weighted
         for k, v in parts.items():
             terms[k] += float(v.detach()) / len(outputs["depth"])

@@ -68,12 +68,20 @@ class AcdcNet(nn.Module):
             threshold=conf["exchange_threshold"],
             dropblock_prob=conf["dropblock_prob"],
             dropblock_size=conf["dropblock_size"],
+            exchange_after=conf["exchange_after"],
         )
         channels = conf["decoder_channels"] or DECODER_CHANNELS[conf["backbone"]]
         kernel = conf["rcu_kernel"] or RCU_KERNEL[conf["backbone"]]
         self.decoder = RefineNetDecoder(self.encoder.channels, list(channels), kernel)
         self.alpha = nn.Parameter(torch.zeros(self.branches))  # branch scores, softmaxed
         self.register_buffer("ir_stats", torch.tensor([conf["ir_mean"], conf["ir_std"]]))
+        if conf["residual_gate"] not in ("none", "holes"):
+            raise ValueError(f"residual_gate must be 'none' or 'holes', got "
+                             f"{conf['residual_gate']!r}")
+        if conf["residual_gate"] != "none" and conf["prior"] != "pushpull":
+            raise ValueError("residual_gate='holes' needs prior='pushpull' (it gates the "
+                             "residual on the prior)")
+        net_factor(conf["net_scale"])  # validates it
         if conf["prior"] not in ("none", "pushpull"):
             raise ValueError(f"prior must be 'none' or 'pushpull', got {conf['prior']!r}")
         self.prior = None
@@ -118,21 +126,33 @@ class AcdcNet(nn.Module):
 
     def forward(self, ir: torch.Tensor, depth: torch.Tensor, sparse: torch.Tensor):
         """Eval: (B, 1, H, W) depth in metres. Train: dict of
-        'disp' (4 scales, finest first, at strides 4, 8, 16, 32, sigmoid outputs) and
-        'depth' (4 scales, each upsampled to H x W, metres)."""
+        'disp' (4 scales, finest first, at strides 4, 8, 16, 32 of the network's input,
+        sigmoid outputs; with the prior, each upsampled to H x W) and 'depth' (4 scales,
+        each at H x W, metres)."""
         if not (torch.jit.is_tracing() or torch.onnx.is_in_onnx_export()):
-            check_inputs(ir, depth, sparse)
+            check_inputs(ir, depth, sparse, self.conf["net_scale"])
         size = (ir.shape[-2], ir.shape[-1])
-        logits = self.decoder(self.encoder(self.normalise(ir, depth, sparse)))
+        net_ir, net_depth, net_sparse = downscale_inputs(ir, depth, sparse,
+                                                         self.conf["net_scale"])
+        logits = self.decoder(self.encoder(self.normalise(net_ir, net_depth, net_sparse)))
         lo, hi = self.conf["min_depth"], self.conf["max_depth"]
         if self.prior is not None:
             # every scale is a full-size residual on the prior's logit (the prior keeps
             # the sensor's detail that a stride-4 head would blur away)
             prior = self.prior(depth, sparse)
+            gate = None
+            if self.conf["residual_gate"] == "holes":
+                # 1 where the sensor has no depth in range: only there the net may move
+                # the prior (arithmetic, not Where: one cheap Mul in the exported graph)
+                gate = 1.0 - ((depth >= lo) & (depth <= hi)).to(depth.dtype)
+            scales = logits[:1] if not self.training else logits
+            disps = []
+            for x in scales:
+                residual = upsample(self.combine(x), size)
+                disps.append(torch.sigmoid(prior + (residual if gate is None
+                                                    else residual * gate)))
             if not self.training:
-                return disp_to_depth(torch.sigmoid(upsample(self.combine(logits[0]), size)
-                                                   + prior), lo, hi)
-            disps = [torch.sigmoid(upsample(self.combine(x), size) + prior) for x in logits]
+                return disp_to_depth(disps[0], lo, hi)
             return {"disp": disps, "depth": [disp_to_depth(d, lo, hi) for d in disps]}
         disps = [torch.sigmoid(self.combine(x)) for x in logits]
         if not self.training:
@@ -156,7 +176,30 @@ class AcdcNet(nn.Module):
         self.encoder.drop1.drop_prob = self.encoder.drop2.drop_prob = float(prob)
 
 
-def check_inputs(ir: torch.Tensor, depth: torch.Tensor, sparse: torch.Tensor) -> None:
+def net_factor(net_scale: float) -> int:
+    """The integer downscale factor k = 1 / net_scale (1, 2 or 4)."""
+    k = round(1.0 / float(net_scale)) if net_scale > 0 else 0
+    if k not in (1, 2, 4) or abs(k * float(net_scale) - 1.0) > 1e-6:
+        raise ValueError(f"net_scale must be 1, 0.5 or 0.25, got {net_scale!r}")
+    return k
+
+
+def downscale_inputs(ir: torch.Tensor, depth: torch.Tensor, sparse: torch.Tensor,
+                     net_scale: float):
+    """The network's inputs at ``net_scale`` of the caller's size, by integer k x k cells:
+    IR averaged; depth the mean of the cell's valid (> 0) samples, 0 where it has none;
+    sparse the cell's largest sample, so no landmark is lost. Only pooling and division:
+    static ONNX operations, no Where."""
+    k = net_factor(net_scale)
+    if k == 1:
+        return ir, depth, sparse
+    count = F.avg_pool2d((depth > 0).to(depth.dtype), k)
+    depth = F.avg_pool2d(depth, k) / count.clamp_min(1.0 / (k * k))
+    return F.avg_pool2d(ir, k), depth, F.max_pool2d(sparse, k)
+
+
+def check_inputs(ir: torch.Tensor, depth: torch.Tensor, sparse: torch.Tensor,
+                 net_scale: float = 1.0) -> None:
     for name, x in (("ir", ir), ("depth", depth), ("sparse", sparse)):
         if x.ndim != 4 or x.shape[1] != 1 or x.shape != ir.shape:
             raise ValueError(f"{name} must be (B, 1, H, W) like ir {tuple(ir.shape)}, "
@@ -164,8 +207,10 @@ def check_inputs(ir: torch.Tensor, depth: torch.Tensor, sparse: torch.Tensor) ->
         if not x.is_floating_point():
             raise ValueError(f"{name} must be a float tensor, got {x.dtype}")
     h, w = ir.shape[-2:]
-    if h % 16 or w % 16:
-        raise ValueError(f"H and W must be multiples of 16, got {w}x{h} (crop 848x480 to 832x480)")
+    m = 16 * net_factor(net_scale)
+    if h % m or w % m:
+        raise ValueError(f"H and W must be multiples of {m} (16 / net_scale), got {w}x{h} "
+                         "(crop 848x480 to 832x480)")
 
 
 def save_checkpoint(path: str | Path, model: AcdcNet, **extra: Any) -> None:

@@ -115,6 +115,11 @@ def make_loaders(conf: dict, data, rank: int, world: int):
     seed = conf["train"]["seed"]
     train_set = ActiveFrames(train_seqs, conf["data"], augment=True, seed=seed + rank)
     val_set = ActiveFrames(val_seqs, conf["data"]) if val_seqs else None
+    cap = conf["train"]["val_max_samples"]
+    if val_set is not None and cap and len(val_set) > cap:
+        # evenly spaced over the validation sequences: the same frames every epoch
+        keep = np.linspace(0, len(val_set) - 1, int(cap)).round().astype(int).tolist()
+        val_set = torch.utils.data.Subset(val_set, keep)
     sampler = DistributedSampler(train_set, world, rank, seed=seed) if world > 1 else None
     bs = max(1, conf["train"]["batch_size"] // world)
     train = DataLoader(train_set, bs, shuffle=sampler is None, sampler=sampler, drop_last=True,
@@ -125,6 +130,7 @@ def make_loaders(conf: dict, data, rank: int, world: int):
             "train_sequences": [str(s) for s in train_seqs],
             "val_sequences": [str(s) for s in val_seqs], "train_samples": len(train_set),
             "size": [train_set.framing.width, train_set.framing.height],
+            "crop": list(train_set.crop) if train_set.crop else None,
             "pose_source": conf["data"]["pose_source"],
             "sparse_source": conf["data"]["sparse_source"]}
     if len(train) == 0:
@@ -152,8 +158,9 @@ def train(conf: dict, data_dir, out_dir: str, resume: bool = True) -> dict:
     ``data_dir``: a folder of sequences, or (train, val) sequences (see make_loaders)."""
     tc = conf["train"]
     rank, world = setup_distributed()
-    if tc["threads"]:
-        torch.set_num_threads(int(tc["threads"]))
+    # one thread unless told otherwise: with another process on the cores (the tracker,
+    # a second run) two threads ran slower than one on this 2-core machine
+    torch.set_num_threads(int(tc["threads"] or 1))
     seed_everything(tc["seed"] + rank)
     device = torch.device(f"cuda:{int(os.environ.get('LOCAL_RANK', 0))}"
                           if torch.cuda.is_available() else "cpu")

@@ -101,7 +101,20 @@ def test_batched_branches_equal_per_branch_loop(train_mode):
 def test_exchange_masks_follow_gammas():
     model = AcdcNet({"backbone": "lite"})
     with torch.no_grad():
-        model.encoder.layer1[0].bn1.bns[2].weight[3] = 0.001
+        model.encoder.layer1[0].bn2.bns[2].weight[3] = 0.001
     masks = model.exchange_masks()
-    assert masks["encoder.layer1.0.bn1"].shape == (3, 16)
-    assert masks["encoder.layer1.0.bn1"][2, 3] and masks["encoder.layer1.0.bn1"].sum() == 1
+    assert masks["encoder.layer1.0.bn2"].shape == (3, 16)
+    assert masks["encoder.layer1.0.bn2"][2, 3] and masks["encoder.layer1.0.bn2"].sum() == 1
+
+
+@pytest.mark.parametrize("backbone", ["lite", "resnet50"])
+def test_exchange_after_second_bn_as_official(backbone):
+    """The official BasicBlock exchanges after bn2 (conv2, bn2, exchange); bn1 on request."""
+    for after in ("bn2", "bn1"):
+        model = AcdcNet({"backbone": backbone, "exchange_after": after})
+        names = set(model.exchange_masks())
+        blocks = [n for n, _ in model.encoder.named_modules() if n.count(".") == 1
+                  and n.startswith("layer")]
+        assert names == {f"encoder.{b}.{after}" for b in blocks}
+    with pytest.raises(ValueError, match="exchange_after"):
+        AcdcNet({"backbone": "lite", "exchange_after": "bn3"})

@@ -27,6 +27,33 @@ class ResidualConvUnit(nn.Module):
         return x + self.conv2(F.relu(self.conv1(F.relu(x))))
 
 
+def shift_max_pool(x: torch.Tensor, k: int, fill: float = float("-inf")) -> torch.Tensor:
+    """Stride-1 k x k max pool with "same" padding, as k - 1 elementwise maxima of shifted
+    slices per axis (a max is separable). The values of ``F.max_pool2d(x, k, 1, k // 2)``
+    (odd k); on a CPU in training it is several times faster than the pooling kernel,
+    which runs single-threaded in NCHW and stores indices for its backward."""
+    p = k // 2
+    x = F.pad(x, [p, p, 0, 0], value=fill)
+    w = x.shape[-1] - 2 * p
+    rows = x[..., 0:w]
+    for i in range(1, k):
+        rows = torch.maximum(rows, x[..., i : i + w])
+    x = F.pad(rows, [0, 0, p, p], value=fill)
+    h = x.shape[-2] - 2 * p
+    out = x[..., 0:h, :]
+    for i in range(1, k):
+        out = torch.maximum(out, x[..., i : i + h, :])
+    return out
+
+
+def max_pool5(x: torch.Tensor) -> torch.Tensor:
+    """``F.max_pool2d(x, 5, 1, 2)``: shifted maxima when training (fast backward on a
+    CPU), the pooling operator otherwise (one MaxPool node in the exported graph)."""
+    if x.requires_grad:
+        return shift_max_pool(x, 5)
+    return F.max_pool2d(x, 5, 1, 2)
+
+
 class ChainedResidualPooling(nn.Module):
     """CRP: a chain of 5x5 max-pool + 1x1 conv stages, each added to the input."""
 
@@ -39,7 +66,7 @@ class ChainedResidualPooling(nn.Module):
         x = F.relu(x)
         path = x
         for conv in self.convs:
-            path = conv(F.max_pool2d(path, 5, 1, 2))
+            path = conv(max_pool5(path))
             x = x + path
         return x
 

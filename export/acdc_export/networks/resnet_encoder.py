@@ -18,6 +18,7 @@ import torch.nn.functional as F
 from torch import nn
 
 from acdc_export.networks.exchange import BranchBatchNorm2d
+from acdc_export.networks.refinenet_decoder import shift_max_pool
 
 log = logging.getLogger(__name__)
 
@@ -50,20 +51,26 @@ class DropBlock2d(nn.Module):
         gamma = self.drop_prob * h * w / (bs**2 * (h - bs + 1) * (w - bs + 1))
         seeds = torch.bernoulli(torch.full((n, c, h - bs + 1, w - bs + 1), gamma, device=x.device))
         seeds = F.pad(seeds, [bs // 2, (bs - 1) // 2, bs // 2, (bs - 1) // 2])
-        keep = 1.0 - F.max_pool2d(seeds, kernel_size=bs, stride=1, padding=bs // 2)[..., :h, :w]
+        if bs % 2:
+            # seeds are 0/1: the shifted-maxima pool (fast on a CPU) with zero padding
+            keep = 1.0 - shift_max_pool(seeds, bs, fill=0.0)[..., :h, :w]
+        else:
+            keep = 1.0 - F.max_pool2d(seeds, kernel_size=bs, stride=1,
+                                      padding=bs // 2)[..., :h, :w]
         return x * keep * (keep.numel() / keep.sum().clamp(min=1.0))
 
 
 class BasicBlock(nn.Module):
     expansion = 1
 
-    def __init__(self, cin: int, width: int, stride: int, norm):
+    def __init__(self, cin: int, width: int, stride: int, norm, exchange_after: str = "bn2"):
         super().__init__()
         cout = width * self.expansion
         self.conv1 = nn.Conv2d(cin, width, 3, stride, 1, bias=False)
-        self.bn1 = norm(width, exchange=True)
+        self.bn1 = norm(width, exchange=exchange_after == "bn1")
         self.conv2 = nn.Conv2d(width, cout, 3, 1, 1, bias=False)
-        self.bn2 = norm(cout)
+        # the official slamcore/acdc BasicBlock.forward: conv2, bn2, exchange
+        self.bn2 = norm(cout, exchange=exchange_after == "bn2")
         self.downsample = None
         if stride != 1 or cin != cout:
             self.downsample = nn.Sequential(nn.Conv2d(cin, cout, 1, stride, bias=False), norm(cout))
@@ -78,13 +85,13 @@ class BasicBlock(nn.Module):
 class Bottleneck(nn.Module):
     expansion = 4
 
-    def __init__(self, cin: int, width: int, stride: int, norm):
+    def __init__(self, cin: int, width: int, stride: int, norm, exchange_after: str = "bn2"):
         super().__init__()
         cout = width * self.expansion
         self.conv1 = nn.Conv2d(cin, width, 1, bias=False)
-        self.bn1 = norm(width, exchange=True)
+        self.bn1 = norm(width, exchange=exchange_after == "bn1")
         self.conv2 = nn.Conv2d(width, width, 3, stride, 1, bias=False)
-        self.bn2 = norm(width)
+        self.bn2 = norm(width, exchange=exchange_after == "bn2")  # as CEN's Bottleneck
         self.conv3 = nn.Conv2d(width, cout, 1, bias=False)
         self.bn3 = norm(cout)
         self.downsample = None
@@ -118,8 +125,11 @@ class ResNetEncoder(nn.Module):
         threshold: float = 2e-2,
         dropblock_prob: float = 0.1,
         dropblock_size: int = 7,
+        exchange_after: str = "bn2",
     ):
         super().__init__()
+        if exchange_after not in ("bn1", "bn2"):
+            raise ValueError(f"exchange_after must be 'bn1' or 'bn2', got {exchange_after!r}")
         if name not in BACKBONES:
             raise ValueError(f"backbone must be one of {sorted(BACKBONES)}, got {name!r}")
         kind, layers, widths, stem, k, stride = BACKBONES[name]
@@ -132,7 +142,8 @@ class ResNetEncoder(nn.Module):
         for i, (n, width) in enumerate(zip(layers, widths, strict=True)):
             blocks = []
             for j in range(n):
-                blocks.append(block(cin, width, 2 if (i > 0 and j == 0) else 1, norm))
+                blocks.append(block(cin, width, 2 if (i > 0 and j == 0) else 1, norm,
+                                    exchange_after))
                 cin = width * block.expansion
             setattr(self, f"layer{i + 1}", nn.Sequential(*blocks))
             self.channels.append(cin)

@@ -1,0 +1,193 @@
+"""The training recipe's parts (issue 9): the network at half resolution beside a
+full-resolution prior, the residual gated to the sensor's holes, the hold-out loss, random
+crops with shifted intrinsics, the decoded-frame cache, and the fast SSIM / max-pool
+kernels against the operators they replace."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import torch
+import torch.nn.functional as F
+
+from acdc_export import losses
+from acdc_export.config import make_conf
+from acdc_export.data import ActiveFrames, FrameCache, holdout_mask
+from acdc_export.model import AcdcNet, downscale_inputs
+from acdc_export.networks.refinenet_decoder import max_pool5, shift_max_pool
+
+torch.set_num_threads(1)
+
+
+def test_downscale_inputs_by_hand():
+    ir = torch.arange(16.0).reshape(1, 1, 4, 4)
+    depth = torch.tensor([[1.0, 3.0, 0.0, 0.0],
+                          [0.0, 0.0, 0.0, 2.0],
+                          [4.0, 4.0, 5.0, 7.0],
+                          [4.0, 4.0, 0.0, 0.0]]).reshape(1, 1, 4, 4)
+    sparse = torch.zeros(1, 1, 4, 4)
+    sparse[0, 0, 1, 1], sparse[0, 0, 3, 2] = 2.5, 6.0
+    i2, d2, s2 = downscale_inputs(ir, depth, sparse, 0.5)
+    # IR: plain 2x2 means; depth: mean of the valid samples of each cell, 0 with none
+    assert torch.equal(i2[0, 0], torch.tensor([[2.5, 4.5], [10.5, 12.5]]))
+    assert torch.allclose(d2[0, 0], torch.tensor([[2.0, 2.0], [4.0, 6.0]]))
+    assert torch.equal(s2[0, 0], torch.tensor([[2.5, 0.0], [0.0, 6.0]]))  # no landmark lost
+    assert downscale_inputs(ir, depth, sparse, 1.0)[1] is depth
+    with pytest.raises(ValueError, match="net_scale"):
+        AcdcNet({"backbone": "lite", "net_scale": 0.3})
+
+
+def _inputs(h=64, w=96, seed=0):
+    g = torch.Generator().manual_seed(seed)
+    ir = 255 * torch.rand(1, 1, h, w, generator=g)
+    depth = 1.0 + 3.0 * torch.rand(1, 1, h, w, generator=g)
+    depth[..., 10:40, 20:60] = 0.0  # a hole
+    sparse = torch.zeros_like(depth)
+    sparse[..., 25, 30], sparse[..., 5, 5] = 2.0, 1.5
+    return ir, depth, sparse
+
+
+def test_half_resolution_net_and_hole_gate():
+    conf = {"backbone": "lite", "prior": "pushpull", "net_scale": 0.5,
+            "residual_gate": "holes", "dropblock_prob": 0.0}
+    model = AcdcNet(conf).eval()
+    ir, depth, sparse = _inputs()
+    with torch.no_grad():
+        for head in model.decoder.heads:  # a non-zero residual everywhere
+            head.bias.fill_(0.7)
+        out = model(ir, depth, sparse)
+        prior = model.prior(depth, sparse)
+    assert out.shape == ir.shape
+    from acdc_export.model import disp_to_depth
+
+    prior_depth = disp_to_depth(torch.sigmoid(prior), 0.3, 20.0)
+    has = depth > 0
+    # where the sensor has depth the prior passes through untouched (a landmark there
+    # wins over the sensor inside the prior), in the hole the residual moved it
+    assert torch.allclose(out[has], prior_depth[has], rtol=1e-6)
+    assert (out[~has] < prior_depth[~has] * 0.9).all()  # positive logit: nearer
+    with pytest.raises(ValueError, match="multiples of 32"):
+        model(ir[..., :48, :80], depth[..., :48, :80], sparse[..., :48, :80])
+    with pytest.raises(ValueError, match="residual_gate"):
+        AcdcNet({"backbone": "lite", "residual_gate": "holes"})  # no prior to gate
+
+
+def test_train_mode_returns_full_size_scales():
+    model = AcdcNet({"backbone": "lite", "prior": "pushpull", "net_scale": 0.5}).train()
+    ir, depth, sparse = _inputs()
+    out = model(ir, depth, sparse)
+    assert [d.shape[-2:] for d in out["depth"]] == [torch.Size([64, 96])] * 4
+
+
+def test_box3_ssim_matches_avg_pool():
+    g = torch.Generator().manual_seed(1)
+    x = torch.rand(2, 1, 20, 31, generator=g)
+    assert torch.allclose(losses.box3(x), F.avg_pool2d(x, 3, 1), atol=1e-6)
+
+
+@pytest.mark.parametrize("k", [3, 5, 7])
+def test_shift_max_pool_matches_max_pool(k):
+    g = torch.Generator().manual_seed(k)
+    x = torch.randn(2, 3, 13, 17, generator=g, requires_grad=True)
+    ref = F.max_pool2d(x, k, 1, k // 2)
+    ours = shift_max_pool(x, k)
+    assert torch.equal(ours, ref)
+    up = torch.randn(ref.shape, generator=g)
+    (ga,) = torch.autograd.grad((ref * up).sum(), x)
+    (gb,) = torch.autograd.grad((ours * up).sum(), x)
+    assert torch.allclose(ga, gb, atol=1e-6)  # ties aside (none in random floats)
+    with torch.no_grad():
+        assert torch.equal(max_pool5(x), F.max_pool2d(x, 5, 1, 2))
+
+
+def test_holdout_loss_by_hand():
+    sd = torch.tensor([[[[2.0, 4.0], [0.0, 1.0]]]])
+    pred = torch.tensor([[[[1.0, 4.0], [3.0, 1.5]]]])
+    hidden = torch.tensor([[[[True, True], [True, False]]]])
+    # hidden pixels with sensor depth: (0,0) err 1/2, (0,1) err 0 -> mean 0.25
+    assert losses.l_holdout(pred, sd, hidden).item() == pytest.approx(0.25)
+    gt = torch.tensor([[[[2.0, 2.0], [0.0, 3.0]]]])
+    assert losses.l_supervised(pred, gt).item() == pytest.approx((0.5 + 1.0 + 0.5) / 3)
+
+
+def test_holdout_mask_statistics():
+    g = torch.Generator().manual_seed(0)
+    conf = {"blocks": [2, 3], "size": [10, 20], "prob": 1.0}
+    masks = [holdout_mask(96, 128, conf, g) for _ in range(40)]
+    share = np.mean([m.mean() for m in masks])
+    # 2-3 blocks of 10-20 px sides (rectangles and ellipses, some cut by the border):
+    # at most 3 * 21^2 / (96 * 128) = 10.8 %, and never empty
+    assert 0.01 < share < 0.108
+    assert all(m.any() for m in masks)
+    assert not holdout_mask(96, 128, {**conf, "prob": 0.0}, g).any()
+
+
+@pytest.fixture(scope="module")
+def disk_data(tmp_path_factory):
+    from acdc_edge.sim import make_dataset
+
+    root = tmp_path_factory.mktemp("recipe")
+    make_dataset(root, sequences=1, frames=14, seed=2, width=128, height=96,
+                 landmarks="oracle")
+    return root
+
+
+def test_frame_cache_equals_png_decode(disk_data):
+    from acdc_edge.data import Sequence, list_sequences
+
+    seq = Sequence.open(list_sequences(disk_data)[0])
+    cache = FrameCache(seq)
+    for i in (0, 5, len(seq) - 1):
+        assert np.array_equal(cache.ir0(i), seq.ir0(i))
+        assert np.array_equal(cache.ir1(i), seq.ir1(i))
+        assert np.array_equal(cache.depth0(i), seq.depth0(i))
+        assert np.array_equal(cache.gt_depth(i), seq.gt_depth(i))
+    assert cache.calibration is seq.calibration  # everything else passes through
+    folders = list((seq.path / ".acdc_cache").iterdir())
+    assert len(folders) == 1 and (folders[0] / "complete").is_file()
+    # a damaged cache is rebuilt rather than trusted
+    (folders[0] / "complete").unlink()
+    again = FrameCache(seq)
+    assert np.array_equal(again.ir0(3), seq.ir0(3))
+    assert (folders[0] / "complete").is_file()
+
+
+def test_random_crop_shifts_the_intrinsics(disk_data):
+    conf = make_conf(overrides={"data": {"augment": False, "neighbour_fallback": "nearest",
+                                         "min_baseline": 0.0}})["data"]
+    whole = ActiveFrames([disk_data / p for p in sorted(
+        x.name for x in disk_data.iterdir() if (x / "ir0").is_dir())], conf)
+    crop = ActiveFrames(whole.seqs, {**conf, "crop": [64, 48]}, augment=True, seed=5)
+    a, b = whole[1], crop[1]
+    # find the crop's offset from the intrinsics, then every image must match the window
+    dx = int(round(float(a["K"][0, 2] - b["K"][0, 2])))
+    dy = int(round(float(a["K"][1, 2] - b["K"][1, 2])))
+    assert b["ir_on_l"].shape[-2:] == (48, 64)
+    assert 0 <= dx <= 128 - 64 and 0 <= dy <= 96 - 48
+    assert torch.equal(b["K"][0, 0], a["K"][0, 0])
+    for key in ("ir_on_l", "ir_next_r", "depth_sd", "gt_depth", "sparse_s"):
+        assert torch.equal(b[key], a[key][..., dy:dy + 48, dx:dx + 64]), key
+    with pytest.raises(ValueError, match="data.crop"):
+        ActiveFrames(whole.seqs, {**conf, "crop": [200, 48]}, augment=True)
+
+
+def test_holdout_hides_sensor_depth_from_the_network_only(disk_data):
+    conf = make_conf(overrides={"data": {
+        "augment": True, "aug_prob": 0.0, "neighbour_fallback": "nearest",
+        "min_baseline": 0.0, "holdout": {"blocks": [3, 3], "size": [20, 30], "prob": 1.0}}})
+    ds = ActiveFrames([p for p in disk_data.iterdir() if (p / "ir0").is_dir()],
+                      conf["data"], augment=True, seed=1)
+    s = ds[0]
+    hidden = s["holdout"] > 0
+    assert hidden.any()
+    assert (s["depth_sd"][hidden] > 0).all()  # only pixels that had depth are held out
+    assert (s["depth"][hidden] == 0).all()  # the network does not see them ...
+    assert torch.equal(s["depth"][~hidden], s["depth_sd"][~hidden])  # ... nor lose others
+    # the loss sees the held-out pixels; the term is zero for a perfect prediction
+    outputs = {"depth": [s["depth_sd"][None]] * 4, "disp": [torch.ones(1, 1, 96, 128)] * 4}
+    batch = {k: (v[None] if torch.is_tensor(v) and v.ndim else v) for k, v in s.items()}
+    lconf = {**conf["loss"], "w_holdout": 1.0, "photo_scales": 1}
+    model = AcdcNet({"backbone": "lite"})
+    _, terms = losses.total_loss(batch, outputs, model, lconf)
+    assert terms["holdout"] == pytest.approx(0.0, abs=1e-7)
+    assert terms["sd"] == pytest.approx(0.0, abs=1e-7)
