@@ -103,19 +103,24 @@ def add_synth(p: argparse.ArgumentParser):
     return run
 
 
-@command("run", "complete depth on a live stream: the simulated D435i (--device sim)")
+@command("run", "complete depth on a live stream: a camera, a recording, a dataset or the "
+                "simulated D435i")
 def add_run(p: argparse.ArgumentParser):
+    from acdc_edge.cli_devices import add_live_arguments, run_live
+
     p.add_argument(
         "--device",
         default="sim",
-        help="camera source: 'sim' (the simulated interleaved D435i, the default)",
+        help="sim (the simulated interleaved D435i, the default), realsense[:SERIAL], "
+        "oak[:ID], replay:FILE (.db3/.bag) or dataset:DIR",
     )
     p.add_argument("--out", type=Path, default=Path("out/run"), help="output folder")
     p.add_argument(
         "--frames",
         type=_positive_int("--frames", 3),
-        default=40,
-        help="frames to stream (default 40: 20 emitter ON, 20 OFF)",
+        default=None,
+        help="frames to stream (sim: default 40, 20 emitter ON, 20 OFF; others: until the "
+        "end or Ctrl-C)",
     )
     p.add_argument("--seed", type=int, default=0, help="random seed of the simulated device")
     p.add_argument("--model", type=Path, default=None, help="ONNX model (default: shipped)")
@@ -125,6 +130,7 @@ def add_run(p: argparse.ArgumentParser):
     p.add_argument("--no-landmarks", action="store_true", help="complete without landmarks")
     p.add_argument("--save-depth", action="store_true",
                    help="also write depth/<timestamp>.png (uint16 millimetres) per ON frame")
+    add_live_arguments(p)
 
     def run(args: argparse.Namespace) -> int:
         import json
@@ -141,9 +147,8 @@ def add_run(p: argparse.ArgumentParser):
         from acdc_edge.sim.preview import completion_sheet, write_preview
 
         if args.device != "sim":
-            raise ValueError(
-                f"--device {args.device!r} is not available in this version: use --device sim"
-            )
+            return run_live(args)
+        args.frames = args.frames or 40
         out = ensure_writable_dir(args.out, "--out")
         providers = [p.strip() for p in args.providers.split(",")] if "," in args.providers \
             else args.providers

@@ -1,0 +1,280 @@
+"""``acdc-edge devices``, ``acdc-edge record`` and ``run`` on a camera, a recording or a
+dataset (``--device realsense|oak|replay:FILE|dataset:DIR``)."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import logging
+import sys
+import threading
+from pathlib import Path
+
+from acdc_edge.cli import command
+
+log = logging.getLogger("acdc_edge.cli")
+
+NO_CAMERA_HINT = ("no camera connected. Without one: 'acdc-edge run --device sim' streams "
+                  "the simulated D435i; 'acdc-edge record --device sim --out sim.db3' then "
+                  "'acdc-edge run --device replay:sim.db3' plays a recording")
+
+
+# -- run --device realsense | oak | replay:FILE | dataset:DIR --------------------------
+def add_live_arguments(p: argparse.ArgumentParser) -> None:
+    """The options of ``run`` that only a camera, a recording or a dataset uses."""
+    p.add_argument("--realtime", action="store_true",
+                   help="replay:/dataset: pace frames by their timestamps (default: as fast "
+                        "as possible, none dropped)")
+    p.add_argument("--ply", action="store_true",
+                   help="also write ply/<timestamp>.ply point clouds (every 2nd pixel)")
+    p.add_argument("--show", action="store_true", help="show a window (needs a display)")
+    p.add_argument("--no-depth", action="store_true",
+                   help="do not write depth/<timestamp>.png (16-bit, millimetres)")
+    p.add_argument("--queue", type=int, default=2,
+                   help="frames the capture queue holds before dropping the oldest (default 2)")
+
+
+def _status_printer(stream=sys.stderr):
+    tty = stream.isatty()
+    state = {"n": 0}
+
+    def show(stats) -> None:
+        state["n"] += 1
+        if tty:
+            print("\r" + stats.status_line()[:160].ljust(160), end="", file=stream, flush=True)
+        elif state["n"] % 10 == 1:
+            print(stats.status_line(), file=stream, flush=True)
+
+    return show
+
+
+def run_live(args: argparse.Namespace) -> int:
+    """``run`` on any source but sim: capture thread -> pipeline -> sinks."""
+    from acdc_edge.data.writer import ensure_writable_dir
+    from acdc_edge.pipeline import Pipeline
+    from acdc_edge.runtime import AcdcRuntime
+    from acdc_edge.sinks import DepthPngSink, PlySink, PreviewSink, WindowSink
+    from acdc_edge.sources import open_source
+    from acdc_edge.sources.capture import CaptureThread
+
+    if args.queue < 1:
+        raise ValueError(f"--queue must be >= 1, got {args.queue}")
+    out = ensure_writable_dir(args.out, "--out")
+    providers = [p.strip() for p in args.providers.split(",")] if "," in args.providers \
+        else args.providers
+    runtime = AcdcRuntime(args.model, providers=providers, threads=args.threads)
+    source = open_source(args.device, realtime=args.realtime)
+    stop = threading.Event()
+    sinks: list = []
+    capture = None
+    stopped_by_user = False
+    error: BaseException | None = None
+    try:
+        print(f"device {source.describe()}")
+        print(f"model {runtime.model_path.name} on {runtime.providers[0]}")
+        c = source.calibration
+        pipe = Pipeline(c, runtime, use_landmarks=not args.no_landmarks)
+        if not args.no_depth:
+            sinks.append(DepthPngSink(out))
+        sinks.append(PreviewSink(out, c.depth_scale, args.device))
+        if args.ply:
+            sinks.append(PlySink(out, c))
+        if args.show:
+            sinks.append(WindowSink(stop=stop))
+        lossless = not source.realtime
+        capture = CaptureThread(_limited(source, args.frames), maxsize=args.queue,
+                                lossless=lossless)
+        try:
+            pipe.run(capture, sinks, stop=stop, on_status=_status_printer())
+        except KeyboardInterrupt:
+            stopped_by_user = True
+        except Exception as exc:  # reported after the outputs are closed
+            error = exc
+    finally:
+        if capture is not None:
+            capture.stop()
+        for sink in sinks:
+            try:
+                sink.close()
+            except Exception as exc:  # noqa: BLE001 - one failing sink must not hide the rest
+                log.warning("closing %s: %s", type(sink).__name__, exc)
+        source.close()
+    if sys.stderr.isatty():
+        print(file=sys.stderr)
+    stats = pipe.stats
+    summary = stats.summary()
+    summary["device"] = {"spec": args.device, "name": source.info.name,
+                         "serial": source.info.serial, "firmware": source.info.firmware}
+    summary["calibration"] = source.calibration.to_dict()
+    summary["model"] = runtime.model_path.name
+    summary["providers"] = runtime.providers
+    summary["stopped"] = "ctrl-c" if stopped_by_user else ("error" if error else "end")
+    if error is not None:
+        summary["errors"].append(str(error))
+    (out / "summary.json").write_text(json.dumps(summary, indent=2))
+    d = stats.demux
+    print(f"frames {stats.frames}: {stats.active} ON completed, {stats.passive} OFF tracked, "
+          f"{stats.skipped} skipped; emitter from {dict(stats.emitter_sources)}")
+    print(f"drops: capture {stats.capture_drops}, camera {d.get('dropped', 0)}; duplicates "
+          f"{d.get('duplicate', 0)}, reordered {d.get('reordered', 0)}, conflicts "
+          f"{d.get('conflict', 0)}" + (", metadata INVERTED" if stats.metadata_inverted else "")
+          + (f", emitter STUCK {'ON' if stats.stuck else 'OFF'}" if stats.stuck is not None
+             else ""))
+    s = summary["stage_ms"]
+    stages = ", ".join(f"{k} {v['p50']:.1f}/{v['p99']:.1f}" for k, v in s.items())
+    print(f"{summary['completed_per_s']:.1f} ON frames/s over {stats.wall_s:.1f} s; "
+          f"landmarks per ON frame {summary['landmarks_per_active_frame']:.0f}; "
+          f"ms p50/p99: {stages}")
+    written = f"{sinks[0].written} depth PNGs in {out / 'depth'}, " if not args.no_depth else ""
+    print(f"wrote {written}preview {out / 'preview.png'}, summary {out / 'summary.json'}")
+    if stopped_by_user:
+        print("stopped (Ctrl-C)")
+    if error is not None:
+        raise error
+    return 0
+
+
+def _limited(source, n: int | None):
+    for i, frame in enumerate(source):
+        yield frame
+        if n is not None and i + 1 >= n:
+            return
+
+
+# -- record -----------------------------------------------------------------------------
+@command("record", "record a camera (or the simulator, a dataset) to a librealsense .db3")
+def add_record(p: argparse.ArgumentParser):
+    p.add_argument("--device", default="sim",
+                   help="sim, realsense[:SERIAL], oak[:ID], dataset:DIR or replay:FILE "
+                        "(default sim)")
+    p.add_argument("--out", required=True, type=Path, help="the .db3 file to write")
+    p.add_argument("--frames", type=int, default=None,
+                   help="frames to record (sim: default 60; others: until the end or Ctrl-C)")
+    p.add_argument("--seed", type=int, default=0, help="random seed of the simulated device")
+
+    def run(args: argparse.Namespace) -> int:
+        from acdc_edge.sources import open_source, parse_device
+        from acdc_edge.sources.recording import record_frames
+
+        if args.frames is not None and args.frames < 1:
+            raise ValueError(f"--frames must be >= 1, got {args.frames}")
+        if args.out.suffix != ".db3":
+            raise ValueError(f"--out must end in .db3 (librealsense 2.59 writes rosbag2 / "
+                             f"SQLite), got {args.out.name!r}")
+        args.out.parent.mkdir(parents=True, exist_ok=True)
+        kind, arg = parse_device(args.device)
+        counts = {"on": 0, "off": 0, "none": 0, "imu": 0}
+
+        def count(frame) -> None:
+            key = "none" if frame.emitter_on is None else ("on" if frame.emitter_on else "off")
+            counts[key] += 1
+            counts["imu"] += 0 if frame.imu is None else len(frame.imu)
+            if sys.stderr.isatty():
+                print(f"\rrecorded {sum(counts[k] for k in ('on', 'off', 'none'))} frames",
+                      end="", file=sys.stderr, flush=True)
+
+        interrupted = False
+        if kind == "realsense":
+            from acdc_edge.sources.realsense import RealSenseSource
+
+            src = RealSenseSource(arg, record_to=args.out)
+        else:
+            src = open_source(args.device, frames=args.frames or 60, seed=args.seed)
+        print(f"device {src.describe()}")
+        try:
+            if kind == "realsense":
+                for frame in _limited(src, args.frames):
+                    count(frame)
+            else:
+                record_frames(args.out, src, src.calibration, src.info, args.frames, count)
+        except KeyboardInterrupt:
+            interrupted = True
+        finally:
+            src.close()
+            if sys.stderr.isatty():
+                print(file=sys.stderr)
+        n = counts["on"] + counts["off"] + counts["none"]
+        size = args.out.stat().st_size / 1e6 if args.out.exists() else 0.0
+        print(f"wrote {n} frames ({counts['on']} emitter ON, {counts['off']} OFF, "
+              f"{counts['none']} without metadata) and {counts['imu']} IMU samples to "
+              f"{args.out} ({size:.1f} MB)" + (" (stopped by Ctrl-C)" if interrupted else ""))
+        print(f"play it: acdc-edge run --device replay:{args.out} --out out/replay")
+        return 0
+
+    return run
+
+
+# -- devices ----------------------------------------------------------------------------
+def _realsense_devices() -> tuple[list[dict], str | None]:
+    try:
+        import pyrealsense2 as rs
+    except ImportError:
+        return [], "pyrealsense2 not installed (pip install 'acdc-edge[realsense]')"
+    out = []
+    try:
+        for d in rs.context().query_devices():
+            def get(key, d=d):
+                return d.get_info(key) if d.supports(key) else ""
+            ci = rs.camera_info
+            out.append({"sdk": "realsense", "name": get(ci.name),
+                        "serial": get(ci.serial_number), "firmware": get(ci.firmware_version),
+                        "usb": get(ci.usb_type_descriptor)})
+    except RuntimeError as exc:
+        return out, f"librealsense could not list devices: {exc}"
+    return out, None
+
+
+def _oak_devices() -> tuple[list[dict], str | None]:
+    try:
+        from acdc_edge.sources.oak import list_oak_devices
+
+        found = list_oak_devices()
+    except RuntimeError as exc:  # SourceError: depthai missing
+        return [], str(exc).split(" (")[0]
+    return [{"sdk": "oak", "name": d.name, "serial": d.getDeviceId(), "firmware": "",
+             "usb": str(d.state).split(".")[-1]} for d in found], None
+
+
+@command("devices", "list the RealSense and OAK cameras connected, and what keeps one from "
+                    "streaming")
+def add_devices(p: argparse.ArgumentParser):
+    p.add_argument("--json", action="store_true", help="print JSON instead of a table")
+
+    def run(args: argparse.Namespace) -> int:
+        from acdc_edge.sources.usb import list_usb_cameras
+
+        rs_list, rs_note = _realsense_devices()
+        oak_list, oak_note = _oak_devices()
+        usb = list_usb_cameras()
+        sdk_serials = {d["serial"] for d in rs_list + oak_list}
+        unopened = [u for u in (usb or []) if u.serial not in sdk_serials or u.problems()]
+        if args.json:
+            print(json.dumps({"cameras": rs_list + oak_list,
+                              "usb": [dict(u.__dict__, problems=u.problems())
+                                      for u in (usb or [])],
+                              "notes": [n for n in (rs_note, oak_note) if n]}, indent=2))
+            return 0
+        for d in rs_list + oak_list:
+            usb_txt = f"USB {d['usb']}" if d["sdk"] == "realsense" else d["usb"]
+            print(f"{d['sdk']:<9} {d['name']:<28} serial {d['serial']:<20} "
+                  f"{('firmware ' + d['firmware']) if d['firmware'] else '':<20} {usb_txt}")
+            if d["sdk"] == "realsense" and d["usb"].startswith("2"):
+                print("          on USB 2: 848x480 IR x2 + depth at 30 fps needs a USB 3 "
+                      "port and cable")
+        for u in unopened:
+            speed = f"{u.speed_mbps} Mbit/s" if u.speed_mbps else "speed unknown"
+            print(f"usb       {u.model:<28} bus {u.bus:03d} device {u.address:03d} {speed}"
+                  + ("" if u.serial in sdk_serials else ": the SDK cannot open it"))
+            for problem in u.problems():
+                print(f"          {problem}")
+        for note in (rs_note, oak_note):
+            if note:
+                print(f"note: {note}")
+        if usb is None:
+            print("note: the USB bus cannot be read here (no /sys/bus/usb, no pyusb)")
+        if not rs_list and not oak_list and not unopened:
+            print(NO_CAMERA_HINT)
+        return 0
+
+    return run
+
