@@ -46,6 +46,7 @@ log = logging.getLogger(__name__)
 #: Sources of a label (the frame is used) and reasons for a skip (emitter_on is None).
 LABEL_SOURCES = ("metadata", "image", "phase")
 SKIP_REASONS = ("duplicate", "reordered", "conflict", "unconfirmed", "undecided")
+_FLAT = 1e-3  # dot_contrast below this: no texture, no dots, no vote
 
 
 def dot_contrast(ir: np.ndarray) -> float:
@@ -134,6 +135,8 @@ class Demultiplexer:
         if on is None or off is None or on - off < math.log1p(self.margin):
             return None
         mid, dead = (on + off) / 2, (on - off) / 4
+        if lc < off - (on - off) or lc > on + (on - off):
+            return None  # far outside both levels (a covered lens, a new scene): no vote
         if lc > mid + dead:
             return True
         if lc < mid - dead:
@@ -145,7 +148,7 @@ class Demultiplexer:
         if self._prev is None or gap not in (None, 1):
             return None
         prev = self._prev[0]
-        if max(c, prev) < 1e-4:  # black frames
+        if prev < _FLAT:
             return None
         ratio = c / max(prev, 1e-9)
         if ratio > 1 + self.margin:
@@ -155,6 +158,8 @@ class Demultiplexer:
         return None
 
     def _image_vote(self, c: float, gap: int | None) -> bool | None:
+        if c < _FLAT:  # a black or flat frame (a covered lens) says nothing
+            return None
         votes = {v for v in (self._pair_vote(c, gap), self._levels_vote(math.log(c + 1e-6)))
                  if v is not None}
         return votes.pop() if len(votes) == 1 else None

@@ -161,8 +161,7 @@ class Pipeline:
         self._imu: list[np.ndarray] = []
         self._imu_t_last = -np.inf
 
-    def _take_imu(self, frame: StreamFrame) -> np.ndarray | None:
-        """The IMU rows since the last call, sorted, none older than those passed on."""
+    def _add_imu(self, frame: StreamFrame) -> None:
         if frame.imu is not None:
             rows = np.asarray(frame.imu, np.float64)
             if rows.ndim != 2 or rows.shape[1] != 7:
@@ -170,6 +169,9 @@ class Pipeline:
                                  f"accel xyz m/s^2), got shape {rows.shape}")
             if len(rows):
                 self._imu.append(rows)
+
+    def _take_imu(self) -> np.ndarray | None:
+        """The IMU rows since the last call, sorted, none older than those passed on."""
         if not self._imu:
             return None
         imu = np.concatenate(self._imu)
@@ -186,6 +188,7 @@ class Pipeline:
     def push(self, frame: StreamFrame) -> CompletedFrame | None:
         """One frame in; the completed frame out when it was an active one."""
         t0 = time.perf_counter()
+        self._add_imu(frame)  # a skipped frame's samples go on with the next frame
         self.stats.frames += 1
         decision = self.demux.push(frame.ir_left, frame.emitter_on, frame.frame_number)
         self.stats.emitter_sources[decision.source] += 1
@@ -196,11 +199,9 @@ class Pipeline:
         self.stats.stage_ms["demux"].append((t1 - t0) * 1e3)
         if decision.emitter_on is None:
             self.stats.skipped += 1
-            if frame.imu is not None and len(frame.imu):
-                self._imu.append(np.asarray(frame.imu, np.float64))  # for the next frame
             return None
         imu_t_before = self._imu_t_last
-        imu = self._take_imu(frame)
+        imu = self._take_imu()
         if not decision.emitter_on:
             self.stats.passive += 1
             result = self.tracker.track(frame.ir_left, frame.ir_right, frame.timestamp_ns, imu)

@@ -26,16 +26,21 @@ def test_dots_raise_the_contrast(frames):
 def test_metadata_agrees_with_the_image(frames):
     demux = Demultiplexer()
     states = [demux.push(ir, state) for ir, state in frames]
-    assert [s.emitter_on for s in states] == [state for _, state in frames]
-    assert {s.source for s in states} == {"metadata"}
+    # frame 0: the image has nothing to check the metadata against yet, so it is skipped;
+    # frame 1's pair of contrasts confirms the metadata, every later frame is labelled
+    assert states[0].skipped and states[0].source == "unconfirmed"
+    assert [s.emitter_on for s in states[1:]] == [state for _, state in frames[1:]]
+    assert {s.source for s in states[1:]} == {"metadata"}
     assert demux.counts["disagreements"] == 0 and not demux.metadata_inverted
+    assert demux.metadata_confirmed and demux.frames == len(frames)
 
 
 def test_without_metadata_the_image_decides(frames):
     demux = Demultiplexer()
     got = [demux.push(ir).emitter_on for ir, _ in frames]
     truth = [state for _, state in frames]
-    assert got[1:] == truth[1:]  # frame 0 has nothing to compare with: taken as ON
+    assert got[0] is None  # frame 0 has nothing to compare with: skipped, not guessed
+    assert got[1:] == truth[1:]
     assert demux.counts["image"] >= len(frames) - 2
 
 
@@ -43,18 +48,28 @@ def test_inverted_metadata_is_detected(frames):
     demux = Demultiplexer()
     got = [demux.push(ir, not state).emitter_on for ir, state in frames]
     truth = [state for _, state in frames]
-    assert demux.metadata_inverted
-    # once detected, every later frame is right
+    assert demux.metadata_inverted and demux.counts["inversions"] == 1
+    # until it is detected the conflicting frames are skipped, never labelled wrong;
+    # after, every frame is labelled right
+    assert all(g is None or g == t for g, t in zip(got, truth, strict=True))
     first_right = next(i for i in range(len(got)) if got[i:] == truth[i:])
-    assert first_right <= 12
+    assert first_right <= 8
+    assert demux.counts["conflict"] == first_right - 1
 
 
-def test_phase_when_the_image_cannot_tell():
+def test_phase_when_the_image_cannot_tell(frames):
     demux = Demultiplexer()
     black = np.zeros((240, 424), np.uint8)
-    got = [demux.push(black).emitter_on for _ in range(6)]
-    assert got == [True, False, True, False, True, False]
-    assert demux.counts["phase"] == 6
+    # before anything is known, black frames are not guessed
+    assert [demux.push(black, None, n).emitter_on for n in range(3)] == [None] * 3
+    assert demux.counts["undecided"] == 3
+    # once the stream is known to alternate, the phase carries it over black frames,
+    # counting frame numbers (frame 9 was dropped)
+    for n in range(3, 8):
+        demux.push(frames[n][0], None, n)
+    got = [demux.push(black, None, n).emitter_on for n in (8, 10, 11)]
+    assert got == [frames[8][1], frames[10][1], frames[11][1]]
+    assert demux.counts["phase"] == 3 and demux.counts["dropped"] == 1
 
 
 @pytest.mark.parametrize("bad", [np.zeros((4, 4, 3), np.uint8), np.zeros((8, 8), np.uint16),

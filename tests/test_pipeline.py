@@ -28,14 +28,14 @@ def test_interleaved_stream_is_split_tracked_and_completed(runtime, camera):
     pipe = Pipeline(camera.calibration, runtime)
     done = []
     stats = pipe.run(sim_stream(camera, 8), [done.append])
-    assert (stats.frames, stats.active, stats.passive) == (8, 4, 4)
-    assert len(done) == 4
+    # frame 0 (ON) is skipped: nothing checks its metadata yet (interleave.py)
+    assert (stats.frames, stats.active, stats.passive, stats.skipped) == (8, 3, 4, 1)
+    assert len(done) == 3
     assert all(c.frame.emitter_on for c in done)
     assert all(c.dense.shape == (480, 848) and c.dense.dtype == np.float32 for c in done)
     assert all(np.isfinite(c.dense).all() and (c.dense > 0).all() for c in done)
-    # the first ON frame comes before any passive frame: no landmarks yet; later ones have
-    # the tracker's, inside the image and in front of the camera
-    assert len(done[0].landmarks) == 0
+    # every completed frame follows a passive one: the tracker's landmarks, inside the
+    # image and in front of the camera
     later = done[-1].landmarks
     assert len(later) > 50
     assert (later[:, 0] >= -0.5).all() and (later[:, 0] < 847.5).all()
@@ -63,7 +63,8 @@ def test_missing_metadata_falls_back_to_the_image(runtime, camera):
         f.emitter_on = None
         pipe.push(f)
     assert pipe.stats.emitter_sources["image"] >= 4
-    assert pipe.stats.active == sum(truth)
+    assert pipe.stats.active == sum(truth[1:])  # frame 0: nothing to compare it with
+    assert pipe.stats.skipped == 1
 
 
 def test_bad_frame_is_a_clear_error(runtime, camera):
@@ -82,13 +83,14 @@ def test_run_command_writes_preview_and_summary(tmp_path, capsys):
     assert main(["run", "--device", "sim", "--out", str(tmp_path), "--frames", "6",
                  "--threads", "1", "--save-depth"]) == 0
     summary = json.loads((tmp_path / "summary.json").read_text())
-    assert summary["active"] == 3 and summary["passive"] == 3
+    assert summary["active"] == 2 and summary["passive"] == 3 and summary["skipped"] == 1
     assert (tmp_path / "preview.png").stat().st_size > 10_000
-    assert len(list((tmp_path / "depth").glob("*.png"))) == 3
+    assert len(list((tmp_path / "depth").glob("*.png"))) == 2
     assert summary["metrics"]["acdc-edge"]["all"]["completeness"] == 1.0
     assert "complete() p50" in capsys.readouterr().out
 
 
 def test_run_unknown_device(tmp_path, capsys):
-    assert main(["run", "--device", "oak", "--out", str(tmp_path)]) == 1
-    assert "--device 'oak'" in capsys.readouterr().err
+    assert main(["run", "--device", "kinect", "--out", str(tmp_path)]) == 1
+    err = capsys.readouterr().err
+    assert "--device 'kinect'" in err and "replay:FILE" in err and len(err.splitlines()) == 1
