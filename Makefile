@@ -66,7 +66,7 @@ $(STAMPS)/dev: $(STAMPS)/runtime export/pyproject.toml
 	$(PIP) install -q "torch==2.13.0"
 	$(PIP) install -q -e ".[test]" --no-build-isolation
 	$(PIP) install -q -e ./export --no-deps
-	$(PIP) install -q "onnx>=1.15" "onnxslim>=0.1" "tensorboard>=2.14" "pytest-xdist>=3"
+	$(PIP) install -q "onnx>=1.15" "onnxslim>=0.1" "tensorboard>=2.14" "matplotlib>=3.7" "pytest-xdist>=3"
 	@touch $@
 
 clean:

@@ -191,3 +191,28 @@ def test_holdout_hides_sensor_depth_from_the_network_only(disk_data):
     _, terms = losses.total_loss(batch, outputs, model, lconf)
     assert terms["holdout"] == pytest.approx(0.0, abs=1e-7)
     assert terms["sd"] == pytest.approx(0.0, abs=1e-7)
+
+
+def test_curves_read_back_what_training_logged(tmp_path):
+    from torch.utils.tensorboard import SummaryWriter
+
+    from acdc_export.curves import parse_refs, plot, read_scalars
+
+    with SummaryWriter(str(tmp_path / "run" / "tb")) as w:
+        for step in range(1, 31):
+            w.add_scalar("train/total", 1.0 / step, step)
+        for epoch, v in enumerate((0.2, 0.1, 0.05)):
+            w.add_scalar("val_without_initial/abs_rel", v, epoch)
+    data = read_scalars(tmp_path / "run")
+    assert data["val_without_initial/abs_rel"] == [(0, pytest.approx(0.2)), (1, pytest.approx(0.1)),
+                                                   (2, pytest.approx(0.05))]
+    assert len(data["train/total"]) == 30
+    png = plot([tmp_path / "run"], tmp_path / "c.png", parse_refs(["nearest=0.086"]))
+    import cv2
+
+    img = cv2.imread(str(png))
+    assert img is not None and img.shape[1] > 1000
+    with pytest.raises(ValueError, match="NAME=VALUE"):
+        parse_refs(["nearest"])
+    with pytest.raises(ValueError, match="no TensorBoard"):
+        read_scalars(tmp_path / "missing")
