@@ -172,6 +172,22 @@ class AcdcNet(nn.Module):
         return {n: m.exchange_mask().detach().clone() for n, m in self.bn_layers().items()
                 if m.exchanges}
 
+    def exchange_report(self) -> dict[str, Any]:
+        """Per exchanging BN layer, how many channels of each branch L_gamma drove under
+        the threshold (those are replaced by the other branches' max or mean), and the
+        totals: what the model card reports."""
+        layers = {}
+        for name, mask in self.exchange_masks().items():
+            counts = mask.sum(dim=1).tolist()
+            layers[name.removeprefix("encoder.")] = {
+                "channels": int(mask.shape[1]),
+                **{b: int(c) for b, c in zip(BRANCHES, counts, strict=True)}}
+        total = sum(v["channels"] for v in layers.values()) * len(BRANCHES)
+        exchanged = sum(v[b] for v in layers.values() for b in BRANCHES)
+        return {"threshold": self.conf["exchange_threshold"], "mode": self.conf["exchange"],
+                "after": self.conf["exchange_after"], "layers": layers,
+                "exchanged": exchanged, "of": total}
+
     def set_dropblock(self, prob: float) -> None:
         self.encoder.drop1.drop_prob = self.encoder.drop2.drop_prob = float(prob)
 

@@ -78,6 +78,20 @@ def validate(model, loader, device) -> tuple[dict, dict | None]:
     return metrics.mean(), first
 
 
+def reference_metrics(loader) -> dict:
+    """The classical fills' metrics on the same validation frames (what the network must
+    beat): nearest-pixel fill of the sensor depth (``acdc_edge.eval.baselines``)."""
+    from acdc_edge.eval.baselines import nearest_fill
+
+    metrics = DepthMetrics()
+    for batch in loader:
+        for i in range(batch["ir"].shape[0]):
+            if batch["gt_depth"][i].max() > 0:
+                sd = batch["depth_sd"][i, 0].numpy()
+                metrics.add(nearest_fill(sd), batch["gt_depth"][i, 0].numpy(), sd)
+    return {"nearest": metrics.mean()}
+
+
 def image_grid(sample: dict, max_depth: float = 10.0) -> torch.Tensor:
     """(1, H, 4W) IR | sensor depth | prediction | ground truth, each in 0..1."""
     tiles = [sample["ir"][0] / 255.0] + [
@@ -184,6 +198,11 @@ def train(conf: dict, data_dir, out_dir: str, resume: bool = True) -> dict:
         from torch.utils.tensorboard import SummaryWriter
 
         writer = SummaryWriter(str(out / "tb"))
+        if val_loader is not None and not (out / "reference.json").is_file():
+            ref = reference_metrics(val_loader)
+            (out / "reference.json").write_text(json.dumps(ref, indent=2))
+            log.info("validation reference (nearest fill): %s",
+                     json.dumps(ref["nearest"].get("without_initial", {})))
     started = time.time()
     deadline = deadline_from(tc, started)
     step = start_epoch * len(train_loader)

@@ -118,3 +118,16 @@ def test_exchange_after_second_bn_as_official(backbone):
         assert names == {f"encoder.{b}.{after}" for b in blocks}
     with pytest.raises(ValueError, match="exchange_after"):
         AcdcNet({"backbone": "lite", "exchange_after": "bn3"})
+
+
+def test_exchange_report_counts_channels_under_threshold():
+    model = AcdcNet({"backbone": "lite"})
+    with torch.no_grad():
+        model.encoder.layer2[0].bn2.bns[1].weight[:5] = 0.01  # IR branch, 5 channels
+        model.encoder.layer4[0].bn2.bns[0].weight[7] = -0.019  # |gamma| counts
+        model.encoder.layer4[0].bn2.bns[2].weight[7] = 0.02  # not below the threshold
+    rep = model.exchange_report()
+    assert rep["layers"]["layer2.0.bn2"] == {"channels": 32, "depth": 0, "ir": 5, "sparse": 0}
+    assert rep["layers"]["layer4.0.bn2"]["depth"] == 1
+    assert rep["layers"]["layer4.0.bn2"]["sparse"] == 0
+    assert rep["exchanged"] == 6 and rep["of"] == 3 * (16 + 32 + 48 + 64)
