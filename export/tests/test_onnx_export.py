@@ -10,6 +10,7 @@ import onnx
 import onnxruntime as ort
 import pytest
 import torch
+import torch.nn.functional as F
 
 from acdc_edge.runtime import AcdcRuntime
 from acdc_export import onnx_export as E
@@ -225,3 +226,101 @@ def test_cli_exports_a_checkpoint(tmp_path):
     )
     assert rc == 0 and out.is_file()
     assert E.read_card(out)["training"]["data"] == {"root": "d"}
+
+
+# -- the fast graph (issue 10) -----------------------------------------------------------
+
+LITE = {"prior": "pushpull", "net_scale": 0.5}
+
+
+def test_fold_bn_matches_conv_then_bn_by_hand():
+    from acdc_export.fast_graph import fold_bn
+
+    g = torch.Generator().manual_seed(1)
+    conv = torch.nn.Conv2d(2, 3, 3, 1, 1, bias=False)
+    conv.weight.data.copy_(torch.randn(3, 2, 3, 3, generator=g))
+    bn = torch.nn.BatchNorm2d(3).eval()
+    bn.running_mean.copy_(torch.tensor([0.5, -1.0, 0.0]))
+    bn.running_var.copy_(torch.tensor([2.0, 0.5, 1.0]))
+    bn.weight.data.copy_(torch.tensor([1.5, -0.3, 0.01]))
+    bn.bias.data.copy_(torch.tensor([0.1, 0.0, -2.0]))
+    x = 255 * torch.rand(1, 2, 7, 9, generator=g)
+    # by hand: y = gamma (conv((x - 85) / 55) - mean) / sqrt(var + eps) + beta, zero pad
+    xn = (x.double() - 85) / 55
+    c = F.conv2d(xn, conv.weight.double(), padding=1)
+    s = bn.weight.double() / torch.sqrt(bn.running_var.double() + bn.eps)
+    ref = s.view(1, -1, 1, 1) * (c - bn.running_mean.double().view(1, -1, 1, 1))
+    ref = ref + bn.bias.double().view(1, -1, 1, 1)
+    folded = fold_bn(conv, bn, torch.full((2,), 1 / 55), torch.full((2,), 85.0))
+    got = folded(F.pad(x, [1, 1, 1, 1], value=85.0))  # the border padded with the mean
+    torch.testing.assert_close(got.double(), ref, atol=1e-4, rtol=1e-5)
+
+
+@pytest.mark.parametrize("gate", ["holes", "none"])
+@pytest.mark.parametrize("exchange_after", ["bn1", "bn2"])
+def test_fast_graph_equals_the_model_in_torch_and_onnxruntime(gate, exchange_after):
+    from acdc_export.fast_graph import FastAcdcNet
+
+    model = randomised({**LITE, "residual_gate": gate, "exchange_after": exchange_after})
+    with torch.no_grad():  # a trained head and branch weights, so the net moves the prior
+        for head in model.decoder.heads:
+            head.weight.normal_(0, 0.2, generator=torch.Generator().manual_seed(2))
+            head.bias.fill_(0.3)
+        model.alpha.copy_(torch.tensor([0.4, -0.3, 0.2]))
+    assert sum(int(m.sum()) for m in model.exchange_masks().values()) > 0
+    frame = inputs(seed=4)
+    with torch.no_grad():
+        ref = model(*frame.tensors())
+        got = FastAcdcNet(model)(*frame.tensors())
+    torch.testing.assert_close(got, ref, atol=1e-4, rtol=1e-5)
+    # the gate lets the sensor's in-range depth through: the net did move the holes
+    valid = (frame.depth >= 0.3) & (frame.depth <= 20) & (frame.sparse == 0)
+    prior_only = randomised({**LITE, "residual_gate": gate, "exchange_after": exchange_after})
+    with torch.no_grad():
+        plain = prior_only(*frame.tensors()).numpy()[0, 0]
+    assert np.abs(plain[~valid] - ref.numpy()[0, 0][~valid]).max() > 1e-2
+    proto = E.to_onnx(model, SMALL, graph="fast")
+    assert ort_vs_torch(model, proto, frame) <= E.PARITY_TOL_M
+
+
+def test_fast_graph_structure():
+    model = randomised({**LITE, "residual_gate": "holes"})
+    proto = E.to_onnx(model, SMALL, graph="fast")
+    nodes = proto.graph.node
+    ops = [n.op_type for n in nodes]
+    assert "BatchNormalization" not in ops
+    # no branch batch: nothing is reshaped to (M, B, C, H, W); no Where but the exchange's
+    assert "Reshape" not in ops
+    rows = sum(int(m.any(dim=1).sum()) for m in model.exchange_masks().values())
+    assert ops.count("Where") == rows
+    # the head: one depthwise conv over the three branches' 16 channels, a channel sum
+    inits = {i.name: i for i in proto.graph.initializer}
+    convs = [n for n in nodes if n.op_type == "Conv"]
+    outs = [onnx.numpy_helper.to_array(inits[n.input[1]]).shape[0] for n in convs]
+    assert 1 not in outs  # no 1-channel conv (ORT pads those to 16)
+    groups = [next((a.i for a in n.attribute if a.name == "group"), 1) for n in convs]
+    assert groups.count(48) == 1 and ops.count("ReduceSum") >= 1
+    # the input scaling is in the stems: no Sub / Div on a raw input
+    raw = {"ir", "depth", "sparse"}
+    assert not [n for n in nodes if n.op_type in ("Sub", "Div") and raw & set(n.input)]
+
+
+def test_fast_and_reference_graphs_agree_in_onnxruntime():
+    model = randomised({**LITE, "residual_gate": "holes"})
+    frame = inputs(seed=5)
+    outs = []
+    for graph in E.GRAPHS:
+        proto = E.to_onnx(model, SMALL, graph=graph)
+        sess = ort.InferenceSession(proto.SerializeToString(), providers=["CPUExecutionProvider"])
+        outs.append(sess.run(["depth_out"], frame.feeds())[0])
+    np.testing.assert_allclose(outs[0], outs[1], atol=1e-4, rtol=1e-5)
+
+
+def test_export_card_names_the_graph_and_the_architecture(tmp_path):
+    model = randomised({**LITE, "residual_gate": "holes"})
+    report = E.export_onnx(model, tmp_path / "m.onnx", size=SMALL,
+                           frames=E.synthetic_frames(1, SMALL))
+    card = E.read_card(report.path)
+    assert card["graph"] == "fast" and card["net_scale"] == 0.5
+    assert card["prior"] == "pushpull" and card["residual_gate"] == "holes"
+    assert card["frame_height"] == 480

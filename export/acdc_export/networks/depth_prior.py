@@ -21,21 +21,30 @@ from torch import nn
 
 
 def pushpull_fill(value: torch.Tensor, weight: torch.Tensor, levels: int,
-                  saturation: float = 100.0) -> torch.Tensor:
+                  saturation: float = 100.0, binary: bool = False) -> torch.Tensor:
     """Fill (B, 1, H, W) ``value`` where ``weight`` (0..1) is 0, from coarser levels.
 
     Push: value and weight averaged 2x2 down ``levels`` times (ceil-mode, any size).
     Pull: at each finer level, a pixel keeps its own average in proportion to its
     saturated weight min(1, saturation * w) and takes the upsampled coarser answer
     otherwise. A high saturation keeps every cell that holds any sample (less blending
-    across depth edges); 4 is the classic choice (a full 2x2 block's share of one)."""
-    values, weights = [value * weight], [weight]
+    across depth edges); 4 is the classic choice (a full 2x2 block's share of one).
+
+    ``binary=True`` promises a 0/1 ``weight`` with ``value`` already 0 where it is 0 (and
+    saturation >= 1): the finest level then needs no weighting or division, the same
+    values in fewer full-size operations."""
+    if binary and saturation < 1.0:
+        raise ValueError(f"binary weights need saturation >= 1, got {saturation}")
+    values, weights = [value if binary else value * weight], [weight]
     for _ in range(levels):
         weights.append(F.avg_pool2d(weights[-1], 2, ceil_mode=True))
         values.append(F.avg_pool2d(values[-1], 2, ceil_mode=True))
     filled = values[-1] / weights[-1].clamp_min(1e-6)
-    for vw, w in zip(reversed(values[:-1]), reversed(weights[:-1]), strict=True):
+    for i in range(levels - 1, -1, -1):
+        vw, w = values[i], weights[i]
         coarse = F.interpolate(filled, size=vw.shape[-2:], mode="bilinear", align_corners=False)
+        if binary and i == 0:  # alpha = w, own = value
+            return w * vw + (1.0 - w) * coarse
         own = vw / w.clamp_min(1e-6)
         alpha = (saturation * w).clamp(max=1.0)
         filled = alpha * own + (1.0 - alpha) * coarse
@@ -55,17 +64,24 @@ class DepthPrior(nn.Module):
         self.levels = levels
 
     def forward(self, depth: torch.Tensor, sparse: torch.Tensor) -> torch.Tensor:
-        ok = lambda d: (d >= self.min_depth) & (d <= self.max_depth)  # noqa: E731
+        # masks as 0/1 arithmetic, not Where: onnxruntime runs a full-size Where with a
+        # scalar branch several times slower than a Mul (issue 10); same values exactly
+        s_ok, d_ok = self.in_range(sparse), self.in_range(depth)
         # landmarks win over the sensor: tracked and refined over several views, they are
         # the more reliable depth (the paper's reason for the sparse input), and the
         # sensor's own errors sit at edges and corners, where the landmarks are
-        merged = torch.where(ok(sparse), sparse, torch.where(ok(depth), depth, 0.0))
+        merged = s_ok * sparse + (1.0 - s_ok) * (d_ok * depth)
         weight = (merged > 0).to(depth.dtype)
-        inv = torch.where(merged > 0, 1.0 / merged.clamp_min(self.min_depth), 0.0)
+        inv = weight / merged.clamp_min(self.min_depth)  # 1 / depth, 0 where none
+        inv = pushpull_fill(inv, weight, self.levels, self.saturation,
+                            binary=self.saturation >= 1.0)
         # an image with no depth at all: the far end of the range's geometric middle
-        inv = pushpull_fill(inv, weight, self.levels, self.saturation)
-        empty = weight.sum(dim=(1, 2, 3), keepdim=True) == 0
-        # a scalar, not full_like: no HxW constant folded into the exported graph
-        inv = torch.where(empty, inv.new_tensor((self.dmin * self.dmax) ** 0.5), inv)
+        # (a scalar, not full_like: no HxW constant folded into the exported graph)
+        empty = (weight.sum(dim=(1, 2, 3), keepdim=True) == 0).to(depth.dtype)
+        inv = inv * (1.0 - empty) + empty * ((self.dmin * self.dmax) ** 0.5)
         disp = ((inv - self.dmin) / (self.dmax - self.dmin)).clamp(1e-4, 1 - 1e-4)
         return torch.logit(disp)
+
+    def in_range(self, d: torch.Tensor) -> torch.Tensor:
+        """1.0 where ``d`` is inside [min_depth, max_depth], else 0.0 (same dtype)."""
+        return ((d >= self.min_depth) & (d <= self.max_depth)).to(d.dtype)

@@ -1,0 +1,208 @@
+"""The inference graph the export ships: a frozen, output-preserving rewrite of AcdcNet.
+
+Training keeps the three branches as ONE batch of 3B with a per-branch BatchNorm
+(``networks/exchange.py``): the right shape for the optimiser, the wrong one for
+onnxruntime, where every per-branch BN becomes Reshape(5D)-Mul-Add-Reshape and breaks the
+CPU provider's blocked layout after every convolution (issue 10's profile). Once the
+weights are fixed, :class:`FastAcdcNet` computes the same function as the trained
+AcdcNet's eval forward with:
+
+- each branch's BN folded into its own copy of the convolution before it (one Conv with
+  bias per branch; ORT then fuses the ReLU and the residual Add into it);
+- the three branches as three plain conv chains (the encoder, and the shared-weight
+  decoder run three times), joined only where a channel is exchanged (a ``Where`` on a
+  constant per-channel mask, only in layers where some channel is exchanged);
+- the input normalisation folded into the stems (IR: a constant pad with the IR mean and
+  the 1 / std scale in the weights, which is exact at the image border too);
+- only the finest head, as a depthwise 3x3 over the three branches' features (each
+  branch's softmax(alpha) weight folded in) plus a channel sum: the 1-channel conv that
+  ORT pads to 16 output channels, and the branch combination, in two cheap ops;
+- the push-pull prior and the residual gate as arithmetic (``networks/depth_prior.py``).
+
+Parity against the torch model is checked on every export (``onnx_export.parity``).
+"""
+
+from __future__ import annotations
+
+import copy
+
+import torch
+import torch.nn.functional as F
+from torch import nn
+
+from acdc_export.model import disp_to_depth, downscale_inputs, upsample
+
+__all__ = ["FastAcdcNet", "fold_bn"]
+
+
+def fold_bn(conv: nn.Conv2d, bn: nn.BatchNorm2d, in_scale: torch.Tensor | None = None,
+            in_shift: torch.Tensor | None = None) -> nn.Conv2d:
+    """The Conv2d computing bn(conv(x')) with x' = (x - in_shift) * in_scale per input
+    channel (None: identity): W' = W * s_out * in_scale, b' = s_out * (b - W . shift) +
+    beta - mean * s_out, s_out = gamma / sqrt(var + eps). With ``in_shift`` the caller
+    must pad the input with ``in_shift`` (not zeros) to stay exact at the border."""
+    w = conv.weight.detach().clone()
+    b = conv.bias.detach().clone() if conv.bias is not None else torch.zeros(w.shape[0])
+    if in_scale is not None:
+        w = w * in_scale.view(1, -1, 1, 1)
+    if in_shift is not None:
+        b = b - (w * in_shift.view(1, -1, 1, 1)).sum(dim=(1, 2, 3))
+    if bn is not None:
+        s = bn.weight.detach() / torch.sqrt(bn.running_var + bn.eps)
+        w = w * s.view(-1, 1, 1, 1)
+        b = s * (b - bn.running_mean) + bn.bias.detach()
+    out = nn.Conv2d(conv.in_channels, conv.out_channels, conv.kernel_size, conv.stride,
+                    0 if in_shift is not None else conv.padding, conv.dilation, conv.groups,
+                    bias=True)
+    out.weight.data.copy_(w)
+    out.bias.data.copy_(b)
+    return out
+
+
+class _BranchConv(nn.Module):
+    """One conv + per-branch BN of the training graph: M folded convs, then the channel
+    exchange of that BN (if it exchanges any channel), then optionally a ReLU."""
+
+    def __init__(self, conv: nn.Conv2d, bbn: nn.Module, relu: bool):
+        super().__init__()
+        self.convs = nn.ModuleList(fold_bn(conv, bn) for bn in bbn.bns)
+        self.relu = relu
+        self.mode = bbn.exchange
+        masks = bbn.exchange_mask().detach() if bbn.exchanges else None
+        # (branch, (1, C, 1, 1) bool constant) for each branch that exchanges a channel
+        self.rows = [] if masks is None else [
+            (m, masks[m].view(1, -1, 1, 1).clone()) for m in range(len(bbn.bns)) if masks[m].any()
+        ]
+
+    def forward(self, xs: list[torch.Tensor]) -> list[torch.Tensor]:
+        ys = [conv(x) for conv, x in zip(self.convs, xs, strict=True)]
+        if self.rows:
+            out = list(ys)
+            for m, mask in self.rows:
+                others = [ys[j] for j in range(len(ys)) if j != m]
+                other = others[0]
+                for o in others[1:]:
+                    other = torch.maximum(other, o) if self.mode == "max" else other + o
+                if self.mode == "mean":
+                    other = other / len(others)
+                out[m] = torch.where(mask, other, ys[m])
+            ys = out
+        return [F.relu(y) for y in ys] if self.relu else ys
+
+
+class _BranchBlock(nn.Module):
+    """A residual block (Basic or Bottleneck) over M branch tensors: its (conv, bn) pairs
+    in order, ReLU after all but the last, the (folded) downsample, ReLU(out + skip)."""
+
+    def __init__(self, block: nn.Module):
+        super().__init__()
+        names = [n for n in ("1", "2", "3") if hasattr(block, f"conv{n}")]
+        self.layers = nn.ModuleList(
+            _BranchConv(getattr(block, f"conv{n}"), getattr(block, f"bn{n}"),
+                        relu=i < len(names) - 1)
+            for i, n in enumerate(names)
+        )
+        self.downsample = (None if block.downsample is None
+                           else _BranchConv(block.downsample[0], block.downsample[1], relu=False))
+
+    def forward(self, xs: list[torch.Tensor]) -> list[torch.Tensor]:
+        out = xs
+        for layer in self.layers:
+            out = layer(out)
+        skip = xs if self.downsample is None else self.downsample(xs)
+        return [F.relu(o + s) for o, s in zip(out, skip, strict=True)]
+
+
+class _Stem(nn.Module):
+    """The encoder stem of one branch with that branch's input normalisation folded in:
+    conv(bn) on (x - shift) * scale == conv'(pad(x, shift))."""
+
+    def __init__(self, conv: nn.Conv2d, bn: nn.BatchNorm2d, scale: float, shift: float,
+                 pool: nn.Module):
+        super().__init__()
+        self.pad = conv.padding[0]
+        self.shift = float(shift)
+        self.conv = fold_bn(conv, bn, torch.full((conv.in_channels,), scale),
+                            torch.full((conv.in_channels,), shift) if shift else None)
+        self.pool = pool
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        if self.shift:
+            x = F.pad(x, [self.pad] * 4, value=self.shift)
+        return self.pool(F.relu(self.conv(x)))
+
+
+class FastAcdcNet(nn.Module):
+    """The eval forward of a (trained) three-branch ``AcdcNet``, rewritten for export.
+
+    ``forward(ir, depth, sparse)`` takes and returns what ``AcdcNet.eval()`` does:
+    (B, 1, H, W) raw IR 0..255, sensor depth and sparse depth in metres -> depth in
+    metres. Built from a copy: the model passed in is untouched."""
+
+    def __init__(self, model: nn.Module):
+        super().__init__()
+        model = copy.deepcopy(model).eval()
+        conf = model.conf
+        if model.branches != 3:
+            raise ValueError("FastAcdcNet rewrites the three-branch model (fusion 'branches'); "
+                             "export fusion='concat' with graph='reference'")
+        self.conf = dict(conf)
+        enc = model.encoder
+        ir_mean, ir_std = (float(v) for v in model.ir_stats)
+        norm = conf["depth_norm"]
+        # branch order: depth, IR, sparse (AcdcNet.normalise); (scale, shift) per branch
+        inputs = ((1.0 / norm, 0.0), (1.0 / ir_std, ir_mean), (1.0 / norm, 0.0))
+        self.stems = nn.ModuleList(
+            _Stem(enc.conv1, bn, scale, shift, copy.deepcopy(enc.maxpool))
+            for bn, (scale, shift) in zip(enc.bn1.bns, inputs, strict=True)
+        )
+        stem_exchanges = enc.bn1.exchanges and bool(enc.bn1.exchange_mask().any())
+        if stem_exchanges:
+            raise ValueError("the stem BN exchanges channels; export with graph='reference'")
+        self.stages = nn.ModuleList(
+            nn.ModuleList(_BranchBlock(b) for b in getattr(enc, f"layer{i}")) for i in (1, 2, 3, 4)
+        )
+        self.blocks = model.decoder.blocks  # shared weights, no BN: used as they are
+        head = model.decoder.heads[0]
+        weights = torch.softmax(model.alpha.detach(), dim=0)
+        channels = head.in_channels
+        # sum_m w_m conv(x_m) = sum over the 3C channels of a depthwise conv, + b
+        dw = torch.cat([w * head.weight.detach()[0] for w in weights]).unsqueeze(1)
+        self.head = nn.Conv2d(3 * channels, 3 * channels, head.kernel_size, 1, head.padding,
+                              groups=3 * channels, bias=False)
+        self.head.weight.data.copy_(dw)
+        self.register_buffer("head_bias", (head.bias.detach() * weights.sum()).view(1, 1, 1, 1))
+        self.prior = model.prior
+        self.gate = conf["residual_gate"] == "holes"
+        # no parameter asks for a gradient: the decoder's CRP then traces as MaxPool (its
+        # training form, shifted maxima, is ~5x slower in onnxruntime)
+        self.requires_grad_(False)
+
+    def features(self, xs: list[torch.Tensor]) -> list[torch.Tensor]:
+        """Per branch, the decoder's finest features (stride 4 of the network's input)."""
+        xs = [stem(x) for stem, x in zip(self.stems, xs, strict=True)]
+        feats = []
+        for stage in self.stages:
+            for block in stage:
+                xs = block(xs)
+            feats.append(xs)
+        out = []
+        for m in range(len(xs)):
+            x = None
+            for i in (3, 2, 1, 0):
+                x = self.blocks[i](feats[i][m], x)
+            out.append(x)
+        return out
+
+    def forward(self, ir: torch.Tensor, depth: torch.Tensor, sparse: torch.Tensor) -> torch.Tensor:
+        size = (ir.shape[-2], ir.shape[-1])
+        net_ir, net_depth, net_sparse = downscale_inputs(ir, depth, sparse, self.conf["net_scale"])
+        x = torch.cat(self.features([net_depth, net_ir, net_sparse]), dim=1)
+        logit = self.head(x).sum(dim=1, keepdim=True) + self.head_bias
+        lo, hi = self.conf["min_depth"], self.conf["max_depth"]
+        if self.prior is None:
+            return disp_to_depth(upsample(torch.sigmoid(logit), size), lo, hi)
+        residual = upsample(logit, size)
+        if self.gate:
+            residual = residual * (1.0 - ((depth >= lo) & (depth <= hi)).to(depth.dtype))
+        return disp_to_depth(torch.sigmoid(self.prior(depth, sparse) + residual), lo, hi)

@@ -1,0 +1,98 @@
+"""The graph rewrites applied before ``torch.onnx.export``, by name.
+
+- ``"fast"`` (the default; :class:`acdc_export.fast_graph.FastAcdcNet`): BN folded per
+  branch into its convolutions, the branches as three plain chains, the input scaling in
+  the stems, the cheap head. What the runtime ships.
+- ``"reference"`` (:func:`freeze_for_export`): the training graph's layout (the branches
+  as one batch of 3B) with each per-branch BN as ONE affine over an (M, B, C, H, W)
+  view and the exchange as a ``Where`` on a constant mask. The graph shipped before
+  issue 10; kept for fusion='concat', for comparison (bench/bench_runtime.py) and as a
+  second, independent export path the tests compare the fast graph with.
+"""
+
+from __future__ import annotations
+
+import copy
+
+import torch
+from torch import nn
+
+GRAPHS = ("fast", "reference")
+
+
+def inference_module(model: nn.Module, graph: str = "fast") -> nn.Module:
+    """The eval-mode module ``torch.onnx.export`` traces for ``graph`` (a new module;
+    ``model`` is untouched)."""
+    if graph == "fast":
+        from acdc_export.fast_graph import FastAcdcNet
+
+        return FastAcdcNet(model).eval()
+    if graph == "reference":
+        return freeze_for_export(model)
+    raise ValueError(f"graph must be one of {GRAPHS}, got {graph!r}")
+
+
+class StaticBranchNorm(nn.Module):
+    """Inference form of ``BranchBatchNorm2d`` (M branches over an (M * B, C, H, W) batch).
+
+    y_m = x_m * s_m + b_m with s = gamma / sqrt(var + eps), b = beta - mean * s (the BN
+    of branch m folded into one affine), then channel c of branch m is replaced by the
+    max (or mean) over the other branches where the frozen mask says so."""
+
+    def __init__(self, bbn: nn.Module):
+        super().__init__()
+        scales, biases = [], []
+        for bn in bbn.bns:
+            s = bn.weight.detach() / torch.sqrt(bn.running_var + bn.eps)
+            scales.append(s)
+            biases.append(bn.bias.detach() - bn.running_mean * s)
+        self.branches = len(scales)
+        self.register_buffer("scale", torch.stack(scales).view(self.branches, 1, -1, 1, 1))
+        self.register_buffer("bias", torch.stack(biases).view(self.branches, 1, -1, 1, 1))
+        mask = bbn.exchange_mask().detach() if bbn.exchanges else None
+        self.mode = bbn.exchange
+        # (branch, (1, C, 1, 1) bool constant) for each branch that exchanges a channel
+        self.rows = (
+            []
+            if mask is None
+            else [
+                (m, mask[m].view(1, -1, 1, 1).clone())
+                for m in range(self.branches)
+                if mask[m].any()
+            ]
+        )
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        shape = x.shape
+        y = x.reshape(self.branches, -1, *shape[1:]) * self.scale + self.bias
+        if not self.rows:
+            return y.reshape(shape)
+        ys = [y[m] for m in range(self.branches)]
+        out = list(ys)
+        for m, mask in self.rows:
+            others = [ys[j] for j in range(self.branches) if j != m]
+            other = others[0]
+            for o in others[1:]:
+                other = torch.maximum(other, o) if self.mode == "max" else other + o
+            if self.mode == "mean":
+                other = other / len(others)
+            out[m] = torch.where(mask, other, ys[m])
+        return torch.cat(out, dim=0)
+
+
+def freeze_for_export(model: nn.Module) -> nn.Module:
+    """A deep copy of ``model`` (eval) with every multi-branch BN replaced by
+    :class:`StaticBranchNorm`. Returns the copy; ``model`` is untouched."""
+    from acdc_export.networks.exchange import BranchBatchNorm2d
+
+    frozen = copy.deepcopy(model).eval()
+    for _name, module in list(frozen.named_modules()):
+        for child_name, child in list(module.named_children()):
+            if isinstance(child, BranchBatchNorm2d) and child.branches > 1:
+                setattr(module, child_name, StaticBranchNorm(child))
+    return frozen
+
+
+def exchanged_channels(model: nn.Module) -> dict[str, int]:
+    """Per exchanging BN layer, how many (branch, channel) pairs are exchanged."""
+    return {n: int(m.sum()) for n, m in model.exchange_masks().items()}

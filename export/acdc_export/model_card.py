@@ -1,0 +1,115 @@
+"""The model card: what the exported graph says about itself, in its metadata_props as
+``acdc.<field>`` = JSON text (the runtime reads it; ``<stem>.card.json`` is a copy for
+people)."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+from typing import Any
+
+import onnx
+from torch import nn
+
+from acdc_export import __version__
+from acdc_export.graph_rewrites import exchanged_channels
+
+CONTRACT_VERSION = 1
+SIZE_MULTIPLE = 32
+FRAME_HEIGHT = 480
+
+
+def model_card(
+    model: nn.Module, ckpt: dict | None, size: tuple[int, int] | None, extra: dict | None = None
+) -> dict[str, Any]:
+    """The card fields (unprefixed) from a model and its checkpoint."""
+    ckpt = ckpt or {}
+    conf = dict(model.conf)
+    full_conf = ckpt.get("train_conf")
+    train_conf = full_conf.get("train", {}) if isinstance(full_conf, dict) else {}
+    epoch = ckpt.get("epoch")
+    data = ckpt.get("data")
+    data_seed = None  # the simulator seed the training data was written with
+    if isinstance(data, dict) and data.get("root"):
+        try:
+            data_seed = json.loads((Path(data["root"]) / "splits.json").read_text()).get("seed")
+        except (OSError, ValueError):
+            pass
+    card = {
+        "contract": CONTRACT_VERSION,
+        "version": f"acdc-export {__version__}",
+        "backbone": conf.get("backbone"),
+        "fusion": conf.get("fusion"),
+        "exchange": conf.get("exchange"),
+        "exchange_threshold": conf.get("exchange_threshold"),
+        "exchanged_channels": sum(exchanged_channels(model).values())
+        if hasattr(model, "exchange_masks")
+        else 0,
+        "prior": conf.get("prior", "none"),
+        "net_scale": conf.get("net_scale", 1.0),
+        "residual_gate": conf.get("residual_gate", "none"),
+        "input_size": list(size) if size else None,
+        # the runtime resizes every camera mode to this height (the D435i's 848x480
+        # mode, fx ~ 427 px, what the model is trained on): the same pixel scale
+        "frame_height": FRAME_HEIGHT,
+        "size_multiple": SIZE_MULTIPLE,
+        "depth_range": [conf.get("min_depth"), conf.get("max_depth")],
+        "ir_normalisation": [conf.get("ir_mean"), conf.get("ir_std")],
+        "trained": bool(ckpt) and epoch is not None and epoch >= 0 and "model" in ckpt,
+        "training": {
+            "data": data,
+            "data_seed": data_seed,
+            "seed": ckpt.get("seed", train_conf.get("seed")),
+            "epoch": epoch,
+            "partial_epoch": ckpt.get("partial_epoch"),
+            "epochs_planned": train_conf.get("epochs"),
+            "max_steps_per_epoch": train_conf.get("max_steps_per_epoch"),
+            "batch_size": train_conf.get("batch_size"),
+            "lr": train_conf.get("lr"),
+        },
+        "metrics": ckpt.get("metrics") or {},
+        "precision": "fp32",
+        "notes": "",
+    }
+    if extra:
+        card.update(extra)
+    return card
+
+
+def set_card(proto: onnx.ModelProto, card: dict[str, Any]) -> None:
+    """Write ``card`` into metadata_props as ``acdc.<key>`` = JSON text (replacing)."""
+    keep = [p for p in proto.metadata_props if not p.key.startswith("acdc.")]
+    del proto.metadata_props[:]
+    proto.metadata_props.extend(keep)
+    for key, value in card.items():
+        entry = proto.metadata_props.add()
+        entry.key = f"acdc.{key}"
+        entry.value = json.dumps(value, sort_keys=True)
+
+
+def read_card(proto_or_path: onnx.ModelProto | str | Path) -> dict[str, Any]:
+    proto = proto_or_path
+    if not isinstance(proto, onnx.ModelProto):
+        proto = onnx.load(str(proto_or_path), load_external_data=False)
+    return {
+        p.key[len("acdc.") :]: json.loads(p.value)
+        for p in proto.metadata_props
+        if p.key.startswith("acdc.")
+    }
+
+
+def write_card(path: str | Path, card: dict[str, Any]) -> None:
+    """Replace the card of the ONNX file at ``path``."""
+    proto = onnx.load(str(path))
+    set_card(proto, card)
+    onnx.checker.check_model(proto)
+    onnx.save(proto, str(path))
+
+
+def dump_card(path: str | Path) -> Path:
+    """Write the card of the ONNX file at ``path`` beside it as ``<stem>.card.json`` (for
+    people; the runtime reads the card from the graph)."""
+    path = Path(path)
+    out = path.with_suffix(".card.json")
+    out.write_text(json.dumps(read_card(path), indent=1, sort_keys=True) + "\n")
+    return out
