@@ -9,6 +9,12 @@ in metres. They use no learning and no image: what a user gets without acdc-edge
   Classical Image Processing: Fast Depth Completion on the CPU" (CRV 2018): inverted
   depth, diamond dilation, closing, hole filling by larger dilations, median and
   bilateral smoothing. A strong CPU baseline for sparse-to-dense completion.
+- :func:`telea_fill`: OpenCV's inpainting by the fast marching method of Telea, "An
+  Image Inpainting Technique Based on the Fast Marching Method" (JGT 2004).
+
+Baselines that need more than the depth (librealsense's post-processing chain, which
+keeps state over a sequence; ELAS, which matches the IR pair) are in
+:mod:`acdc_edge.eval.realsense_filters` and :mod:`acdc_edge.eval.elas`.
 """
 
 from __future__ import annotations
@@ -90,8 +96,25 @@ def morphological_fill(depth: np.ndarray, max_depth: float = _MAX_DEPTH) -> np.n
     return out
 
 
+def telea_fill(depth: np.ndarray, radius: float = 5.0) -> np.ndarray:
+    """Fill the holes by OpenCV's Telea inpainting (``radius`` px neighbourhood) of the
+    depth in metres; the sensor's measurements stay as they are."""
+    d = _check(depth)
+    valid = d > 0
+    if valid.all() or not valid.any():
+        return d
+    # OpenCV 5.1's float32 inpainting is wrong inside large holes (a constant field does
+    # not stay constant); its 16-bit path is right: fill in units of 0.5 mm.
+    units = np.round(np.minimum(d, 32.0) * 2000.0).astype(np.uint16)
+    filled = cv2.inpaint(units, (~valid).astype(np.uint8), float(radius), cv2.INPAINT_TELEA)
+    out = filled.astype(np.float32) / np.float32(2000.0)
+    out[valid] = d[valid]
+    return out
+
+
 BASELINES: dict[str, Callable[[np.ndarray], np.ndarray]] = {
     "sensor": sensor_only,
     "nearest": nearest_fill,
     "morphological": morphological_fill,
+    "telea": telea_fill,
 }

@@ -342,10 +342,12 @@ class ActiveView:
     gt: np.ndarray
 
 
-def _soft_ellipse(h: int, w: int, cx: float, cy: float, rx: float, ry: float) -> np.ndarray:
+def _soft_ellipse(h: int, w: int, cx: float, cy: float, rx: float, ry: float,
+                  rim: float = 0.5) -> np.ndarray:
+    """1 inside the ellipse, falling to 0 over a rim ``rim`` of its squared radius."""
     cols, rows = _pixel_grid(h, w)
     r2 = ((cols - cx) / rx) ** 2 + ((rows - cy) / ry) ** 2
-    return np.clip(1.5 - r2, 0.0, 1.0).astype(np.float32)  # flat inside, soft rim
+    return np.clip((1.0 + rim - r2) / rim, 0.0, 1.0).astype(np.float32)
 
 
 def _patches(cfg: ActiveMiddleburyConfig, h: int, w: int, n: int, rng: np.random.Generator):
@@ -398,9 +400,11 @@ def render_view(
         # A highlight mirrors a light behind the surface: it moves with about half the
         # surface's disparity, so the two views disagree there (as on real gloss).
         d_surf = fx * base / max(float(z_left[int(cy), int(cx)]), 0.1)
-        peak = rng.uniform(180.0, 320.0)
-        spec_l += peak * _soft_ellipse(h, w, cx, cy, rx, ry) ** 2
-        spec_r += peak * _soft_ellipse(h, w, cx - 0.5 * d_surf, cy, rx, ry) ** 2
+        # Saturating, with a sharp rim: mostly a hole in the depth, as on real gloss.
+        peak = rng.uniform(200.0, 320.0)
+        rx, ry = 0.6 * rx, 0.6 * ry
+        spec_l += peak * _soft_ellipse(h, w, cx, cy, rx, ry, rim=0.15)
+        spec_r += peak * _soft_ellipse(h, w, cx - 0.5 * d_surf, cy, rx, ry, rim=0.15)
     return ActiveView(albedo, albedo_r, z_left, z_right, dots[0], dots[1], spec_l, spec_r, gt)
 
 
