@@ -49,7 +49,7 @@ def test_cli_eval_with_the_shipped_model(dataset, tmp_path, capsys):
     assert main(["eval", "--data", str(dataset), "--split", "all", "--methods",
                  "sensor,acdc", "--max-frames", "1", "--json", str(out)]) == 0
     printed = capsys.readouterr().out
-    assert "without_initial" in printed and "acdc" in printed
+    assert "Rel w/o init" in printed and "| acdc |" in printed
     res = json.loads(out.read_text())
     assert res["acdc"]["metrics"]["all"]["completeness"] == 1.0
     assert res["acdc"]["frames"] == 2
