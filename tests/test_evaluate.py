@@ -51,8 +51,8 @@ def test_cli_eval_with_the_shipped_model(dataset, tmp_path, capsys):
     printed = capsys.readouterr().out
     assert "Rel w/o init" in printed and "| acdc |" in printed
     res = json.loads(out.read_text())
-    assert res["acdc"]["metrics"]["all"]["completeness"] == 1.0
-    assert res["acdc"]["frames"] == 2
+    assert res["methods"]["acdc"]["metrics"]["all"]["completeness"] == 1.0
+    assert res["methods"]["acdc"]["frames"] == res["frames"] == 2
 
 
 def test_eval_errors_name_the_problem(dataset, tmp_path, capsys):
