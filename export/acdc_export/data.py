@@ -291,10 +291,16 @@ class FrameCache:
 
 
 def holdout_mask(height: int, width: int, conf: dict, g: torch.Generator) -> np.ndarray:
-    """(H, W) bool: random rectangles and ellipses to hide from the network's depth input.
+    """(H, W) bool: random rectangles and ellipses to hide from the network's depth input,
+    and with ``band_prob`` a left-border band like the one a stereo sensor cannot match
+    (the left image's columns that the right camera does not see).
 
-    ``conf``: {"blocks": [lo, hi], "size": [lo, hi] (px, each side), "prob": p}."""
+    ``conf``: {"blocks": [lo, hi], "size": [lo, hi] (px, each side), "prob": p,
+    "band": [lo, hi] (px), "band_prob": q}."""
     mask = np.zeros((height, width), np.uint8)
+    if conf.get("band_prob", 0.0) and torch.rand((), generator=g) < float(conf["band_prob"]):
+        lo, hi = conf.get("band", [16, 96])
+        mask[:, : min(width, int(torch.randint(int(lo), int(hi) + 1, (), generator=g)))] = 1
     if torch.rand((), generator=g) >= float(conf.get("prob", 1.0)):
         return mask.astype(bool)
     lo, hi = conf.get("blocks", [1, 4])

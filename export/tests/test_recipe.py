@@ -216,3 +216,13 @@ def test_curves_read_back_what_training_logged(tmp_path):
         parse_refs(["nearest"])
     with pytest.raises(ValueError, match="no TensorBoard"):
         read_scalars(tmp_path / "missing")
+
+
+def test_holdout_band_at_the_left_border():
+    g = torch.Generator().manual_seed(3)
+    conf = {"prob": 0.0, "band": [10, 30], "band_prob": 1.0}
+    for _ in range(10):
+        m = holdout_mask(40, 64, conf, g)
+        width = int(m[0].sum())
+        assert 10 <= width <= 30
+        assert m[:, :width].all() and not m[:, width:].any()
