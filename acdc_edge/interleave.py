@@ -12,8 +12,9 @@ frame is decided, in this order:
 0. its frame number: a number seen before is a duplicate, one below the last a
    reordered frame; both are skipped. A gap counts the frames dropped.
 1. the image: the dots raise the IR image's high-frequency contrast
-   (:func:`dot_contrast`). The vote compares the frame with the one just before (the
-   scene changes slowly, the dots switch every frame) and with the ON and OFF contrast
+   (:func:`dot_contrast`). The vote compares the frame with the one before (at most a
+   few frame numbers back: the scene changes slowly, the dots switch every frame; a
+   clear ratio says the two differ) and with the ON and OFF contrast
    levels learnt from the frames labelled so far; a vote inside the dead zone between
    the levels, or two votes that disagree, is no vote.
 2. the metadata, when present: taken when the image agrees (which confirms it), skipped
@@ -109,6 +110,7 @@ class Demultiplexer:
         if not 0 < level_rate <= 1:
             raise ValueError(f"level_rate must be in (0, 1], got {level_rate}")
         self.margin = margin
+        self.max_pair_gap = 4
         self.disagree_limit = disagree_limit
         self.stuck_after = stuck_after
         self.trust_metadata_after = trust_metadata_after
@@ -144,8 +146,9 @@ class Demultiplexer:
         return None
 
     def _pair_vote(self, c: float, gap: int | None) -> bool | None:
-        """Against the frame just before (only when it is the previous frame number)."""
-        if self._prev is None or gap not in (None, 1):
+        """Against the frame before (a few frame numbers back at most: the scene must
+        not have changed much). A clear ratio says this frame and that one differ."""
+        if self._prev is None or (gap is not None and gap > self.max_pair_gap):
             return None
         prev = self._prev[0]
         if prev < _FLAT:
@@ -258,8 +261,10 @@ class Demultiplexer:
             self.counts[skip] += 1
             return EmitterDecision(None, skip, c)
         vote = self._image_vote(c, gap)
-        if vote is not None and len(self._levels) < 2 and self._prev is not None:
-            self._learn(not vote, self._prev[0])  # a clear pair teaches both levels
+        if vote is not None:  # the image is the evidence the metadata is checked against
+            if len(self._levels) < 2 and self._prev is not None:
+                self._learn(not vote, self._prev[0])  # a clear pair teaches both levels
+            self._learn(vote, c)
         if emitter_on is not None:
             state, source = self._metadata(bool(emitter_on) != self.metadata_inverted, vote)
         elif vote is not None:
@@ -270,7 +275,7 @@ class Demultiplexer:
         self._prev = (c, None if frame_number is None else int(frame_number))
         self.counts[source] += 1
         if state is not None:
-            if source != "phase":
+            if vote is None and source == "metadata":
                 self._learn(state, c)
             self._note_run(state, self._steps(frame_number))
             number = None if frame_number is None else int(frame_number)
