@@ -6,6 +6,7 @@ from __future__ import annotations
 import argparse
 import json
 import logging
+import os
 import sys
 import threading
 from pathlib import Path
@@ -224,7 +225,9 @@ def _realsense_devices() -> tuple[list[dict], str | None]:
     return out, None
 
 
-def _oak_devices() -> tuple[list[dict], str | None]:
+def _oak_devices(quiet: bool = False) -> tuple[list[dict], str | None]:
+    if quiet:  # depthai logs to stdout on import; keep --json output parseable
+        os.environ.setdefault("DEPTHAI_LEVEL", "error")
     try:
         from acdc_edge.sources.oak import list_oak_devices
 
@@ -244,7 +247,7 @@ def add_devices(p: argparse.ArgumentParser):
         from acdc_edge.sources.usb import list_usb_cameras
 
         rs_list, rs_note = _realsense_devices()
-        oak_list, oak_note = _oak_devices()
+        oak_list, oak_note = _oak_devices(quiet=args.json)
         usb = list_usb_cameras()
         sdk_serials = {d["serial"] for d in rs_list + oak_list}
         unopened = [u for u in (usb or []) if u.serial not in sdk_serials or u.problems()]

@@ -1,0 +1,161 @@
+"""``acdc-edge record``, ``run --device replay:|dataset:|realsense|oak`` and ``devices``
+end to end, through real librealsense code, the shipped model and the native tracker;
+and the faults: a source failing mid-stream, no device. Commands that could hang run in
+a subprocess with a timeout."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+
+import cv2
+import numpy as np
+import pytest
+
+from acdc_edge.cli import main
+from acdc_edge.sim import SimConfig, SimulatedD435i
+
+pytest.importorskip("pyrealsense2", reason="pyrealsense2 is needed for the recording tests")
+
+FRAMES = 6
+
+
+def acdc(*args, timeout=120):
+    """Run the CLI in a subprocess (a hang fails the test instead of blocking it)."""
+    return subprocess.run([sys.executable, "-m", "acdc_edge", *map(str, args)],
+                          capture_output=True, text=True, timeout=timeout)
+
+
+@pytest.fixture(scope="module")
+def sim_recording(tmp_path_factory):
+    path = tmp_path_factory.mktemp("rec") / "sim.db3"
+    res = acdc("record", "--device", "sim", "--frames", FRAMES, "--out", path)
+    assert res.returncode == 0, res.stderr
+    assert f"wrote {FRAMES} frames (3 emitter ON, 3 OFF, 0 without metadata)" in res.stdout
+    assert f"--device replay:{path}" in res.stdout
+    return path
+
+
+def test_run_replay_writes_one_dense_png_per_active_frame(tmp_path, sim_recording):
+    out = tmp_path / "run"
+    assert main(["run", "--device", f"replay:{sim_recording}", "--out", str(out),
+                 "--threads", "1"]) == 0
+    summary = json.loads((out / "summary.json").read_text())
+    # frame 0 (ON) is skipped by the demultiplexer (nothing to check it against yet)
+    assert (summary["frames"], summary["active"], summary["passive"]) == (FRAMES, 2, 3)
+    assert summary["emitter_sources"] == {"unconfirmed": 1, "metadata": FRAMES - 1}
+    assert summary["calibration"]["fx"] == pytest.approx(427.1)
+    pngs = sorted((out / "depth").glob("*.png"))
+    assert len(pngs) == summary["active"]
+    listed = (out / "depth" / "data.csv").read_text().splitlines()
+    assert listed[0] == "#timestamp [ns],filename" and len(listed) == len(pngs) + 1
+    cam = SimulatedD435i(SimConfig(seed=0))  # the recording's simulator, independently
+    times = {cam.timestamp_ns(i): i for i in range(FRAMES)}
+    for png in pngs:
+        i = times[int(png.stem)]
+        assert cam.emitter_on(i)
+        mm = cv2.imread(str(png), cv2.IMREAD_UNCHANGED)
+        assert mm.dtype == np.uint16 and mm.shape == (480, 848)
+        assert (mm > 0).all()  # dense
+        gt = cam.frame(i).gt_depth
+        ok = (gt > 0.3) & (gt < 10)
+        rel = np.abs(mm[ok] / 1000.0 - gt[ok]) / gt[ok]
+        assert np.mean(rel) < 0.25  # abs_rel against the simulator's ground truth
+
+
+def test_run_replay_ply_and_frame_limit(tmp_path, sim_recording):
+    out = tmp_path / "run"
+    assert main(["run", "--device", f"replay:{sim_recording}", "--out", str(out),
+                 "--threads", "1", "--frames", "4", "--ply", "--no-depth"]) == 0
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["frames"] == 4 and not (out / "depth").exists()
+    plys = sorted((out / "ply").glob("*.ply"))
+    assert len(plys) == summary["active"] == 1
+    head = plys[0].read_bytes()[:300].split(b"end_header\n")[0].decode()
+    n = int(head.split("element vertex ")[1].split()[0])
+    assert n == (480 // 2) * (848 // 2)  # every 2nd pixel, all with depth
+    assert plys[0].stat().st_size == len(head) + len("end_header\n") + 13 * n
+
+
+@pytest.fixture(scope="module")
+def broken_dataset(tmp_path_factory):
+    """A sequence whose 5th left IR image is corrupt: the source fails mid-stream."""
+    from acdc_edge.data.reader import Sequence, list_sequences
+    from acdc_edge.sim.dataset import make_dataset
+
+    root = tmp_path_factory.mktemp("broken")
+    make_dataset(root, 1, 8, seed=1, width=212, height=120, landmarks=None)
+    seq = Sequence.open(list_sequences(root)[0])
+    bad = seq.path / "ir0" / "data" / f"{int(seq.timestamps[4])}.png"
+    bad.write_bytes(bad.read_bytes()[:40])
+    return seq.path, bad
+
+
+def test_source_failing_mid_stream_keeps_what_was_written(tmp_path, broken_dataset):
+    seq, bad = broken_dataset
+    out = tmp_path / "run"
+    res = acdc("run", "--device", f"dataset:{seq}", "--out", out, "--threads", "1")
+    assert res.returncode == 1
+    err = [line for line in res.stderr.splitlines() if "error" in line]
+    assert len(err) == 1 and str(bad) in err[0] and "corrupt or truncated" in err[0]
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["stopped"] == "error" and summary["frames"] == 4
+    pngs = sorted((out / "depth").glob("*.png"))
+    assert len(pngs) == summary["active"] >= 1
+    for png in pngs:  # complete, readable
+        assert cv2.imread(str(png), cv2.IMREAD_UNCHANGED).shape == (120, 212)
+    assert not list((out / "depth").glob("*.tmp*"))
+
+
+def test_record_failing_mid_stream_leaves_a_playable_file(tmp_path, broken_dataset):
+    from acdc_edge.sources.realsense import ReplaySource
+
+    seq, bad = broken_dataset
+    path = tmp_path / "part.db3"
+    res = acdc("record", "--device", f"dataset:{seq}", "--out", path)
+    assert res.returncode == 1 and str(bad) in res.stderr
+    with ReplaySource(path) as replay:
+        assert [f.frame_number for f in replay] == [0, 1, 2, 3]
+
+
+@pytest.mark.parametrize("device, message", [
+    ("realsense", "no RealSense camera found"), ("realsense:0123", "no RealSense camera"),
+])
+def test_no_realsense_camera(tmp_path, device, message):
+    pytest.importorskip("pyrealsense2")
+    import pyrealsense2 as rs
+
+    if len(rs.context().query_devices()):
+        pytest.skip("a RealSense camera is connected")
+    for args in (["run", "--device", device, "--out", tmp_path / "o"],
+                 ["record", "--device", device, "--out", tmp_path / "r.db3"]):
+        res = acdc(*args, timeout=60)
+        assert res.returncode == 1
+        lines = [x for x in res.stderr.splitlines() if "error" in x]
+        assert len(lines) == 1 and message in lines[0], res.stderr
+
+
+def test_no_oak_device(tmp_path):
+    res = acdc("run", "--device", "oak", "--out", tmp_path / "o", timeout=60)
+    assert res.returncode == 1
+    line = [x for x in res.stderr.splitlines() if "error" in x]
+    assert len(line) == 1
+    assert "no OAK device found" in line[0] or "depthai is not installed" in line[0]
+
+
+def test_devices_without_a_camera_says_how_to_go_on():
+    res = acdc("devices", timeout=60)
+    assert res.returncode == 0
+    if "realsense " in res.stdout or "oak " in res.stdout:
+        pytest.skip("a camera is connected")
+    assert "no camera connected" in res.stdout and "--device sim" in res.stdout
+    assert "replay:" in res.stdout
+    res = acdc("devices", "--json", timeout=60)
+    data = json.loads(res.stdout)
+    assert set(data) == {"cameras", "usb", "notes"}
+
+
+def test_record_rejects_other_formats(tmp_path, capsys):
+    assert main(["record", "--device", "sim", "--out", str(tmp_path / "x.bag")]) == 1
+    assert ".db3" in capsys.readouterr().err
