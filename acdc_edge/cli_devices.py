@@ -110,6 +110,7 @@ def run_live(args: argparse.Namespace) -> int:
     summary["model"] = runtime.model_path.name
     summary["providers"] = runtime.providers
     summary["stopped"] = "ctrl-c" if stopped_by_user else ("error" if error else "end")
+    summary["depth_pngs"] = 0 if args.no_depth else sinks[0].written
     if error is not None:
         summary["errors"].append(str(error))
     (out / "summary.json").write_text(json.dumps(summary, indent=2))

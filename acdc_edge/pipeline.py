@@ -208,7 +208,6 @@ class Pipeline:
             self.stats.tracker_states[result.state] += 1
             self.stats.stage_ms["track"].append((time.perf_counter() - t1) * 1e3)
             return None
-        self.stats.active += 1
         landmarks = np.zeros((0, 3))
         last = self.tracker.last_result
         if self.use_landmarks and last is not None:
@@ -225,6 +224,7 @@ class Pipeline:
         dense = self.runtime.complete(frame.ir_left, frame.depth, landmarks,
                                       depth_scale=self.calibration.depth_scale)
         ms = (time.perf_counter() - t2) * 1e3
+        self.stats.active += 1  # counted once completed (an interrupt may come before)
         self.stats.latency_ms.append(ms)
         self.stats.stage_ms["complete"].append(ms)
         return CompletedFrame(frame, dense, landmarks, ms, last.state if last else "none")

@@ -8,6 +8,7 @@ from __future__ import annotations
 import json
 import subprocess
 import sys
+import time
 
 import cv2
 import numpy as np
@@ -159,3 +160,40 @@ def test_devices_without_a_camera_says_how_to_go_on():
 def test_record_rejects_other_formats(tmp_path, capsys):
     assert main(["record", "--device", "sim", "--out", str(tmp_path / "x.bag")]) == 1
     assert ".db3" in capsys.readouterr().err
+
+
+def test_ctrl_c_stops_cleanly_and_flushes(tmp_path):
+    import signal
+
+    from acdc_edge.sources.recording import record_frames
+    from acdc_edge.sources.sim import SimSource
+
+    cam = SimulatedD435i(SimConfig(seed=2, width=212, height=120))
+    rec = tmp_path / "long.db3"
+    src = SimSource(90, camera=cam)  # 3 s at 30 fps, replayed in real time
+    record_frames(rec, src, src.calibration, src.info)
+    out = tmp_path / "run"
+    proc = subprocess.Popen([sys.executable, "-m", "acdc_edge", "run", "--device",
+                             f"replay:{rec}", "--realtime", "--out", str(out), "--threads",
+                             "1"], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    try:
+        for line in proc.stdout:  # wait until it streams
+            if line.startswith("model "):
+                break
+        deadline = time.monotonic() + 60
+        while not list((out / "depth").glob("*.png")) and time.monotonic() < deadline:
+            time.sleep(0.02)
+        proc.send_signal(signal.SIGINT)
+        rest, err = proc.communicate(timeout=60)
+    finally:
+        proc.kill()
+    assert proc.returncode == 0, err
+    assert "stopped (Ctrl-C)" in rest
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["stopped"] == "ctrl-c" and summary["frames"] < 90
+    pngs = list((out / "depth").glob("*.png"))
+    # the interrupt may land between a completion and its PNG, never inside a PNG
+    assert len(pngs) == summary["depth_pngs"] >= 1
+    assert summary["active"] - 1 <= len(pngs) <= summary["active"]
+    assert not list((out / "depth").glob("*.tmp*"))
+    assert all(cv2.imread(str(p), cv2.IMREAD_UNCHANGED) is not None for p in pngs)
