@@ -17,7 +17,7 @@ import pytest
 from concurrency import assert_threads_match_serial
 from onnx import TensorProto, helper, numpy_helper
 
-import acdc_edge.runtime as runtime_mod
+import acdc_edge.session as session_mod
 from acdc_edge.runtime import AcdcRuntime
 
 H, W = 480, 832
@@ -158,11 +158,12 @@ def test_padding_feeds_zero_depth_and_edge_replicated_ir(graphs):
     # the 64x96 fixture model, a 60x90 image: model pixel (0, 0) is pad (offsets 2, 3)
     rt = AcdcRuntime(graphs["small"], providers="cpu")
     ir, depth = frame(60, 90, seed=3)
-    ya, xa = rt._axes(60, 90)
-    buffers = rt._buffers(60, 90, ya, xa)
-    fed_ir = runtime_mod._to_model(ir, ya, xa, buffers["ir"], replicate=True)[0, 0]
-    fed_depth = runtime_mod._to_model(depth, ya, xa, buffers["depth"], scale=1e-3)[0, 0]
-    assert (ya.model, xa.model) == (2, 3)
+    plan = rt.framing(60, 90)
+    assert not plan.scaled  # 60 is within 10% of the model's 64 rows: fed at its size
+    buffers = {n: np.zeros((1, 1, 64, 96), np.float32) for n in ("ir", "depth")}
+    fed_ir = plan.to_model(ir, buffers["ir"], replicate=True)[0, 0]
+    fed_depth = plan.to_model(depth, buffers["depth"], scale=1e-3)[0, 0]
+    assert (plan.ya.model, plan.xa.model) == (2, 3)
     assert fed_ir[0, 0] == ir[0, 0] and fed_ir[63, 95] == ir[59, 89]
     assert fed_depth[0, 0] == 0 and fed_depth[63, 95] == 0
     assert fed_depth[2, 3] == np.float32(depth[0, 0] * np.float32(1e-3))
@@ -173,20 +174,18 @@ def test_padding_feeds_zero_depth_and_edge_replicated_ir(graphs):
     )
 
 
-def test_dynamic_model_takes_multiples_of_32_and_crops_the_rest(graphs):
+def test_dynamic_model_pads_up_to_multiples_of_32_and_completes_the_whole_frame(graphs):
     rt = AcdcRuntime(graphs["dynamic"], providers="cpu")
     assert rt.input_size is None
-    for caller in [(H, 848), (256, 320), (500, 700)]:
+    for caller, model in [((H, 848), (480, 864)), ((256, 320), (256, 320)),
+                          ((500, 700), (512, 704))]:
+        plan = rt.framing(*caller)
+        assert plan.model_size == model and not plan.scaled and not plan.cuts
         ir, depth = frame(*caller, seed=4)
         out = rt.complete(ir, depth)
-        assert out.shape == caller
-        ht, wt = (s // 32 * 32 for s in caller)
-        ref = expected(ir, depth * 1e-3, np.zeros(caller), (ht, wt), caller)
-        vv, uu = np.mgrid[0 : caller[0], 0 : caller[1]]
-        cu = np.clip(uu - (caller[1] - wt) // 2, 0, wt - 1)
-        cv_ = np.clip(vv - (caller[0] - ht) // 2, 0, ht - 1)
-        # the dynamic fixture has no position term P: take it out of the reference
-        np.testing.assert_allclose(out, ref - 1e-3 * cu - 1e-5 * cv_, atol=3e-6)
+        # the dynamic fixture is depth + sparse + 1e-3 ir at every pixel: nothing cut
+        ref = depth * 1e-3 + 1e-3 * ir.astype(np.float64)
+        np.testing.assert_allclose(out, ref, atol=3e-6)
 
 
 # -- landmarks and depth units --------------------------------------------------------
@@ -428,11 +427,11 @@ def test_unknown_provider_is_named(graphs):
 
 def test_auto_prefers_the_accelerators_and_falls_back_with_a_warning(graphs, monkeypatch, caplog):
     monkeypatch.setattr(
-        runtime_mod.ort,
+        session_mod.ort,
         "get_available_providers",
         lambda: ["CUDAExecutionProvider", "AzureExecutionProvider", "CPUExecutionProvider"],
     )
-    requested, auto = runtime_mod._resolve_providers("auto")
+    requested, auto = session_mod.resolve_providers("auto")
     assert requested == ["CUDAExecutionProvider", "CPUExecutionProvider"] and auto
     with caplog.at_level(logging.WARNING, logger="acdc_edge.runtime"):
         rt = AcdcRuntime(graphs["static"])  # CUDA is "available" but cannot start here
@@ -444,7 +443,7 @@ def test_auto_prefers_the_accelerators_and_falls_back_with_a_warning(graphs, mon
 
 def test_auto_order_is_tensorrt_cuda_openvino_cpu(monkeypatch):
     monkeypatch.setattr(
-        runtime_mod.ort,
+        session_mod.ort,
         "get_available_providers",
         lambda: [
             "CPUExecutionProvider",
@@ -453,7 +452,7 @@ def test_auto_order_is_tensorrt_cuda_openvino_cpu(monkeypatch):
             "TensorrtExecutionProvider",
         ],
     )
-    assert runtime_mod._resolve_providers("auto")[0] == [
+    assert session_mod.resolve_providers("auto")[0] == [
         "TensorrtExecutionProvider",
         "CUDAExecutionProvider",
         "OpenVINOExecutionProvider",
@@ -469,3 +468,99 @@ def test_explicit_providers_override_and_skip_what_is_not_installed(graphs, capl
     with pytest.raises(ValueError, match="none of .*'TensorrtExecutionProvider'.* is installed"):
         AcdcRuntime(graphs["static"], providers="TensorrtExecutionProvider")
     assert AcdcRuntime(graphs["static"], providers="cpu").providers == ["CPUExecutionProvider"]
+
+
+# -- broken models and implausible inputs (issue 10) -----------------------------------
+
+
+def _graph(path: Path, nodes, inits=(), in_dims=(1, 1, "H", "W"), out_dims=(1, 1, "H", "W"),
+           card=None) -> Path:
+    names = ("ir", "depth", "sparse")
+    inputs = [helper.make_tensor_value_info(n, TensorProto.FLOAT, list(in_dims)) for n in names]
+    output = helper.make_tensor_value_info("depth_out", TensorProto.FLOAT, list(out_dims))
+    model = helper.make_model(
+        helper.make_graph(nodes, "broken", inputs, [output], list(inits)),
+        opset_imports=[helper.make_opsetid("", 17)],
+    )
+    model.ir_version = 9
+    if card:
+        helper.set_model_props(model, card)
+    onnx.save(model, str(path))
+    return path
+
+
+def test_an_empty_or_truncated_onnx_file_is_one_clear_error(tmp_path, graphs):
+    empty = tmp_path / "empty.onnx"
+    empty.write_bytes(b"")
+    with pytest.raises(ValueError, match=r"is not a loadable ONNX file: it is empty \(0 bytes\)"):
+        AcdcRuntime(empty)
+    cut = tmp_path / "cut.onnx"
+    cut.write_bytes(graphs["static"].read_bytes()[:200])
+    with pytest.raises(ValueError, match="is not a loadable ONNX file") as info:
+        AcdcRuntime(cut)
+    assert "\n" not in str(info.value) and "[ONNXRuntimeError]" not in str(info.value)
+
+
+def test_a_model_that_answers_nan_is_rejected_at_load(tmp_path):
+    # depth_out = (depth - depth) / (depth - depth) = 0 / 0
+    nodes = [helper.make_node("Sub", ["depth", "depth"], ["z"]),
+             helper.make_node("Div", ["z", "z"], ["depth_out"])]
+    with pytest.raises(ValueError, match=r"answers a plain frame .* NaN/inf"):
+        AcdcRuntime(_graph(tmp_path / "nan.onnx", nodes), providers="cpu")
+
+
+def test_a_model_whose_output_has_another_size_is_rejected_at_load(tmp_path):
+    nodes = [helper.make_node("MaxPool", ["depth"], ["depth_out"], kernel_shape=[2, 2],
+                              strides=[2, 2])]
+    path = _graph(tmp_path / "half.onnx", nodes, out_dims=(1, 1, "h", "w"))
+    with pytest.raises(ValueError, match=r"with shape \(1, 1, 240, 416\); the contract is"):
+        AcdcRuntime(path, providers="cpu")
+
+
+def test_a_model_failing_while_running_is_one_runtime_error(tmp_path):
+    # reshapes to 480x832 whatever it gets: fine at the warm-up size, fails at others
+    shape = numpy_helper.from_array(np.array([1, 1, 480, 832], np.int64), "shape")
+    nodes = [helper.make_node("Reshape", ["depth", "shape"], ["depth_out"])]
+    rt = AcdcRuntime(_graph(tmp_path / "fixed.onnx", nodes, [shape]), providers="cpu")
+    ir, depth = frame(256, 320)
+    with pytest.raises(RuntimeError, match=r"fixed.onnx.* failed on a 320x256 input") as info:
+        rt.complete(ir, depth)
+    assert "\n" not in str(info.value)
+
+
+def test_a_fixed_input_size_off_the_stride_or_the_card_is_rejected(tmp_path):
+    with pytest.raises(ValueError, match="fixed input 100x100 is not a multiple of 32"):
+        AcdcRuntime(make_graph(tmp_path / "a.onnx", size=(100, 100)), providers="cpu")
+    card = {"acdc.input_size": "[480, 864]"}
+    with pytest.raises(ValueError, match="its graph takes 832x480 but its card says 864x480"):
+        AcdcRuntime(make_graph(tmp_path / "b.onnx", card=card), providers="cpu")
+
+
+def test_millimetres_as_metres_or_a_unit_depth_scale_is_implausible(static_rt):
+    ir, depth = frame(H, W)
+    mm = depth.astype(np.float32)  # millimetres passed as float32 "metres"
+    with pytest.raises(ValueError, match=r"depth is implausible: its median is .* millimetres"):
+        static_rt.complete(ir, mm)
+    with pytest.raises(ValueError, match=r"depth_scale=1 m per unit makes it so"):
+        static_rt.complete(ir, depth, depth_scale=1.0)
+    with pytest.raises(ValueError, match="landmarks are implausible"):
+        static_rt.complete(ir, depth, np.array([[10, 10, 1500.0], [20, 20, 2500.0]]))
+    sparse = np.zeros((H, W), np.float32)
+    sparse[5, 5], sparse[9, 9] = 1500.0, 2000.0
+    with pytest.raises(ValueError, match=r"landmarks \(sparse image\) are implausible"):
+        static_rt.complete(ir, depth, sparse)
+    # a far but real scene (median 30 m, the D435's range ends at 65 m) is not an error
+    far = np.where(depth > 0, 30.0, 0.0).astype(np.float32)
+    assert static_rt.complete(ir, far).shape == (H, W)
+
+
+def test_spinning_is_off_by_default_and_can_be_turned_on(graphs):
+    ir, depth = frame(H, W)
+    quiet = AcdcRuntime(graphs["static"], providers="cpu")
+    busy = AcdcRuntime(graphs["static"], providers="cpu", spin=True)
+    for rt, flag in ((quiet, "0"), (busy, "1")):
+        opts = rt._session.get_session_options()
+        assert opts.get_session_config_entry("session.intra_op.allow_spinning") == flag
+    np.testing.assert_array_equal(quiet.complete(ir, depth), busy.complete(ir, depth))
+    with pytest.raises(TypeError, match="spin must be True or False"):
+        AcdcRuntime(graphs["static"], spin="yes")

@@ -1,0 +1,154 @@
+"""The checks ``AcdcRuntime.complete`` runs on its inputs: each error names the argument
+and the fix, and nothing is clipped silently.
+
+Besides types, shapes and finiteness, depth is checked for a plausible range: float32
+depth in millimetres, or uint16 depth with ``depth_scale=1``, looks like a scene
+hundreds of metres away. The check reads a strided sample (one pixel in 64), so it costs
+microseconds: the median of the sample's valid depths above ``IMPLAUSIBLE_DEPTH_M`` (the
+D435's z16 range ends at 65.5 m at its default 1 mm unit) is an error.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+
+DEFAULT_DEPTH_SCALE = 0.001  # metres per z16 unit, the D435i default
+IMPLAUSIBLE_DEPTH_M = 100.0
+_SAMPLE_STRIDE = 8  # rows and columns: one pixel in 64
+
+
+def describe(arr: np.ndarray) -> str:
+    return f"{arr.dtype} {arr.shape}"
+
+
+def check_ir(ir: Any) -> np.ndarray:
+    if not isinstance(ir, np.ndarray):
+        raise TypeError(f"ir must be an HxW uint8 numpy array, got {type(ir).__name__}")
+    if ir.ndim == 3 and ir.shape[2] in (3, 4):
+        raise ValueError(
+            f"ir must be the single-channel HxW uint8 IR image, got a colour image "
+            f"{describe(ir)}; pass the left IR stream, not RGB"
+        )
+    if ir.ndim != 2 or min(ir.shape) < 1:
+        raise ValueError(f"ir must be an HxW uint8 image, got shape {ir.shape}")
+    if ir.dtype != np.uint8:
+        raise TypeError(
+            f"ir must be HxW uint8 (raw IR 0..255), got {describe(ir)}; "
+            "convert 16-bit IR (y16) to 8 bits first"
+        )
+    return ir
+
+
+def check_depth(
+    depth: Any, shape: tuple[int, int], depth_scale: float | None
+) -> tuple[np.ndarray, float | None]:
+    """The depth array and the scale to apply (None: already metres)."""
+    if not isinstance(depth, np.ndarray):
+        raise TypeError(
+            f"depth must be an HxW uint16 or float32 numpy array, got {type(depth).__name__}"
+        )
+    if depth.ndim != 2 or depth.shape != shape:
+        raise ValueError(
+            f"depth must be HxW uint16 or float32 matching ir {shape}, got {describe(depth)}"
+        )
+    if depth.dtype == np.uint16:
+        scale = DEFAULT_DEPTH_SCALE if depth_scale is None else depth_scale
+        if isinstance(scale, bool) or not isinstance(scale, (int, float, np.floating, np.integer)):
+            raise TypeError(f"depth_scale must be a number (metres per unit), got {scale!r}")
+        if not (np.isfinite(scale) and scale > 0):
+            raise ValueError(f"depth_scale must be finite and > 0 (metres per unit), got {scale}")
+        check_plausible_depth(depth, float(scale), "depth")
+        return depth, float(scale)
+    if depth.dtype != np.float32:
+        raise TypeError(
+            f"depth must be HxW uint16 (depth units) or float32 (metres), got "
+            f"{describe(depth)}; convert with depth.astype(np.float32)"
+        )
+    if depth_scale is not None:
+        raise ValueError(
+            "depth_scale applies to uint16 depth only; float32 depth is already in metres"
+        )
+    check_finite_nonnegative("depth", depth)
+    check_plausible_depth(depth, None, "depth")
+    return depth, None
+
+
+def check_plausible_depth(depth: np.ndarray, scale: float | None, name: str) -> None:
+    """ValueError when the valid depths of a strided sample have a median above
+    ``IMPLAUSIBLE_DEPTH_M`` metres (millimetres passed as metres, or a scale of 1)."""
+    sample = depth[::_SAMPLE_STRIDE, ::_SAMPLE_STRIDE]
+    valid = sample[sample > 0]
+    if not valid.size:
+        return
+    median = float(np.median(valid)) * (1.0 if scale is None else scale)
+    if median > IMPLAUSIBLE_DEPTH_M:
+        if scale is None:
+            fix = "float32 depth must be metres: millimetres? divide by 1000"
+        else:
+            fix = (f"depth_scale={scale:g} m per unit makes it so; the D435's is 0.001 "
+                   "(rs.depth_sensor.get_depth_scale())")
+        raise ValueError(
+            f"{name} is implausible: its median is {median:.4g} m (> {IMPLAUSIBLE_DEPTH_M:g} m); "
+            + fix
+        )
+
+
+def check_finite_nonnegative(name: str, arr: np.ndarray) -> None:
+    lo, hi = arr.min(), arr.max()
+    if not (np.isfinite(lo) and np.isfinite(hi)):
+        bad = int(np.count_nonzero(~np.isfinite(arr)))
+        raise ValueError(f"{name} holds {bad} NaN/inf values; use 0 for pixels without depth")
+    if lo < 0:
+        bad = int(np.count_nonzero(arr < 0))
+        raise ValueError(
+            f"{name} holds {bad} negative values (min {float(lo):.4g} m); depth must be >= 0, "
+            "0 = no depth"
+        )
+
+
+def check_landmarks(
+    landmarks: Any, shape: tuple[int, int]
+) -> tuple[np.ndarray | None, np.ndarray | None]:
+    """(rows, sparse image): at most one is not None."""
+    if landmarks is None:
+        return None, None
+    if not isinstance(landmarks, np.ndarray):
+        try:
+            landmarks = np.asarray(landmarks, dtype=np.float64)
+        except (TypeError, ValueError) as exc:
+            raise TypeError(
+                f"landmarks must be None, an (N, 3) array of (u, v, z) or an HxW float32 "
+                f"sparse image, got {type(landmarks).__name__}"
+            ) from exc
+    if landmarks.shape == shape:
+        if landmarks.dtype != np.float32:
+            raise TypeError(
+                f"landmarks as a sparse image must be HxW float32 metres, got "
+                f"{describe(landmarks)}"
+            )
+        check_finite_nonnegative("landmarks (sparse image)", landmarks)
+        if landmarks.max() > IMPLAUSIBLE_DEPTH_M:  # cheap gate before the full median
+            _check_median("landmarks (sparse image)", landmarks[landmarks > 0])
+        return None, landmarks
+    if landmarks.ndim == 2 and landmarks.shape[1] == 3:
+        if landmarks.dtype.kind not in "fiu":
+            raise TypeError(
+                f"landmarks must be real-valued (N, 3) rows of (u, v, z), got {landmarks.dtype}"
+            )
+        z = landmarks[:, 2]
+        _check_median("landmarks", z[np.isfinite(z) & (z > 0)])
+        return landmarks, None
+    raise ValueError(
+        f"landmarks must be None, (N, 3) rows of (u px, v px, z m) or an HxW sparse image "
+        f"matching ir {shape}, got {describe(landmarks)}"
+    )
+
+
+def _check_median(name: str, depths: np.ndarray) -> None:
+    if depths.size and float(np.median(depths)) > IMPLAUSIBLE_DEPTH_M:
+        raise ValueError(
+            f"{name} are implausible: their median depth is {float(np.median(depths)):.4g} m "
+            f"(> {IMPLAUSIBLE_DEPTH_M:g} m); landmark depth must be metres"
+        )
