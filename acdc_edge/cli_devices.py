@@ -21,8 +21,29 @@ NO_CAMERA_HINT = ("no camera connected. Without one: 'acdc-edge run --device sim
 
 
 # -- run --device realsense | oak | replay:FILE | dataset:DIR --------------------------
+def parse_mode(text: str) -> tuple[int, int, int]:
+    """'848x480@30' -> (848, 480, 30)."""
+    try:
+        size, _, fps = text.lower().partition("@")
+        w, h = size.split("x")
+        mode = int(w), int(h), int(fps or 30)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"--mode must be WIDTHxHEIGHT@FPS (e.g. 848x480@30), "
+                                         f"got {text!r}") from None
+    if min(mode) <= 0:
+        raise argparse.ArgumentTypeError(f"--mode values must be > 0, got {text!r}")
+    return mode
+
+
+def add_mode_argument(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--mode", type=parse_mode, default=None,
+                   help="camera mode WIDTHxHEIGHT@FPS (RealSense default 848x480@30, the "
+                        "D435i's best depth mode; OAK default 640x400@30)")
+
+
 def add_live_arguments(p: argparse.ArgumentParser) -> None:
     """The options of ``run`` that only a camera, a recording or a dataset uses."""
+    add_mode_argument(p)
     p.add_argument("--realtime", action="store_true",
                    help="replay:/dataset: pace frames by their timestamps (default: as fast "
                         "as possible, none dropped)")
@@ -64,7 +85,7 @@ def run_live(args: argparse.Namespace) -> int:
     providers = [p.strip() for p in args.providers.split(",")] if "," in args.providers \
         else args.providers
     runtime = AcdcRuntime(args.model, providers=providers, threads=args.threads)
-    source = open_source(args.device, realtime=args.realtime)
+    source = open_source(args.device, realtime=args.realtime, **_mode_kwargs(args))
     stop = threading.Event()
     sinks: list = []
     capture = None
@@ -136,6 +157,13 @@ def run_live(args: argparse.Namespace) -> int:
     return 0
 
 
+def _mode_kwargs(args: argparse.Namespace) -> dict:
+    if getattr(args, "mode", None) is None:
+        return {}
+    w, h, fps = args.mode
+    return {"width": w, "height": h, "fps": fps}
+
+
 def _limited(source, n: int | None):
     for i, frame in enumerate(source):
         yield frame
@@ -153,6 +181,7 @@ def add_record(p: argparse.ArgumentParser):
     p.add_argument("--frames", type=int, default=None,
                    help="frames to record (sim: default 60; others: until the end or Ctrl-C)")
     p.add_argument("--seed", type=int, default=0, help="random seed of the simulated device")
+    add_mode_argument(p)
 
     def run(args: argparse.Namespace) -> int:
         from acdc_edge.sources import open_source, parse_device
@@ -179,9 +208,10 @@ def add_record(p: argparse.ArgumentParser):
         if kind == "realsense":
             from acdc_edge.sources.realsense import RealSenseSource
 
-            src = RealSenseSource(arg, record_to=args.out)
+            src = RealSenseSource(arg, record_to=args.out, **_mode_kwargs(args))
         else:
-            src = open_source(args.device, frames=args.frames or 60, seed=args.seed)
+            src = open_source(args.device, frames=args.frames or 60, seed=args.seed,
+                              **_mode_kwargs(args))
         print(f"device {src.describe()}")
         try:
             if kind == "realsense":

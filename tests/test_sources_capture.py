@@ -142,3 +142,22 @@ def test_pipeline_stop_event():
     pipe = Pipeline(cam.calibration, _Runtime())
     stats = pipe.run(SimSource(20, camera=cam), [lambda d: stop.set()], stop=stop)
     assert stats.active == 1 and stats.frames == 3  # stopped after the first completion
+
+
+def test_a_full_queue_keeps_the_freshest_frame_of_each_emitter_state():
+    def interleaved():
+        for n in range(9):
+            f = frame(n)
+            f.emitter_on = n % 2 == 0
+            yield f
+
+    cap = CaptureThread(interleaved(), maxsize=2)
+    wait_for(lambda: not cap.alive, "the capture to finish")
+    got = [(f.frame_number, f.emitter_on) for f in cap]
+    assert got == [(7, False), (8, True)] and cap.drops == 7
+
+
+def test_without_metadata_the_oldest_is_dropped():
+    cap = CaptureThread((frame(n) for n in range(5)), maxsize=2)
+    wait_for(lambda: not cap.alive, "the capture to finish")
+    assert [f.frame_number for f in cap] == [3, 4]

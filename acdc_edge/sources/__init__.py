@@ -38,13 +38,13 @@ def parse_device(spec: str) -> tuple[str, str | None]:
 
 
 def open_source(spec: str, *, frames: int | None = None, realtime: bool = False,
-                seed: int = 0, width: int = 848, height: int = 480, fps: int = 30,
-                imu: bool = True) -> FrameSource:
+                seed: int = 0, width: int | None = None, height: int | None = None,
+                fps: int | None = None, imu: bool = True) -> FrameSource:
     """The source named by ``spec`` (see the module docstring), opened and streaming.
 
     ``frames`` bounds the simulator (it has no endless mode; default 40); ``realtime``
     paces a recording or a dataset by its timestamps; ``width``/``height``/``fps`` pick a
-    live camera's mode."""
+    live camera's mode (RealSense default 848x480 at 30, OAK 640x400 at 30)."""
     kind, arg = parse_device(spec)
     if kind == "sim":
         from acdc_edge.sources.sim import SimSource
@@ -57,11 +57,11 @@ def open_source(spec: str, *, frames: int | None = None, realtime: bool = False,
     if kind == "realsense":
         from acdc_edge.sources.realsense import RealSenseSource
 
-        return RealSenseSource(arg, width, height, fps, imu=imu)
+        return RealSenseSource(arg, width or 848, height or 480, fps or 30, imu=imu)
     if kind == "oak":
         from acdc_edge.sources.oak import OakSource
 
-        return OakSource(arg, width=width, height=height, fps=fps)
+        return OakSource(arg, width=width or 640, height=height or 400, fps=fps or 30)
     from acdc_edge.sources.dataset import DatasetSource
 
     return DatasetSource(Path(arg), realtime=realtime)

@@ -1,10 +1,17 @@
 """Capture in its own thread into a bounded queue where the freshest frame wins.
 
 A camera delivers frames at its rate whether or not the model keeps up. If the consumer
-is slower, queuing every frame makes latency grow without bound; dropping the oldest
-keeps it bounded (and the demultiplexer sees the gap in the frame numbers). Drops are
-counted. An exception in the source (a pulled cable, a corrupt file) is raised in the
-consumer after the frames captured before it.
+is slower, queuing every frame makes latency grow without bound; dropping keeps it
+bounded (and the demultiplexer sees the gap in the frame numbers). Drops are counted.
+
+What is dropped: in an interleaved stream the ON frames are the expensive ones (the
+model) and the OFF frames the cheap ones the tracker needs in a steady supply, so a full
+queue drops the oldest queued frame *of the incoming frame's emitter state* (by its
+metadata), else the oldest: with two slots the queue holds the freshest ON and the
+freshest OFF frame, and a slow model starves neither the tracker nor itself.
+
+An exception in the source (a pulled cable, a corrupt file) is raised in the consumer
+after the frames captured before it.
 """
 
 from __future__ import annotations
@@ -65,8 +72,7 @@ class CaptureThread:
                     if self._stop.is_set():
                         return
                     if len(self._queue) >= self.maxsize:
-                        self._queue.popleft()
-                        self.drops += 1
+                        self._drop_for(frame)
                     self._queue.append(frame)
                     self.captured += 1
                     self._cond.notify_all()
@@ -76,6 +82,16 @@ class CaptureThread:
             with self._cond:
                 self._queue.append(_END)
                 self._cond.notify_all()
+
+    def _drop_for(self, frame: StreamFrame) -> None:
+        """Make room for ``frame``: drop the oldest queued frame in its emitter state
+        (when its metadata says), else the oldest."""
+        victim = 0
+        if frame.emitter_on is not None:
+            victim = next((i for i, q in enumerate(self._queue)
+                           if q.emitter_on == frame.emitter_on), 0)
+        del self._queue[victim]
+        self.drops += 1
 
     def __iter__(self) -> Iterator[StreamFrame]:
         try:
