@@ -138,7 +138,8 @@ def run_live(args: argparse.Namespace) -> int:
     d = stats.demux
     print(f"frames {stats.frames}: {stats.active} ON completed, {stats.passive} OFF tracked, "
           f"{stats.skipped} skipped; emitter from {dict(stats.emitter_sources)}")
-    print(f"drops: capture {stats.capture_drops}, camera {d.get('dropped', 0)}; duplicates "
+    print(f"drops: capture queue {stats.capture_drops}, camera {stats.camera_drops()}; "
+          f"duplicates "
           f"{d.get('duplicate', 0)}, reordered {d.get('reordered', 0)}, conflicts "
           f"{d.get('conflict', 0)}" + (", metadata INVERTED" if stats.metadata_inverted else "")
           + (f", emitter STUCK {'ON' if stats.stuck else 'OFF'}" if stats.stuck is not None

@@ -93,6 +93,11 @@ class PipelineStats:
     errors: list[str] = field(default_factory=list)
     wall_s: float = 0.0
 
+    def camera_drops(self) -> int:
+        """Frames missing from the stream before the capture queue (the frame-number gaps
+        the demultiplexer saw, less those the queue made)."""
+        return max(0, self.demux.get("dropped", 0) - self.capture_drops)
+
     def completed_fps(self) -> float:
         return self.active / self.wall_s if self.wall_s > 0 else float("nan")
 
@@ -104,8 +109,8 @@ class PipelineStats:
             if v:
                 parts.append(f"{stage} p50 {_percentile(v, 50):.0f} p99 "
                              f"{_percentile(v, 99):.0f} ms")
-        drops = self.capture_drops + self.demux.get("dropped", 0)
-        parts.append(f"drops {drops}, skipped {self.skipped}")
+        parts.append(f"drops {self.capture_drops} queue + {self.camera_drops()} camera, "
+                     f"skipped {self.skipped}")
         if self.landmarks:
             parts.append(f"landmarks {np.mean(list(self.landmarks)[-30:]):.0f}")
         if self.stuck is not None:
@@ -130,7 +135,7 @@ class PipelineStats:
             "stage_ms": {s: {"p50": _percentile(v, 50), "p99": _percentile(v, 99)}
                          for s, v in self.stage_ms.items() if len(v)},
             "capture_drops": self.capture_drops,
-            "camera_drops": self.demux.get("dropped", 0),
+            "camera_drops": self.camera_drops(),
             "imu_late_rows": self.imu_late,
             "wall_s": self.wall_s,
             "completed_per_s": self.completed_fps(),

@@ -140,7 +140,7 @@ def main(argv: list[str] | None = None) -> int:
         "passive_tracked": s["passive"],
         "skipped": s["skipped"],
         "capture_drops": s["capture_drops"],
-        "camera_drops_seen_by_demux": s["camera_drops"],
+        "camera_drops": s["camera_drops"],
         "latency_arrival_to_depth_ms": s["stage_ms"].get("end_to_end"),
         "stage_ms": s["stage_ms"],
         "goal_latency_ms": {"p50": 40, "p99": 80},

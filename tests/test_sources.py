@@ -253,3 +253,36 @@ def test_sim_source_is_the_simulator(camera):
     assert all(isinstance(f, StreamFrame) for f in frames)
     assert [f.frame_number for f in frames] == [0, 1, 2]
     assert np.array_equal(frames[2].ir_left, camera.frame(2).ir_left)
+
+
+def test_a_legacy_bag_plays():
+    """tests/data/legacy_d435i.bag was written by librealsense 2.55 (the last to write
+    ROS 1 bags; tests/data/make_legacy_bag.py) from a closed form recomputed here."""
+    import sys
+    from pathlib import Path
+
+    data = Path(__file__).parent / "data"
+    sys.path.insert(0, str(data))
+    try:
+        from make_legacy_bag import H, N, W, expected_frame, imu_sample
+    finally:
+        sys.path.remove(str(data))
+    with open_source(f"replay:{data / 'legacy_d435i.bag'}") as replay:
+        frames = list(replay)
+        c = replay.calibration
+    assert (c.width, c.height, c.fx, c.fy, c.cx, c.cy) == (W, H, 40.5, 40.25, 31.5, 23.5)
+    assert (c.baseline, c.depth_scale) == (0.05, 0.001)
+    assert [f.frame_number for f in frames] == list(range(N))
+    for f in frames:
+        ir1, ir2, depth, on = expected_frame(f.frame_number)
+        assert f.emitter_on is on
+        assert np.array_equal(f.ir_left, ir1) and np.array_equal(f.ir_right, ir2)
+        assert np.array_equal(f.depth, depth)
+        assert f.timestamp_ns == round((1000.0 + f.frame_number * 1000.0 / 30) * 1e6)
+    rows = np.concatenate([f.imu for f in frames if f.imu is not None])
+    k0 = int(round((rows[0, 0] * 1e-6 - (1000.0 - 30.0)) / 5.0))
+    assert len(rows) >= 30
+    for j, row in enumerate(rows):
+        t, g, a = imu_sample(k0 + j)  # consecutive samples, none lost or repeated
+        assert row[0] == round(t * 1e6)
+        np.testing.assert_allclose(row[1:], np.float32(g + a), atol=1e-6)
