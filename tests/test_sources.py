@@ -286,3 +286,18 @@ def test_a_legacy_bag_plays():
         t, g, a = imu_sample(k0 + j)  # consecutive samples, none lost or repeated
         assert row[0] == round(t * 1e6)
         np.testing.assert_allclose(row[1:], np.float32(g + a), atol=1e-6)
+
+
+def test_assembler_groups_streams_stamped_apart():
+    # without hardware timestamps each stream is stamped on arrival, a little apart
+    asm = FrameAssembler(tolerance_ns=4_000_000)
+    out = []
+    for i in range(4):
+        t = i * 33_333_333
+        for kind, dt in (("depth", 0), ("ir2", 700_000), ("ir1", 1_300_000)):
+            f = asm.add(_raw(kind, t + dt, number=100 + i, value=i))
+            if f is not None:
+                out.append(f)
+    assert [f.frame_number for f in out] == [100, 101, 102, 103] and asm.incomplete == 0
+    assert [f.timestamp_ns for f in out] == [i * 33_333_333 + 1_300_000 for i in range(4)]
+    assert all((f.depth == i).all() and (f.ir_right == i).all() for i, f in enumerate(out))

@@ -102,18 +102,35 @@ def raw_frame(rs, frame) -> RawFrame | None:
 class FrameAssembler:
     """Raw frames in (any interleaving of the sensors' callbacks) -> StreamFrames out.
 
-    Images of one exposure share a timestamp; a group that is still incomplete when a
-    later one completes is dropped (counted in ``incomplete``). Each StreamFrame gets the
-    IMU rows (t_ns, gyro xyz, accel xyz) of the gyro samples before its timestamp, the
-    accelerometer linearly interpolated at each (held at the ends)."""
+    The images of one exposure carry the same timestamp when the camera's metadata gives
+    hardware timestamps; without metadata (a stock kernel) librealsense stamps each
+    stream on arrival, a little apart. So a depth / IR1 / IR2 frame joins the pending
+    group within ``tolerance_ns`` of its time that lacks its kind. A group still
+    incomplete when a later one completes is dropped (counted in ``incomplete``). The
+    StreamFrame takes IR1's timestamp and frame number, and the IMU rows (t_ns, gyro
+    xyz, accel xyz) of the gyro samples before it, the accelerometer linearly
+    interpolated at each (held at the ends)."""
 
-    def __init__(self, max_pending: int = 8):
-        self._groups: dict[int, dict[str, RawFrame]] = {}
+    def __init__(self, max_pending: int = 8, tolerance_ns: int = 4_000_000):
+        self._groups: list[dict[str, RawFrame]] = []
         self._gyro: list[tuple[int, np.ndarray]] = []
         self._accel: list[tuple[int, np.ndarray]] = []
         self.max_pending = max_pending
+        self.tolerance_ns = tolerance_ns
         self.incomplete = 0
         self.imu_rows = 0
+
+    def _group_for(self, raw: RawFrame) -> dict[str, RawFrame]:
+        for group in self._groups:
+            t = next(iter(group.values())).t_ns
+            if raw.kind not in group and abs(raw.t_ns - t) <= self.tolerance_ns:
+                return group
+        group: dict[str, RawFrame] = {}
+        self._groups.append(group)
+        if len(self._groups) > self.max_pending:
+            del self._groups[0]
+            self.incomplete += 1
+        return group
 
     def add(self, raw: RawFrame) -> StreamFrame | None:
         if raw.kind == "gyro":
@@ -122,23 +139,21 @@ class FrameAssembler:
         if raw.kind == "accel":
             self._accel.append((raw.t_ns, raw.data))
             return None
-        group = self._groups.setdefault(raw.t_ns, {})
+        group = self._group_for(raw)
         group[raw.kind] = raw
         if len(group) < len(VIDEO_KINDS):
-            while len(self._groups) > self.max_pending:
-                del self._groups[min(self._groups)]
-                self.incomplete += 1
             return None
-        del self._groups[raw.t_ns]
-        for t in [t for t in self._groups if t < raw.t_ns]:
-            del self._groups[t]
-            self.incomplete += 1
+        t = group["ir1"].t_ns
+        self._groups.remove(group)
+        older = [g for g in self._groups if next(iter(g.values())).t_ns < t]
+        for g in older:
+            self._groups.remove(g)
+        self.incomplete += len(older)
         ir1, ir2, depth = group["ir1"], group["ir2"], group["depth"]
         emitter = ir1.emitter_on if ir1.emitter_on is not None else depth.emitter_on
         arrival = max(g.arrival_s for g in group.values())
-        return StreamFrame(raw.t_ns, ir1.data, ir2.data, depth.data, emitter,
-                           self.imu_until(raw.t_ns), frame_number=ir1.number,
-                           arrival_s=arrival)
+        return StreamFrame(t, ir1.data, ir2.data, depth.data, emitter, self.imu_until(t),
+                           frame_number=ir1.number, arrival_s=arrival)
 
     def imu_until(self, t_ns: int) -> np.ndarray | None:
         """The (N, 7) rows of the gyro samples before ``t_ns`` (None when there are
@@ -440,6 +455,7 @@ class RealSenseSource(_SensorStreams):
         if self.info.usb.startswith("2"):
             log.warning("RealSense %s is on USB %s: 848x480 IR x2 + depth at 30 fps needs "
                         "USB 3 (use a USB 3 port and cable)", self.info.serial, self.info.usb)
+        self._hardware = dev  # what a removal event names (not the recorder around it)
         self.recorder = None
         if record_to is not None:
             self.recorder = rs.recorder(str(record_to), dev)
@@ -489,7 +505,7 @@ class RealSenseSource(_SensorStreams):
 
     def _devices_changed(self, event) -> None:
         try:
-            if self._device is not None and event.was_removed(self._device):
+            if self._hardware is not None and event.was_removed(self._hardware):
                 self._removed.set()
         except RuntimeError:
             self._removed.set()
@@ -520,4 +536,4 @@ class RealSenseSource(_SensorStreams):
     def close(self) -> None:
         super().close()
         self.recorder = None  # flushes and closes the recording
-        self._device = None
+        self._device = self._hardware = None
