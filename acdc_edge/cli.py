@@ -31,32 +31,65 @@ def _load_commands() -> None:
     from acdc_edge import cli_commands, cli_devices, cli_eval  # noqa: F401
 
 
+class OneLineErrorParser(argparse.ArgumentParser):
+    """argparse, but an argument error is one line on stderr and exit code 1 (as every
+    other error of the CLI; SystemExit as argparse's), not the usage and exit code 2."""
+
+    def error(self, message: str):
+        self.exit(1, f"{self.prog}: error: {message} (see {self.prog} --help)\n")
+
+
+def one_line_errors(parser: argparse.ArgumentParser) -> None:
+    """Give ``parser`` and all its subcommand parsers the one-line argument errors of
+    :class:`OneLineErrorParser` (for parsers built elsewhere, e.g. ``acdc-export``'s)."""
+    parser.error = OneLineErrorParser.error.__get__(parser)  # type: ignore[method-assign]
+    for action in parser._actions:
+        if isinstance(action, argparse._SubParsersAction):
+            for sub in action.choices.values():
+                one_line_errors(sub)
+
+
+def add_verbose(parser: argparse.ArgumentParser, top: bool) -> None:
+    """-v / -vv, before or after the subcommand (``acdc-edge run -v`` as well as
+    ``acdc-edge -v run``)."""
+    parser.add_argument(
+        "-v",
+        "--verbose",
+        action="count",
+        default=0 if top else argparse.SUPPRESS,
+        help="more logging (-v info, -vv debug)",
+    )
+
+
 def build_parser() -> argparse.ArgumentParser:
     _load_commands()
-    parser = argparse.ArgumentParser(
+    parser = OneLineErrorParser(
         prog="acdc-edge",
         description="Real-time depth completion for active-stereo cameras (ACDC-Net).",
     )
     parser.add_argument("--version", action="version", version=f"acdc-edge {__version__}")
-    parser.add_argument(
-        "-v", "--verbose", action="count", default=0, help="more logging (-v info, -vv debug)"
-    )
+    add_verbose(parser, top=True)
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
     for name, (help_, add) in COMMANDS.items():
         p = sub.add_parser(name, help=help_, description=help_)
         p.set_defaults(_run=add(p))
+        if not any("-v" in a.option_strings for a in p._actions):
+            add_verbose(p, top=False)
     return parser
 
 
 def run_parsed(parser: argparse.ArgumentParser, argv: Sequence[str] | None, prog: str) -> int:
-    """Parse, set up logging, run the chosen subcommand; a user error is one line on
-    stderr and exit code 1 (the traceback with -vv). Shared with ``acdc-export``."""
-    args = parser.parse_args(argv)
-    level = [logging.WARNING, logging.INFO, logging.DEBUG][min(args.verbose, 2)]
+    """Parse, set up logging, run the chosen subcommand; a user error (an argument error
+    included) is one line on stderr and exit code 1 (the traceback with -vv). Shared with
+    ``acdc-export``. Without a subcommand: the help, exit code 1."""
+    one_line_errors(parser)
+    args = parser.parse_args(argv)  # an argument error: one line, SystemExit(1)
+    level = [logging.WARNING, logging.INFO, logging.DEBUG][min(getattr(args, "verbose", 0), 2)]
     logging.basicConfig(level=level, format="%(levelname)s %(name)s: %(message)s")
     if not getattr(args, "_run", None):
-        parser.print_help()
-        return 2
+        parser.print_help(sys.stderr)
+        print(f"{prog}: error: no command given", file=sys.stderr)
+        return 1
     try:
         return int(args._run(args) or 0)
     except (ValueError, TypeError, OSError, RuntimeError) as exc:

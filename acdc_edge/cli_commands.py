@@ -30,8 +30,8 @@ def add_synth(p: argparse.ArgumentParser):
     p.add_argument(
         "--sequences",
         type=_positive_int("--sequences", 1),
-        default=4,
-        help="number of sequences (default 4)",
+        default=6,
+        help="number of sequences (default 6: three rooms, one each for train, val, test)",
     )
     p.add_argument(
         "--frames",
@@ -66,11 +66,18 @@ def add_synth(p: argparse.ArgumentParser):
         "stand-ins (oracle), or none",
     )
     p.add_argument("--preview", action="store_true", help="write previews/<seq>.png sheets")
+    p.add_argument(
+        "--overwrite",
+        action="store_true",
+        help="replace a dataset already in --out (its sequences, splits.json, previews)",
+    )
 
     def run(args: argparse.Namespace) -> int:
         from tqdm import tqdm
 
-        from acdc_edge.sim.dataset import make_dataset
+        from acdc_edge.sim.dataset import clear_dataset, make_dataset
+
+        clear_dataset(args.out, args.overwrite)  # before the tracker is loaded
 
         landmarks = {"none": None, "oracle": "oracle"}.get(args.landmarks)
         if args.landmarks == "tracker":
@@ -90,6 +97,7 @@ def add_synth(p: argparse.ArgumentParser):
                 sequences_per_scene=args.per_scene,
                 landmarks=landmarks,
                 on_frame=lambda name, i: bar.update(1),
+                overwrite=args.overwrite,
             )
         splits = ", ".join(f"{k} {len(v)}" for k, v in summary.splits.items())
         print(
@@ -98,6 +106,11 @@ def add_synth(p: argparse.ArgumentParser):
         )
         for path in summary.previews:
             print(f"preview: {path}")
+        if not summary.splits.get("test"):
+            scenes = -(-args.sequences // args.per_scene)
+            print(f"note: no test split ({scenes} room(s); a test split needs >= 3: "
+                  f"--sequences >= {3 * args.per_scene}); `acdc-edge eval` uses --split test "
+                  "by default")
         return 0
 
     return run

@@ -231,6 +231,11 @@ class AcdcRuntime:
         return self._framing(int(height), int(width))
 
     @property
+    def model_name(self) -> str:
+        """The model's name: its card's ``name``, else the file's stem (e.g. acdc-lite)."""
+        return str(self.model_card.get("name") or self.model_path.stem)
+
+    @property
     def timings(self) -> dict[str, Any]:
         """Milliseconds per stage (checks, rasterise, session, post, total):
         ``{"last": {...}, "p50": {...}, "p99": {...}, "calls": n, "window": k}``;

@@ -74,8 +74,9 @@ def resolve_model(model: str | os.PathLike[str] | None) -> Path:
             f"model must be None, a shipped model name or the path of an ONNX file, "
             f"got {type(model).__name__}"
         )
-    if isinstance(model, str) and model in SHIPPED_MODELS:
-        path = shipped_models()[model]
+    # a shipped name, also as a Path (argparse's type=Path) when no such file exists
+    if str(model) in SHIPPED_MODELS and (isinstance(model, str) or not Path(model).exists()):
+        path = shipped_models()[str(model)]
         if not path.is_file():
             raise FileNotFoundError(
                 f"model {model!r}: the shipped file {path} is missing from this install"

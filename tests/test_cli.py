@@ -53,11 +53,13 @@ def test_synth_writes_sequences_splits_and_previews(tmp_path, capsys):
         (["--frames", "many"], "--frames must be an integer"),
     ],
 )
-def test_synth_bad_arguments_exit_2_with_a_clear_message(tmp_path, capsys, args, message):
+def test_synth_bad_arguments_are_one_line_and_exit_1(tmp_path, capsys, args, message):
     with pytest.raises(SystemExit) as exc:
         main(["synth", "--out", str(tmp_path / "x"), *args])
-    assert exc.value.code == 2
-    assert message in capsys.readouterr().err
+    assert exc.value.code == 1
+    err = capsys.readouterr().err
+    assert message in err and err.count("\n") == 1 and "usage:" not in err
+    assert err.startswith("acdc-edge synth: error:")
 
 
 def test_synth_unwritable_directory_is_a_one_line_error(tmp_path, capsys):
@@ -89,3 +91,81 @@ def test_synth_default_stores_the_trackers_landmarks(tmp_path):
         ok = z > 0
         errors.append(np.abs(lm[ok, 2] - z[ok]) / z[ok])
     assert np.median(np.concatenate(errors)) < 0.03
+
+
+# -- argument handling (issue 10) ---------------------------------------------------------
+
+SMALL = ["--frames", "3", "--width", "64", "--height", "48", "--landmarks", "none"]
+
+
+@pytest.mark.parametrize(
+    "argv, words",
+    [
+        (["bogus"], "invalid choice: 'bogus'"),
+        (["synth"], "the following arguments are required: --out"),
+        (["synth", "--out", "x", "--width", "0"], "--width must be >= 16"),
+        (["--frobnicate"], "unrecognized arguments: --frobnicate"),
+    ],
+)
+def test_argument_errors_are_one_line_with_exit_code_1(capsys, argv, words):
+    with pytest.raises(SystemExit) as exc:
+        main(argv)
+    assert exc.value.code == 1
+    err = capsys.readouterr().err
+    assert words in err and err.count("\n") == 1 and "usage:" not in err
+
+
+def test_no_command_prints_the_help_and_exits_1(capsys):
+    assert main([]) == 1
+    err = capsys.readouterr().err
+    assert "COMMAND" in err and "error: no command given" in err
+
+
+def test_verbose_is_accepted_after_the_subcommand_too(tmp_path):
+    from acdc_edge.cli import build_parser
+
+    parser = build_parser()
+    assert parser.parse_args(["synth", "-vv", "--out", "x"]).verbose == 2
+    assert parser.parse_args(["-v", "synth", "--out", "x"]).verbose == 1
+    assert parser.parse_args(["synth", "--out", "x"]).verbose == 0
+    assert main(["synth", "-v", "--out", str(tmp_path / "d"), "--sequences", "1", *SMALL]) == 0
+
+
+def test_synth_refuses_an_existing_dataset_and_overwrite_replaces_it(tmp_path, capsys):
+    out = tmp_path / "ds"
+    assert main(["synth", "--out", str(out), "--sequences", "2", "--per-scene", "1",
+                 "--seed", "1", *SMALL]) == 0
+    old = sorted(p.name for p in out.iterdir() if (p / "ir0").is_dir())
+    (out / "notes.txt").write_text("mine")
+    capsys.readouterr()
+    assert main(["synth", "--out", str(out), "--sequences", "1", *SMALL]) == 1
+    err = capsys.readouterr().err
+    assert "already holds a dataset (2 sequences)" in err and "--overwrite" in err
+    assert sorted(p.name for p in out.iterdir() if (p / "ir0").is_dir()) == old  # untouched
+    assert main(["synth", "--out", str(out), "--sequences", "1", "--overwrite", *SMALL]) == 0
+    seqs = [p.name for p in out.iterdir() if (p / "ir0").is_dir()]
+    splits = json.loads((out / "splits.json").read_text())
+    assert len(seqs) == 1 and splits["train"] + splits["val"] + splits["test"] == seqs
+    assert (out / "notes.txt").read_text() == "mine"  # only the dataset is replaced
+
+
+def test_default_synth_makes_a_test_split_and_a_small_one_says_it_has_none(tmp_path, capsys):
+    from acdc_edge.cli import build_parser
+    from acdc_edge.sim.dataset import split_scenes
+
+    args = build_parser().parse_args(["synth", "--out", "x"])
+    rooms = -(-args.sequences // args.per_scene)
+    assert rooms == 3 and split_scenes(rooms, args.seed)["test"]
+    assert main(["synth", "--out", str(tmp_path / "d"), "--sequences", "1", *SMALL]) == 0
+    assert "note: no test split" in capsys.readouterr().out
+
+
+def test_a_shipped_model_name_given_as_a_path_resolves(tmp_path, monkeypatch):
+    from pathlib import Path
+
+    from acdc_edge.session import resolve_model, shipped_models
+
+    monkeypatch.chdir(tmp_path)  # no file called lite-int8 here
+    assert resolve_model(Path("lite-int8")) == shipped_models()["lite-int8"]
+    (tmp_path / "lite-int8").write_bytes(b"x")  # a real file of that name wins
+    assert resolve_model(Path("lite-int8")) == Path("lite-int8")

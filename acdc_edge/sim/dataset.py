@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import json
 import logging
+import shutil
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -148,6 +149,35 @@ def write_sequence(
     return None
 
 
+def existing_dataset(root: Path) -> list[Path]:
+    """What of a dataset ``root`` already holds: its sequence folders (those with an
+    ``ir0/``), splits.json and previews/."""
+    if not root.is_dir():
+        return []
+    found = sorted(p for p in root.iterdir() if p.is_dir() and (p / "ir0").is_dir())
+    found += [p for p in (root / L.SPLITS, root / L.PREVIEWS) if p.exists()]
+    return found
+
+
+def clear_dataset(root: Path, overwrite: bool) -> None:
+    """Refuse (FileExistsError) or, with ``overwrite``, remove a dataset in ``root``."""
+    found = existing_dataset(root)
+    if not found:
+        return
+    if not overwrite:
+        seqs = sum(1 for p in found if (p / "ir0").is_dir())
+        raise FileExistsError(
+            f"{root} already holds a dataset ({seqs} sequences); its sequences would be "
+            "mixed into the new splits: pass --overwrite to replace it, or choose a new --out"
+        )
+    for p in found:
+        log.info("removing %s", p)
+        if p.is_dir():
+            shutil.rmtree(p)
+        else:
+            p.unlink()
+
+
 def make_dataset(
     out_dir: str | Path,
     sequences: int,
@@ -162,6 +192,7 @@ def make_dataset(
     landmarks: str | LandmarkHook | None = None,
     on_frame: Callable[[str, int], None] | None = None,
     split_fractions: tuple[float, float, float] = (0.7, 0.15, 0.15),
+    overwrite: bool = False,
     **config: object,
 ) -> DatasetSummary:
     """Simulate ``sequences`` sequences of ``frames`` frames into ``out_dir``.
@@ -179,16 +210,21 @@ def make_dataset(
         preview: write ``previews/<seq>.png`` sheets.
         landmarks: None, "oracle" or a callable ``hook(seq_dir)`` (see the module doc).
         on_frame: called with (sequence name, frame index) after each frame (progress).
+        overwrite: replace a dataset already in ``out_dir`` (its sequences, splits.json
+            and previews; nothing else there is touched). Without it such a folder is an
+            error: old sequences would be mixed into the new splits.
         **config: further SimConfig fields (e.g. ambient=0.2), applied to every sequence.
 
     Raises:
-        ValueError: bad counts or sizes. OSError: ``out_dir`` is not writable.
+        ValueError: bad counts or sizes. FileExistsError: ``out_dir`` already holds a
+        dataset and ``overwrite`` is False. OSError: ``out_dir`` is not writable.
     """
     _check_args(sequences, frames, width, height)
     if sequences_per_scene < 1:
         raise ValueError(f"sequences_per_scene must be >= 1, got {sequences_per_scene}")
     if isinstance(landmarks, str) and landmarks != "oracle":
         raise ValueError(f"landmarks must be None, 'oracle' or a callable, got {landmarks!r}")
+    clear_dataset(Path(out_dir), overwrite)
     root = ensure_writable_dir(Path(out_dir), "output directory")
     n_scenes = (int(sequences) + sequences_per_scene - 1) // sequences_per_scene
     names, scenes, previews = [], {}, []
