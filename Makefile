@@ -64,7 +64,7 @@ $(STAMPS)/runtime: $(VENV)/bin/python $(STAMPS)/libusb $(NATIVE_SOURCES) $(PACKA
 # Development: the runtime plus the torch side (CPU torch from this disk) and test tools.
 $(STAMPS)/dev: $(STAMPS)/runtime export/pyproject.toml
 	$(PIP) install -q "torch==2.13.0"
-	$(PIP) install -q -e ".[test]" --no-build-isolation
+	$(PIP) install -q -e ".[test,map]" --no-build-isolation
 	$(PIP) install -q -e ./export --no-deps
 	$(PIP) install -q "onnx>=1.15" "onnxslim>=0.1" "tensorboard>=2.14" "matplotlib>=3.7" "pytest-xdist>=3"
 	@touch $@

@@ -1,0 +1,125 @@
+"""Maps of one sequence from each method's depth, measured against the ground truth.
+
+For every active frame of the sequence each method's depth (the raw sensor, a
+completion) is fused with the sequence's poses (the tracker's by default: what a robot
+has); the reference is the ground-truth depth fused with the ground-truth poses. Each
+map is then compared with the reference (acdc_edge.mapping.surface) and drawn beside
+it from one viewpoint (acdc_edge.mapping.render), as the paper's Fig. 1.
+"""
+
+from __future__ import annotations
+
+import logging
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from acdc_edge.data import Sequence as DataSequence
+from acdc_edge.eval.methods import EvalFrame, build_method, check_names
+from acdc_edge.mapping.mesh import Mesh
+from acdc_edge.mapping.render import overview_pose, render, side_by_side
+from acdc_edge.mapping.surface import SurfaceMetrics, surface_metrics
+from acdc_edge.mapping.tsdf import TsdfConfig, TsdfFusion
+
+log = logging.getLogger(__name__)
+
+
+@dataclass
+class MapComparison:
+    """Meshes per method and of the ground truth, their metrics, the frames fused."""
+
+    sequence: str
+    meshes: dict[str, Mesh]
+    reference: Mesh
+    metrics: dict[str, SurfaceMetrics]
+    frames: int
+    skipped: int
+    view: np.ndarray  # (4, 4) T_world_cam of the render
+
+    def picture(self, size: tuple[int, int] = (360, 480)) -> np.ndarray:
+        """Each method's map and the reference side by side (BGR uint8)."""
+        panels = []
+        for name, mesh in self.meshes.items():
+            m = self.metrics[name]
+            panels.append((f"{name}\nwithin 5 cm {100 * m.completeness_5cm:.0f}% of GT, "
+                           f"chamfer {100 * m.chamfer:.1f} cm", render(mesh, self.view, size)))
+        panels.append(("ground truth", render(self.reference, self.view, size)))
+        return side_by_side(panels)
+
+
+def _poses(seq: DataSequence, which: str) -> np.ndarray:
+    if which not in ("tracker", "gt"):
+        raise ValueError(f"poses must be 'tracker' or 'gt', got {which!r}")
+    poses = seq.poses if which == "tracker" else seq.gt_poses
+    if poses is None:
+        where = "position_ssw/ (run the tracker, or --poses gt)" if which == "tracker" \
+            else "state_groundtruth_estimate0/"
+        raise ValueError(f"{seq.path}: no {which} poses ({where})")
+    return poses
+
+
+def compare_maps(
+    seq_dir: str | Path,
+    methods: Sequence[str] = ("sensor", "acdc"),
+    model: str | None = None,
+    config: TsdfConfig | None = None,
+    poses: str = "tracker",
+    max_frames: int | None = None,
+    on_frame: Callable[[], None] | None = None,
+) -> MapComparison:
+    """Fuse each method's depth and the ground truth of one sequence; measure; frame."""
+    names = check_names(methods)
+    seq = DataSequence.open(seq_dir)
+    calib = seq.calibration
+    T_used, T_gt = _poses(seq, poses), _poses(seq, "gt")
+    runners = {n: build_method(n, calib, model) for n in names}
+    needs_right = any(m.needs_right for m in runners.values())
+    fusions = {n: TsdfFusion(calib, config) for n in names}
+    reference = TsdfFusion(calib, config)
+    scale = np.float32(calib.depth_scale)
+    active = [int(i) for i in seq.active_indices[:max_frames]]
+    no_gt = 0
+    for i in active:
+        gt = seq.gt_depth(i)
+        ir = seq.ir0(i)
+        if gt is None:
+            no_gt += 1
+        else:
+            reference.integrate(gt, ir, T_gt[i])
+        frame = EvalFrame(ir, seq.ir1(i) if needs_right else None,
+                          seq.depth0(i).astype(np.float32) * scale, seq.landmarks(i), calib)
+        for name, run in runners.items():
+            fusions[name].integrate(run(frame), ir, T_used[i])
+        if on_frame is not None:
+            on_frame()
+    ref = reference.mesh()
+    if len(ref) == 0:
+        raise ValueError(f"{seq.path}: no ground-truth surface to compare with "
+                         f"({no_gt} of {len(active)} active frames have no GT depth)")
+    meshes = {n: f.mesh() for n, f in fusions.items()}
+    metrics = {n: surface_metrics(m, ref) for n, m in meshes.items()}
+    skipped = max(f.skipped for f in fusions.values())
+    if skipped:
+        log.warning("%s: %d active frames without a %s pose were not fused", seq.name,
+                    skipped, poses)
+    first = next((T_gt[i] for i in active if np.isfinite(T_gt[i]).all()), np.eye(4))
+    return MapComparison(seq.name, meshes, ref, metrics, len(active) - skipped, skipped,
+                         overview_pose(ref, first))
+
+
+def markdown_map_table(cmp: MapComparison) -> str:
+    """The map metrics per method as a Markdown table."""
+    lines = [f"Map of {cmp.sequence}: {cmp.frames} active frames fused; reference = "
+             "ground-truth depth fused with ground-truth poses.", "",
+             "| Method | Chamfer [cm] | Accuracy [cm] | Completion [cm] | GT within 2 cm | "
+             "GT within 5 cm | Map within 2 cm | Map within 5 cm | Triangles |",
+             "|:--|--:|--:|--:|--:|--:|--:|--:|--:|"]
+    for name, m in cmp.metrics.items():
+        lines.append(
+            f"| {name} | {100 * m.chamfer:.2f} | {100 * m.accuracy:.2f} | "
+            f"{100 * m.completion:.2f} | {100 * m.completeness_2cm:.1f}% | "
+            f"{100 * m.completeness_5cm:.1f}% | {100 * m.precision_2cm:.1f}% | "
+            f"{100 * m.precision_5cm:.1f}% | {m.triangles} |")
+    return "\n".join(lines) + "\n"
