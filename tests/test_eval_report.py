@@ -146,3 +146,18 @@ def test_cli_eval_bad_input_is_one_line(dataset, tmp_path, capsys):
     assert "unknown method" in err and "Traceback" not in err
     assert main(["eval", "--data", str(tmp_path / "nope"), "--methods", "sensor"]) == 1
     assert "not found" in capsys.readouterr().err
+
+
+def test_released_layout_split_folders_without_splits_json(dataset, tmp_path):
+    import shutil
+
+    root = tmp_path / "release"
+    for seq in sorted(p for p in dataset.iterdir() if (p / "ir0").is_dir()):
+        shutil.copytree(seq, root / "test" / seq.name)
+    shutil.copytree(dataset / "colmap_gt_flt", root / "colmap_gt_flt")
+    report = run_evaluation(root, "test", ("sensor",))
+    assert report.frames == 6
+    same = run_evaluation(dataset, None, ("sensor",))
+    a = report.as_dict()["methods"]["sensor"]["metrics"]["all"]
+    b = same.as_dict()["methods"]["sensor"]["metrics"]["all"]
+    assert (a["abs_rel"], a["completeness"]) == (b["abs_rel"], b["completeness"])

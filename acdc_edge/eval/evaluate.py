@@ -35,10 +35,14 @@ __all__ = ["METHODS", "EvalReport", "KeptFrame", "evaluate", "format_table", "ru
 
 
 def split_sequences(root: str | Path, split: str | None) -> list[Path]:
-    """The sequence folders of ``split`` (from splits.json), or all when split is None."""
+    """The sequence folders of ``split``, or all when split is None. The split comes from
+    splits.json (our layout) or, without one, from the folder ``root/split`` (the released
+    ACDC layout: <root>/<split>/<seq>, ground truth in <root>/colmap_gt_flt)."""
     root = Path(root)
     if split is None:
         return list_sequences(root)
+    if not (root / "splits.json").is_file() and (root / split).is_dir():
+        return list_sequences(root / split)
     splits = read_splits(root)
     if split not in splits:
         raise ValueError(f"split {split!r} not in {root / 'splits.json'}: has {sorted(splits)}")
