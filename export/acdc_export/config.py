@@ -35,6 +35,7 @@ default_conf: dict[str, Any] = {
         # the prior and the output stay at the input size (ours: the 20 ms budget)
         "residual_gate": "none",  # 'none' | 'holes': the residual only where the sensor has
         # no depth, so the sensor's measurements pass through (ours; pushpull prior only)
+        "head_init_std": 0.0,  # pushpull: std of the heads' initial weights (0: zero heads)
         "init_depth": None,  # metres: heads biased to answer this untrained (None: d = 0.5)
         "pretrained": None,  # optional local ImageNet checkpoint (torchvision key names)
     },
@@ -49,6 +50,7 @@ default_conf: dict[str, Any] = {
         "w_sparse": 1.0,
         "w_smooth": 1e-5,
         "w_gamma": 2e-6,
+        "num_scales": None,  # the loss on the finest N output scales (None: all 4)
         "photo_scales": None,  # photometric term on the finest N scales (None: all 4)
         "w_holdout": 0.0,  # ours: relative error on sensor pixels hidden from the input
         "w_supervised": 0.0,  # DIAGNOSTIC upper bound on simulator GT; never shipped

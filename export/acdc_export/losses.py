@@ -202,6 +202,7 @@ def total_loss(batch: dict, outputs: dict, model: torch.nn.Module, conf: dict):
 
     ``outputs``: the model's train-mode dict ('depth' at full size, 'disp' per scale)
     in the loss images' geometry, with an optional 'valid' (B, 1, H, W) mask.
+    ``conf['num_scales']``: the loss on the finest N output scales only (None: all four);
     ``conf['photo_scales']``: the photometric term on the finest N scales only (the dots
     wash out at the coarse ones; each term costs five warps and five SSIMs).
     Returns (loss, {term: float}) for logging."""
@@ -218,7 +219,9 @@ def total_loss(batch: dict, outputs: dict, model: torch.nn.Module, conf: dict):
         terms["holdout"] = 0.0
     if conf.get("w_supervised", 0.0) > 0:
         terms["supervised"] = 0.0
-    for i, (depth, disp) in enumerate(zip(outputs["depth"], outputs["disp"], strict=True)):
+    scales = conf.get("num_scales") or len(outputs["depth"])
+    pairs = list(zip(outputs["depth"], outputs["disp"], strict=True))[:scales]
+    for i, (depth, disp) in enumerate(pairs):
         sd_target = batch["depth_sd"] if valid is None else batch["depth_sd"] * valid
         s_target = batch["sparse_s"] if valid is None else batch["sparse_s"] * valid
         parts = {
@@ -240,7 +243,7 @@ def total_loss(batch: dict, outputs: dict, model: torch.nn.Module, conf: dict):
             weighted = weighted + conf["w_supervised"] * parts["supervised"]
         total = total + scale_weight(i + 1, conf["scale_weight"]) * weighted
         for k, v in parts.items():
-            terms[k] += float(v.detach()) / len(outputs["depth"])
+            terms[k] += float(v.detach()) / len(pairs)
     gamma = l_gamma(model)
     total = total + conf["w_gamma"] * gamma
     terms["gamma"] = float(gamma.detach())

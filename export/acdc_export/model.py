@@ -90,9 +90,14 @@ class AcdcNet(nn.Module):
             # zero heads, so the untrained net answers the prior itself
             self.prior = DepthPrior(conf["min_depth"], conf["max_depth"],
                                     saturation=conf["prior_saturation"])
+            # heads: zero bias, and weights zero (the untrained net answers the prior
+            # exactly) or, with head_init_std > 0, small random ones, so that the loss
+            # reaches the decoder from the first step (zero heads pass it no gradient)
+            g = torch.Generator().manual_seed(0)
             with torch.no_grad():
                 for head in self.decoder.heads:
-                    head.weight.zero_()
+                    head.weight.copy_(conf["head_init_std"]
+                                      * torch.randn(head.weight.shape, generator=g))
                     head.bias.zero_()
         elif conf["init_depth"]:
             self.init_output_depth(conf["init_depth"])

@@ -226,3 +226,18 @@ def test_holdout_band_at_the_left_border():
         width = int(m[0].sum())
         assert 10 <= width <= 30
         assert m[:, :width].all() and not m[:, width:].any()
+
+
+def test_num_scales_limits_the_loss_to_the_finest():
+    g = torch.Generator().manual_seed(0)
+    b = {"depth_sd": 1 + torch.rand(1, 1, 16, 16, generator=g),
+         "sparse_s": torch.zeros(1, 1, 16, 16), "ir_median": torch.rand(1, 1, 16, 16)}
+    depths = [b["depth_sd"] * (1 + 0.1 * k) for k in range(4)]  # errors 0, 10, 20, 30 %
+    outputs = {"depth": depths, "disp": [1 / d for d in depths]}
+    conf = {**make_conf()["loss"], "w_photo": 0.0, "w_smooth": 0.0, "w_gamma": 0.0}
+    model = AcdcNet({"backbone": "lite"})
+    one, _ = losses.total_loss(b, outputs, model, {**conf, "num_scales": 1})
+    two, _ = losses.total_loss(b, outputs, model, {**conf, "num_scales": 2})
+    assert one.item() == pytest.approx(0.0, abs=1e-7)
+    sd2 = losses.l_sd(depths[1], b["depth_sd"]).item()
+    assert two.item() == pytest.approx(0.01 * sd2 / 4, rel=1e-5)  # w_sd / l^2 at l = 2
