@@ -1,16 +1,28 @@
-"""Latency of AcdcRuntime at 832x480 on this machine, side by side in one run.
+"""Latency of the lite model through AcdcRuntime at 832x480 / 848x480, side by side in one run.
 
-- the runtime's own overhead: ``complete()`` against a bare ``session.run`` of the same
-  session on the same (pre-converted) inputs, with 300 landmark rows; the two are called
-  alternately so machine noise hits both alike (goal: overhead <= 1 ms);
-- the lite model's ``complete()``, fp32 and int8 (goal <= 30 ms), and at 848x480;
-- an R18 ACDC-Net (exported here to a temporary folder, never shipped; its weights are
-  random, which does not change its latency).
+Every comparison alternates its contenders call by call (round robin), so the noise of a
+shared machine hits them alike; medians over ``--calls`` (>= 100) calls after
+``--warmup`` calls, and the CPU time of this process per call (all threads; it moves far
+less than wall time when other processes share the cores).
 
-Medians over ``--calls`` (>= 100) calls after ``--warmup`` calls. Prints a table and
-writes bench/results/runtime.json.
+1. overhead: ``complete()`` against a bare ``session.run`` of the same session on the
+   same pre-converted inputs (300 landmark rows, uint16 depth), paired call by call:
+   832x480 on a 480x832 model (nothing to crop or pad) and 848x480 on the 480x864 model
+   (the shipped size: the whole D435 frame). Goal: overhead <= 1 ms.
+2. graphs (bare ``session.run``, 832x480): the model shipped before issue 10
+   (acdc_edge/models/acdc-lite.onnx), the same network as the new lite model
+   (AcdcNet lite, push-pull prior, net_scale 0.5, residual gate "holes") through the
+   reference graph (the training layout) and through the fast graph, fp32 and int8.
+3. spinning on and off, ``complete()`` on the 480x864 fast model, alone.
+4. what a robot sees: the same, while the native landmark tracker tracks simulator
+   passive frames in a second thread, at the camera's rate (15 passive frames/s) and
+   flat out; also one intra-op thread. Goals: lite ``complete()`` <= 20 ms alone and
+   <= 30 ms beside the tracker.
 
-    .venv/bin/python bench/bench_runtime.py [--calls 100] [--no-r18]
+The lite networks are untrained (``AcdcNet(conf)``, or ``--checkpoint``): weights do not
+change the latency. Prints a table and writes bench/results/runtime.json.
+
+    .venv/bin/python bench/bench_runtime.py [--calls 100] [--checkpoint runs/x/best.pt]
 """
 
 from __future__ import annotations
@@ -21,7 +33,9 @@ import os
 import platform
 import sys
 import tempfile
+import threading
 import time
+from collections.abc import Callable
 from pathlib import Path
 
 import numpy as np
@@ -32,6 +46,8 @@ from acdc_edge.runtime import AcdcRuntime, shipped_models
 
 HERE = Path(__file__).resolve().parent
 H, W = 480, 832
+LITE_CONF = {"backbone": "lite", "prior": "pushpull", "net_scale": 0.5, "residual_gate": "holes"}
+GOALS = {"overhead_ms": 1.0, "lite_complete_ms": 20.0, "lite_beside_tracker_ms": 30.0}
 
 
 def frame(width: int, seed: int = 0, landmarks: int = 300):
@@ -45,46 +61,62 @@ def frame(width: int, seed: int = 0, landmarks: int = 300):
     return ir.astype(np.uint8), depth, rows
 
 
-def bare_feeds(ir, depth, rows):
+def bare_feeds(rt: AcdcRuntime, ir, depth, rows) -> dict[str, np.ndarray]:
+    """The model inputs complete() would build, built once (framing included)."""
+    plan = rt.framing(*ir.shape)
+    bufs = {n: np.zeros((1, 1, *plan.model_size), np.float32) for n in ("ir", "depth", "sparse")}
+    sparse = rasterise_landmarks(plan.resize_rows(rows), *plan.resized)[0]
     return {
-        "ir": ir.astype(np.float32)[None, None],
-        "depth": (depth * np.float32(0.001))[None, None],
-        "sparse": rasterise_landmarks(rows, *ir.shape)[0][None, None],
+        "ir": plan.to_model(plan.resize_ir(ir), bufs["ir"], replicate=True).copy(),
+        "depth": plan.to_model(plan.resize_depth(depth), bufs["depth"], scale=0.001).copy(),
+        "sparse": plan.to_model(sparse, bufs["sparse"]).copy(),
     }
 
 
-def time_calls(fn, calls: int, warmup: int) -> np.ndarray:
-    for _ in range(warmup):
-        fn()
-    out = np.empty(calls)
-    for i in range(calls):
-        t = time.perf_counter()
-        fn()
-        out[i] = time.perf_counter() - t
-    return out * 1e3
-
-
-def overhead(rt: AcdcRuntime, calls: int, warmup: int) -> dict:
-    """complete() and bare session.run alternately, same session, same inputs."""
-    ir, depth, rows = frame(W)
-    feeds = bare_feeds(ir, depth, rows)
-    np.testing.assert_allclose(
-        rt.complete(ir, depth, rows), rt._session.run(["depth_out"], feeds)[0][0, 0], atol=1e-5
-    )
-    full, bare = np.empty(calls), np.empty(calls)
+def interleaved(fns: dict[str, Callable[[], object]], calls: int, warmup: int) -> dict:
+    """Round robin over ``fns``; per name: median / p10 / p90 ms and CPU ms per call;
+    and the per-call samples (for paired differences)."""
+    names = list(fns)
+    wall = np.empty((len(names), calls))
+    cpu = np.empty((len(names), calls))
     for i in range(warmup + calls):
-        t0 = time.perf_counter()
-        rt.complete(ir, depth, rows)
-        t1 = time.perf_counter()
-        rt._session.run(["depth_out"], feeds)
-        t2 = time.perf_counter()
-        if i >= warmup:
-            full[i - warmup], bare[i - warmup] = t1 - t0, t2 - t1
-    full, bare = full * 1e3, bare * 1e3
+        for j, name in enumerate(names):
+            c0, t0 = time.process_time(), time.perf_counter()
+            fns[name]()
+            t1, c1 = time.perf_counter(), time.process_time()
+            if i >= warmup:
+                wall[j, i - warmup], cpu[j, i - warmup] = (t1 - t0) * 1e3, (c1 - c0) * 1e3
+    out = {}
+    for j, name in enumerate(names):
+        out[name] = {
+            "median_ms": float(np.median(wall[j])),
+            "p10_ms": float(np.percentile(wall[j], 10)),
+            "p90_ms": float(np.percentile(wall[j], 90)),
+            "cpu_ms_per_call": float(np.mean(cpu[j])),
+            "_samples": wall[j],
+        }
+    return out
+
+
+def overhead(rt: AcdcRuntime, width: int, calls: int, warmup: int) -> dict:
+    """complete() and bare session.run alternately, same session, same inputs."""
+    ir, depth, rows = frame(width)
+    feeds = bare_feeds(rt, ir, depth, rows)
+    ref = rt._session.run(["depth_out"], feeds)[0][0, 0]
+    plan = rt.framing(*ir.shape)
+    np.testing.assert_allclose(rt.complete(ir, depth, rows), plan.to_caller(ref), atol=1e-5)
+    res = interleaved(
+        {"complete": lambda: rt.complete(ir, depth, rows),
+         "bare": lambda: rt._session.run(["depth_out"], feeds)},
+        calls, warmup,
+    )
     stages = rt.timings["p50"]
+    full, bare = res["complete"]["_samples"], res["bare"]["_samples"]
     return {
-        "complete_ms": float(np.median(full)),
-        "bare_session_run_ms": float(np.median(bare)),
+        "input": f"{width}x{H}",
+        "model_input": "x".join(map(str, plan.model_size[::-1])),
+        "complete_ms": res["complete"]["median_ms"],
+        "bare_session_run_ms": res["bare"]["median_ms"],
         "overhead_ms": float(np.median(full) - np.median(bare)),
         "overhead_paired_median_ms": float(np.median(full - bare)),
         "runtime_stages_p50_ms": {k: v for k, v in stages.items() if k != "session"},
@@ -93,68 +125,121 @@ def overhead(rt: AcdcRuntime, calls: int, warmup: int) -> dict:
     }
 
 
-def latency(rt: AcdcRuntime, width: int, calls: int, warmup: int) -> dict:
-    ir, depth, rows = frame(width, seed=1)
-    cpu0 = time.process_time()
-    ms = time_calls(lambda: rt.complete(ir, depth, rows), calls, warmup)
-    cpu = (time.process_time() - cpu0) * 1e3 / (calls + warmup)
-    return {
-        "median_ms": float(np.median(ms)),
-        # CPU time of this process per call (all threads): unlike wall time it hardly
-        # moves when other processes share the cores
-        "cpu_ms_per_call": float(cpu),
-        "p90_ms": float(np.percentile(ms, 90)),
-        "min_ms": float(ms.min()),
-        "calls": calls,
-        "input": f"{width}x{H}",
-    }
-
-
-def trivial_graph(folder: Path) -> Path:
-    """A contract graph that only adds its inputs (depth + sparse + 1e-3 ir): its
-    session.run is ~1 ms, so the runtime's overhead is measured far above the noise."""
-    import onnx
-    from onnx import TensorProto, helper, numpy_helper
-
-    dims = [1, 1, H, W]
-    io = [
-        helper.make_tensor_value_info(n, TensorProto.FLOAT, dims)
-        for n in ("ir", "depth", "sparse", "depth_out")
-    ]
-    nodes = [
-        helper.make_node("Mul", ["ir", "k"], ["irk"]),
-        helper.make_node("Add", ["depth", "sparse"], ["ds"]),
-        helper.make_node("Add", ["ds", "irk"], ["depth_out"]),
-    ]
-    k = numpy_helper.from_array(np.array(1e-3, np.float32), "k")
-    model = helper.make_model(
-        helper.make_graph(nodes, "trivial", io[:3], io[3:], [k]),
-        opset_imports=[helper.make_opsetid("", 17)],
-    )
-    model.ir_version = 9
-    path = folder / "trivial.onnx"
-    onnx.save(model, str(path))
-    return path
-
-
-def export_r18(folder: Path) -> Path:
+def build_models(folder: Path, checkpoint: str | None) -> dict[str, Path]:
+    """The lite network exported four ways (see the module docstring)."""
     import torch
 
-    from acdc_export.model import AcdcNet
-    from acdc_export.onnx_export import export_onnx, synthetic_frames
+    from acdc_export.frames import synthetic_frames
+    from acdc_export.model import AcdcNet, load_checkpoint
+    from acdc_export.onnx_export import export_onnx
+    from acdc_export.quantize import quantize_int8
 
-    torch.manual_seed(0)
-    model = AcdcNet({"backbone": "resnet18"}).eval()
-    path = folder / "acdc-r18.onnx"
-    export_onnx(model, path, frames=synthetic_frames(1), card_extra={"notes": "bench only"})
-    return path
+    if checkpoint:
+        model, _ = load_checkpoint(checkpoint)
+    else:
+        torch.manual_seed(0)
+        model = AcdcNet(LITE_CONF).eval()
+    paths = {}
+    for name, graph, size in (("reference_832", "reference", (H, W)),
+                              ("fast_832", "fast", (H, W)),
+                              ("fast_864", "fast", (H, 864))):
+        paths[name] = folder / f"{name}.onnx"
+        export_onnx(model, paths[name], size=size, graph=graph,
+                    frames=synthetic_frames(1, size), card_extra={"notes": "bench only"})
+    paths["fast_832_int8"] = quantize_int8(paths["fast_832"], folder / "fast_832_int8.onnx",
+                                           synthetic_frames(8, (H, W), seed=1))
+    return paths
+
+
+def graphs(paths: dict[str, Path], calls: int, warmup: int) -> dict:
+    """Bare session.run of each graph at 832x480, two threads, spinning off."""
+    opts = ort.SessionOptions()
+    opts.intra_op_num_threads = 2
+    opts.inter_op_num_threads = 1
+    opts.add_session_config_entry("session.intra_op.allow_spinning", "0")
+    ir, depth, rows = frame(W)
+    feeds = {
+        "ir": ir.astype(np.float32)[None, None],
+        "depth": (depth * np.float32(0.001))[None, None],
+        "sparse": rasterise_landmarks(rows, H, W)[0][None, None],
+    }
+    fns = {}
+    for name, path in paths.items():
+        sess = ort.InferenceSession(str(path), opts, providers=["CPUExecutionProvider"])
+        fns[name] = lambda s=sess: s.run(["depth_out"], feeds)
+    return _public(interleaved(fns, calls, warmup))
+
+
+class TrackerThread:
+    """The native tracker on cached simulator passive frames, in a thread: at ``rate``
+    frames per second (0: flat out). Records its ms per frame."""
+
+    def __init__(self, rate: float, frames: int = 12):
+        from acdc_edge.landmarks import LandmarkTracker
+        from acdc_edge.sim import SimConfig, SimulatedD435i
+
+        cam = SimulatedD435i(SimConfig(seed=0))
+        first = 0 if not cam.emitter_on(0) else 1
+        self.frames = [cam.frame(first + 2 * k) for k in range(frames)]
+        self.tracker = LandmarkTracker(cam.calibration)
+        self.rate = rate
+        self.ms: list[float] = []
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._loop, daemon=True)
+
+    def _loop(self) -> None:
+        period = 1.0 / self.rate if self.rate else 0.0
+        t_ns, k = 1_000_000_000, 0
+        while not self._stop.is_set():
+            f = self.frames[k % len(self.frames)]
+            t0 = time.perf_counter()
+            self.tracker.track(f.ir_left, f.ir_right, t_ns)
+            dt = time.perf_counter() - t0
+            self.ms.append(dt * 1e3)
+            t_ns += 66_666_667
+            k += 1
+            if period > dt:
+                self._stop.wait(period - dt)
+
+    def __enter__(self) -> TrackerThread:
+        self._thread.start()
+        time.sleep(0.5)
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self._stop.set()
+        self._thread.join()
+
+
+def spinning(path: Path, calls: int, warmup: int) -> dict:
+    """complete() with spinning off / on (2 threads) and off with 1 thread: alone, beside
+    the tracker at the camera's rate, and beside a flat-out tracker."""
+    ir, depth, rows = frame(848)
+    rts = {
+        "spin_off": AcdcRuntime(path, providers="cpu", threads=2, spin=False),
+        "spin_on": AcdcRuntime(path, providers="cpu", threads=2, spin=True),
+        "spin_off_1thread": AcdcRuntime(path, providers="cpu", threads=1, spin=False),
+    }
+    fns = {k: (lambda rt=rt: rt.complete(ir, depth, rows)) for k, rt in rts.items()}
+    out = {"alone": _public(interleaved(fns, calls, warmup))}
+    for label, rate in (("beside_tracker_15hz", 15.0), ("beside_tracker_flat_out", 0.0)):
+        with TrackerThread(rate) as tracker:
+            res = _public(interleaved(fns, calls, warmup))
+        res["tracker_ms_per_frame_median"] = float(np.median(tracker.ms))
+        res["tracker_frames"] = len(tracker.ms)
+        out[label] = res
+    return out
+
+
+def _public(res: dict) -> dict:
+    return {k: {f: v for f, v in r.items() if not f.startswith("_")} for k, r in res.items()}
 
 
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--calls", type=int, default=100)
     ap.add_argument("--warmup", type=int, default=10)
-    ap.add_argument("--no-r18", action="store_true")
+    ap.add_argument("--checkpoint", help="a lite AcdcNet checkpoint (default: untrained)")
     ap.add_argument("--out", default=str(HERE / "results" / "runtime.json"))
     args = ap.parse_args(argv)
     if args.calls < 100:
@@ -169,77 +254,24 @@ def main(argv: list[str] | None = None) -> int:
             "onnxruntime": ort.__version__,
         },
         "date_utc": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
-        "protocol": f"medians over {args.calls} calls after {args.warmup} warm-up calls, "
-        f"{W}x{H} input unless stated, 300 landmark rows, uint16 depth",
-        "goals": {"overhead_ms": 1.0, "lite_complete_ms": 30.0},
+        "protocol": f"round robin, medians over {args.calls} calls after {args.warmup} "
+        "warm-up calls; 300 landmark rows, uint16 depth",
+        "goals": GOALS,
+        "lite_conf": LITE_CONF,
     }
     with tempfile.TemporaryDirectory() as tmp:
-        trivial = AcdcRuntime(trivial_graph(Path(tmp)))
-        results["overhead_trivial_graph"] = overhead(trivial, 10 * args.calls, args.warmup)
-    lite = AcdcRuntime("lite")
-    results["providers"] = lite.providers
-    results["overhead_lite_fp32"] = overhead(lite, args.calls, args.warmup)
-    results["lite_fp32"] = latency(lite, W, args.calls, args.warmup)
-    results["lite_fp32_848"] = latency(lite, 848, args.calls, args.warmup)
-    results["lite_fp32"]["card"] = _card_line(lite)
-    if shipped_models()["lite-int8"].is_file():
-        lite8 = AcdcRuntime("lite-int8")
-        results["lite_int8"] = latency(lite8, W, args.calls, args.warmup)
-        results["lite_int8"]["card"] = _card_line(lite8)
-    # one intra-op thread: what an integrator gets when other work shares the cores (a
-    # spinning 2-thread pool stalls whenever one core is taken)
-    results["lite_fp32_1thread"] = latency(
-        AcdcRuntime("lite", threads=1), W, args.calls, args.warmup
-    )
-    if shipped_models()["lite-int8"].is_file():
-        results["lite_int8_1thread"] = latency(
-            AcdcRuntime("lite-int8", threads=1), W, args.calls, args.warmup
-        )
-    if not args.no_r18:
-        with tempfile.TemporaryDirectory() as tmp:
-            r18 = AcdcRuntime(export_r18(Path(tmp)))
-            results["r18_fp32"] = latency(r18, W, args.calls, args.warmup)
-            del r18
-
+        paths = build_models(Path(tmp), args.checkpoint)
+        results["overhead_832"] = overhead(
+            AcdcRuntime(paths["fast_832"], providers="cpu"), W, args.calls, args.warmup)
+        results["overhead_848"] = overhead(
+            AcdcRuntime(paths["fast_864"], providers="cpu"), 848, args.calls, args.warmup)
+        shipped = {"shipped_before": shipped_models()["lite"]}
+        results["graphs_bare_832"] = graphs(
+            {**shipped, **{k: paths[k] for k in ("reference_832", "fast_832", "fast_832_int8")}},
+            args.calls, args.warmup)
+        results["spinning_848"] = spinning(paths["fast_864"], args.calls, args.warmup)
     results["machine"]["load_average_at_end"] = os.getloadavg()
-    o = results["overhead_lite_fp32"]
-    t = results["overhead_trivial_graph"]
-    rows = [
-        ("bare session.run (trivial graph)", t["bare_session_run_ms"], ""),
-        ("complete() (trivial graph)", t["complete_ms"], ""),
-        ("  runtime overhead", t["overhead_ms"], "goal <= 1 ms"),
-        ("  checks+rasterise+post, p50", t["overhead_stages_sum_p50_ms"], ""),
-        ("bare session.run (lite fp32)", o["bare_session_run_ms"], ""),
-        ("complete() (lite fp32)", o["complete_ms"], ""),
-        ("  runtime overhead", o["overhead_ms"], "goal <= 1 ms"),
-        ("  overhead, paired median", o["overhead_paired_median_ms"], ""),
-        ("  checks+rasterise+post, p50", o["overhead_stages_sum_p50_ms"], ""),
-        ("lite fp32 complete()", results["lite_fp32"]["median_ms"], "goal <= 30 ms"),
-        ("lite fp32 complete() 848x480", results["lite_fp32_848"]["median_ms"], ""),
-    ]
-    if "lite_int8" in results:
-        rows.append(("lite int8 complete()", results["lite_int8"]["median_ms"], "goal <= 30 ms"))
-    rows.append(("lite fp32 complete(), 1 thread", results["lite_fp32_1thread"]["median_ms"], ""))
-    if "lite_int8_1thread" in results:
-        rows.append(
-            ("lite int8 complete(), 1 thread", results["lite_int8_1thread"]["median_ms"], "")
-        )
-    if "r18_fp32" in results:
-        rows.append(("R18 fp32 complete()", results["r18_fp32"]["median_ms"], "(benchmark only)"))
-    print(
-        f"AcdcRuntime at {W}x{H}, {results['machine']['cpu']}, {os.cpu_count()} cores, "
-        f"{lite.providers[0]}; medians over {args.calls} calls"
-    )
-    print(
-        f"load average {results['machine']['load_average_at_start'][0]:.2f} at start, "
-        f"{results['machine']['load_average_at_end'][0]:.2f} at end"
-    )
-    print(f"{'':34s} {'ms':>9s}")
-    for name, value, note in rows:
-        print(f"{name:34s} {value:9.3f}  {note}")
-    for key in ("lite_fp32", "lite_int8", "lite_fp32_1thread", "lite_int8_1thread", "r18_fp32"):
-        if key in results:
-            print(f"{key}: CPU time {results[key]['cpu_ms_per_call']:.1f} ms per call")
+    _print(results, args.calls)
     out = Path(args.out)
     out.parent.mkdir(parents=True, exist_ok=True)
     out.write_text(json.dumps(results, indent=1) + "\n")
@@ -247,9 +279,30 @@ def main(argv: list[str] | None = None) -> int:
     return 0
 
 
-def _card_line(rt: AcdcRuntime) -> dict:
-    c = rt.model_card
-    return {k: c.get(k) for k in ("backbone", "precision", "trained", "input_size")}
+def _print(r: dict, calls: int) -> None:
+    m = r["machine"]
+    print(f"{m['cpu']}, {m['cores']} cores, onnxruntime {m['onnxruntime']}; medians over "
+          f"{calls} calls; load average {m['load_average_at_start'][0]:.2f} at start, "
+          f"{m['load_average_at_end'][0]:.2f} at end")
+    print(f"{'':48s} {'median ms':>10s} {'CPU ms':>8s}")
+    for key in ("overhead_832", "overhead_848"):
+        o = r[key]
+        print(f"{o['input']} on a {o['model_input']} model")
+        print(f"  {'bare session.run':46s} {o['bare_session_run_ms']:10.2f}")
+        print(f"  {'complete()':46s} {o['complete_ms']:10.2f}")
+        print(f"  {'overhead, paired median (goal <= 1 ms)':46s} "
+              f"{o['overhead_paired_median_ms']:10.3f}")
+        print(f"  {'checks + rasterise + post, p50':46s} {o['overhead_stages_sum_p50_ms']:10.3f}")
+    print("bare session.run at 832x480, 2 threads, no spinning")
+    for name, g in r["graphs_bare_832"].items():
+        print(f"  {name:46s} {g['median_ms']:10.2f} {g['cpu_ms_per_call']:8.1f}")
+    for label, res in r["spinning_848"].items():
+        extra = (f" (tracker {res['tracker_ms_per_frame_median']:.1f} ms/frame)"
+                 if "tracker_ms_per_frame_median" in res else "")
+        print(f"complete() 848x480 on the 864 fast model, {label}{extra}")
+        for name, g in res.items():
+            if isinstance(g, dict):
+                print(f"  {name:46s} {g['median_ms']:10.2f} {g['cpu_ms_per_call']:8.1f}")
 
 
 def _cpu_name() -> str:

@@ -3,7 +3,8 @@
 #
 #   models/build_shipped.sh CHECKPOINT CALIB_DATA TEST_DATA [TRAIN_DATA]
 #
-# CHECKPOINT  an AcdcNet 'lite' checkpoint (e.g. runs/lite/best.pt)
+# CHECKPOINT  an AcdcNet 'lite' checkpoint (e.g. runs/lite/best.pt; the shipped architecture:
+#             backbone lite, prior pushpull, net_scale 0.5, residual_gate holes or none)
 # CALIB_DATA  848x480 simulator sequences for the parity check and the int8 calibration
 #             (e.g. `acdc-edge synth --out out/sim-calib --seed 1000`)
 # TEST_DATA   848x480 held-out simulator sequences, never trained or calibrated on (e.g.
@@ -13,6 +14,11 @@
 #             own resolution (multiple-of-32 crop, through a temporary dynamic export),
 #             into metrics.test_at_training_resolution
 # OUT_DIR     environment, default acdc_edge/models
+#
+# The fp32 model is the fast graph (acdc_export.fast_graph) at a fixed 864x480, which holds
+# every D435 mode whole once the runtime has resized it to height 480. The int8 model is
+# written only if it runs faster than fp32 on the CPU provider (quantize --ship-if-faster);
+# otherwise an old acdc-lite-int8.onnx is removed and "lite-int8" is not shipped.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 ckpt=$1 calib=$2 test=$3 train=${4:-}
@@ -49,5 +55,5 @@ print("at training resolution:", {k: round(v, 4) for k, v in m["all"].items()})
 PY
 fi
 $py -m acdc_export.cli quantize --model "$out/acdc-lite.onnx" --out "$out/acdc-lite-int8.onnx" \
-    --data "$calib" --calib-frames 32 --eval-data "$test" --eval-frames 40
+    --data "$calib" --calib-frames 32 --eval-data "$test" --eval-frames 40 --ship-if-faster
 ls -la "$out"

@@ -34,8 +34,10 @@ def d435_frame(seed: int):
 
 def test_the_default_model_is_package_data():
     pkg = Path(acdc_edge.__file__).parent
-    for name, path in shipped_models().items():
-        assert path.is_file(), name
+    assert shipped_models()["lite"].is_file()
+    for path in shipped_models().values():  # lite-int8 is shipped only where it is faster
+        if not path.is_file():
+            continue
         assert path.parent == pkg / "models"
         assert path.stat().st_size < 10e6  # the shipped models stay small
 
@@ -44,7 +46,9 @@ def test_default_model_card(rt):
     card = rt.model_card
     assert rt.model_path == shipped_models()["lite"]
     assert card["contract"] == 1 and card["backbone"] == "lite"
-    assert card["input_size"] == [480, 832] and rt.input_size == (480, 832)
+    # 832x480 (the paper's crop; before issue 10) or 864x480 (every D435 mode whole)
+    assert card["input_size"] in ([480, 832], [480, 864])
+    assert rt.input_size == tuple(card["input_size"])
     assert card["depth_range"] == [0.3, 20.0]
     assert card["precision"] == "fp32" and card["version"].startswith("acdc-export")
     assert {"data", "seed"} <= set(card["training"])
@@ -60,9 +64,12 @@ def test_d435_frame_in_d435_frame_out(rt):
     out = rt.complete(ir, depth, rows)
     assert out.shape == (480, 848) and out.dtype == np.float32
     assert np.isfinite(out).all() and out.min() >= 0.3 - 1e-4 and out.max() <= 20.0 + 1e-3
-    # the 8 cut columns on each side repeat the nearest predicted column
-    np.testing.assert_array_equal(out[:, :8], np.repeat(out[:, 8:9], 8, axis=1))
-    np.testing.assert_array_equal(out[:, 840:], np.repeat(out[:, 839:840], 8, axis=1))
+    plan = rt.framing(480, 848)
+    if plan.cuts:  # an 832-wide model: the 8 cut columns each side repeat the nearest one
+        np.testing.assert_array_equal(out[:, :8], np.repeat(out[:, 8:9], 8, axis=1))
+        np.testing.assert_array_equal(out[:, 840:], np.repeat(out[:, 839:840], 8, axis=1))
+    else:  # the whole frame is predicted: the border columns differ from their neighbours
+        assert not np.array_equal(out[:, 0], out[:, 8])
     assert rt.last_landmark_stats.written > 200
     assert rt.timings["last"]["session"] > 0
 
@@ -72,7 +79,23 @@ def test_four_threads_give_the_serial_answers(rt):
                                 calls=3)
 
 
+@pytest.mark.parametrize("mode", [(720, 1280), (480, 848), (480, 640), (360, 640), (240, 424)])
+def test_every_d435_mode_in_the_same_mode_out(rt, mode):
+    h, w = mode
+    ir, depth, _ = d435_frame(2)
+    ir = np.ascontiguousarray(np.resize(ir, mode))
+    depth = np.ascontiguousarray(np.resize(depth, mode))
+    out = rt.complete(ir, depth)
+    assert out.shape == mode and np.isfinite(out).all()
+    assert out.min() >= 0.3 - 1e-4 and out.max() <= 20.0 + 1e-3
+    assert rt.framing(h, w).resized[0] == 480
+
+
 def test_the_int8_model_loads_by_name():
+    if not shipped_models()["lite-int8"].is_file():
+        with pytest.raises(FileNotFoundError, match="lite-int8.*missing from this install"):
+            AcdcRuntime("lite-int8")
+        pytest.skip("int8 is not shipped (not faster than fp32 on the CPU provider)")
     rt8 = AcdcRuntime("lite-int8", threads=1)
     assert rt8.model_card["precision"] == "int8"
     ir, depth, rows = d435_frame(1)

@@ -40,6 +40,22 @@ class Frame:
         gt = None if self.gt is None else self.gt[c]
         return Frame(self.ir[c], self.depth[c], self.sparse[c], gt, self.source, lm)
 
+    def fitted(self, size: tuple[int, int]) -> Frame:
+        """The frame at the model ``size`` (H, W): centre-cropped where larger, centred
+        and padded where smaller (IR by edge replication, depth / sparse / GT with 0, no
+        depth), as the runtime feeds it (acdc_edge.framing)."""
+        h, w = size
+        fh, fw = self.ir.shape
+        crop = self.cropped((min(h, fh), min(w, fw)))
+        top, left = (h - crop.ir.shape[0]) // 2, (w - crop.ir.shape[1]) // 2
+        if not top and not left and crop.ir.shape == tuple(size):
+            return crop
+        pad = ((top, h - crop.ir.shape[0] - top), (left, w - crop.ir.shape[1] - left))
+        zero = lambda a: None if a is None else np.pad(a, pad)  # noqa: E731
+        lm = None if crop.landmarks is None else crop.landmarks + np.array([left, top, 0.0])
+        return Frame(np.pad(crop.ir, pad, mode="edge"), zero(crop.depth), zero(crop.sparse),
+                     zero(crop.gt), self.source, lm)
+
     def tensors(self) -> tuple[torch.Tensor, ...]:
         return tuple(
             torch.from_numpy(np.ascontiguousarray(a, dtype=np.float32))[None, None]
@@ -136,10 +152,11 @@ def load_frames(
     seed: int = 0,
     split: str | None = None,
 ) -> list[Frame]:
-    """Frames at the model ``size``: from a dataset (centre-cropped; ``split`` as in
-    :func:`dataset_frames`) or, without ``data``, synthetic ones."""
+    """Frames at the model ``size``: from a dataset (centre-cropped or padded,
+    :meth:`Frame.fitted`; ``split`` as in :func:`dataset_frames`) or, without ``data``,
+    synthetic ones."""
     if data:
-        frames = [f.cropped(size) for f in dataset_frames(data, n, offset, split)]
+        frames = [f.fitted(size) for f in dataset_frames(data, n, offset, split)]
         if not frames:
             raise ValueError(f"no active frames under {data}")
         return frames
@@ -151,7 +168,8 @@ def measure_metrics(
 ) -> dict[str, Any]:
     """The paper's metrics (``acdc_edge.eval.metrics``) of an ONNX model run through
     ``AcdcRuntime`` on frames with ground truth, landmarks given as (u, v, z) rows,
-    evaluated on the centre ``size`` crop (the paper's 832x480 protocol)."""
+    evaluated on the centre ``size`` crop (the paper's 832x480 protocol; a frame smaller
+    than ``size`` on an axis is evaluated whole on that axis)."""
     from acdc_edge.eval.metrics import DepthMetrics
     from acdc_edge.runtime import AcdcRuntime
 
@@ -163,9 +181,10 @@ def measure_metrics(
             continue
         lm = f.landmarks if f.landmarks is not None else f.sparse
         pred = rt.complete(f.ir, f.depth, lm)
-        c = f.cropped(size) if f.ir.shape != size else f
-        y0, x0 = (f.ir.shape[0] - size[0]) // 2, (f.ir.shape[1] - size[1]) // 2
-        pred = pred[y0 : y0 + size[0], x0 : x0 + size[1]]
+        crop = tuple(min(a, b) for a, b in zip(size, f.ir.shape, strict=True))
+        c = f.cropped(crop) if f.ir.shape != crop else f
+        y0, x0 = (f.ir.shape[0] - crop[0]) // 2, (f.ir.shape[1] - crop[1]) // 2
+        pred = pred[y0 : y0 + crop[0], x0 : x0 + crop[1]]
         acc.add(pred, c.gt, c.depth)
         sensor.add(c.depth, c.gt, c.depth)
         used += 1

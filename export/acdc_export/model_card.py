@@ -16,7 +16,6 @@ from acdc_export.graph_rewrites import exchanged_channels
 
 CONTRACT_VERSION = 1
 SIZE_MULTIPLE = 32
-FRAME_HEIGHT = 480
 
 
 def model_card(
@@ -49,9 +48,10 @@ def model_card(
         "net_scale": conf.get("net_scale", 1.0),
         "residual_gate": conf.get("residual_gate", "none"),
         "input_size": list(size) if size else None,
-        # the runtime resizes every camera mode to this height (the D435i's 848x480
-        # mode, fx ~ 427 px, what the model is trained on): the same pixel scale
-        "frame_height": FRAME_HEIGHT,
+        # the runtime resizes camera frames to this height (acdc_edge.framing): the pixel
+        # scale the model was trained at; by default a fixed graph's own height (480: the
+        # D435i's 848x480 mode), none for a symbolic graph (frames fed at their size)
+        "frame_height": size[0] if size else None,
         "size_multiple": SIZE_MULTIPLE,
         "depth_range": [conf.get("min_depth"), conf.get("max_depth")],
         "ir_normalisation": [conf.get("ir_mean"), conf.get("ir_std")],

@@ -8,6 +8,10 @@ from pathlib import Path
 
 from acdc_export.frames import DEFAULT_SIZE
 
+# the shipped size: every D435 mode, resized by the runtime to height 480 (848, 853 or
+# 640 wide), fits whole (acdc_edge.framing); the paper's 832x480 crop is measured on it
+EXPORT_SIZE = (480, 864)
+
 _PROTOCOL = (
     "AcdcRuntime.complete on the recorded 848x480 frames with landmark rows; metrics "
     "(acdc_edge.eval.metrics) on the centre 832x480 crop, GT in (0.3, 10) m, per-image mean"
@@ -22,7 +26,9 @@ def _run(args: argparse.Namespace) -> int:
 
     model, ckpt = load_checkpoint(args.checkpoint)
     size = (args.height, args.width)
-    extra = json.loads(Path(args.card_json).read_text()) if args.card_json else None
+    extra = json.loads(Path(args.card_json).read_text()) if args.card_json else {}
+    if args.frame_height is not None:
+        extra["frame_height"] = args.frame_height
     frames = load_frames(args.data, args.parity_frames, size, split=args.split)
     report = export_onnx(
         model,
@@ -37,7 +43,7 @@ def _run(args: argparse.Namespace) -> int:
     )
     if args.eval_data:
         test = dataset_frames(args.eval_data, args.eval_frames, split=args.eval_split)
-        metrics = measure_metrics(report.path, test, size)
+        metrics = measure_metrics(report.path, test, DEFAULT_SIZE)  # the paper's crop
         card_metrics = {
             "test": {
                 **metrics,
@@ -73,8 +79,18 @@ def add_cli(subparsers: argparse._SubParsersAction) -> None:
         "reference: the training layout (for comparison)",
     )
     p.add_argument("--fp16", action="store_true", help="also write <out>-fp16.onnx")
-    p.add_argument("--height", type=int, default=DEFAULT_SIZE[0])
-    p.add_argument("--width", type=int, default=DEFAULT_SIZE[1])
+    p.add_argument("--height", type=int, default=EXPORT_SIZE[0],
+                   help=f"fixed input height (default {EXPORT_SIZE[0]})")
+    p.add_argument("--width", type=int, default=EXPORT_SIZE[1],
+                   help=f"fixed input width (default {EXPORT_SIZE[1]}: 848x480 and the "
+                   "resized 1280x720 / 640x360 / 424x240 modes whole)")
+    p.add_argument(
+        "--frame-height",
+        type=int,
+        default=None,
+        help="the camera frame height the model was trained at: the runtime resizes frames "
+        "to it (default: the export height; none with --dynamic)",
+    )
     p.add_argument("--data", help="dataset root for parity frames (default: synthetic frames)")
     p.add_argument("--split", default=None, help="split of --data (e.g. train)")
     p.add_argument("--parity-frames", type=int, default=2)

@@ -7,6 +7,12 @@ float, since an 8-bit disparity would step the far depths by metres. The result 
 graph contract and carries the fp32 card with ``precision: int8`` and a ``quantisation``
 entry holding the measured drop (against fp32, and against ground truth when the frames
 have it).
+
+int8 is shipped only where it is faster than fp32: ``--ship-if-faster`` times both on the
+CPU provider (2 threads, no spinning, round robin, medians) and writes the int8 model
+only if it wins (on onnxruntime 1.32's CPU provider it does not: the float operators
+between the quantised convolutions cost more in Quantize / Dequantize / layout changes
+than the int8 convolutions save). The timing goes into the card either way.
 """
 
 from __future__ import annotations
@@ -15,6 +21,7 @@ import argparse
 import json
 import logging
 import tempfile
+import time
 from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
@@ -131,6 +138,39 @@ def accuracy_drop(
     return out
 
 
+def latency_vs_fp32(
+    fp32_path: str | Path, int8_path: str | Path, frame: Frame, calls: int = 30,
+    threads: int = 2,
+) -> dict[str, Any]:
+    """Median ms of a bare session.run of each model on the CPU provider, ``threads``
+    intra-op threads without spinning, called alternately (machine noise hits both)."""
+    import onnxruntime as ort
+
+    opts = ort.SessionOptions()
+    opts.intra_op_num_threads = threads
+    opts.inter_op_num_threads = 1
+    opts.add_session_config_entry("session.intra_op.allow_spinning", "0")
+    sessions = [ort.InferenceSession(str(p), opts, providers=["CPUExecutionProvider"])
+                for p in (fp32_path, int8_path)]
+    feeds = frame.feeds()
+    ms = np.empty((2, calls))
+    for i in range(calls + 3):
+        for j, sess in enumerate(sessions):
+            t0 = time.perf_counter()
+            sess.run([OUTPUT_NAME], feeds)
+            if i >= 3:
+                ms[j, i - 3] = (time.perf_counter() - t0) * 1e3
+    fp32_ms, int8_ms = (float(np.median(m)) for m in ms)
+    return {
+        "provider": "CPUExecutionProvider",
+        "threads": threads,
+        "calls": calls,
+        "fp32_ms": fp32_ms,
+        "int8_ms": int8_ms,
+        "int8_faster": int8_ms < fp32_ms,
+    }
+
+
 def _run(args: argparse.Namespace) -> int:
     size = tuple(read_card(args.model).get("input_size") or DEFAULT_SIZE)
     calib = load_frames(args.data, args.calib_frames, size, seed=1, split=args.calib_split)
@@ -144,11 +184,30 @@ def _run(args: argparse.Namespace) -> int:
         split=args.eval_split,
         offset=args.calib_frames if same else 0,
     )
-    out = quantize_int8(args.model, args.out, calib)
+    final = Path(args.out)
+    with tempfile.TemporaryDirectory() as tmp:
+        out = quantize_int8(args.model, Path(tmp) / final.name, calib)
+        speed = latency_vs_fp32(args.model, out, held_out[0])
+        print(f"latency on {speed['provider']} ({speed['threads']} threads): fp32 "
+              f"{speed['fp32_ms']:.1f} ms, int8 {speed['int8_ms']:.1f} ms")
+        if args.ship_if_faster and not speed["int8_faster"]:
+            for stale in (final, final.with_suffix(".card.json")):
+                stale.unlink(missing_ok=True)
+            print(f"{final}: not written (int8 is not faster than fp32 here); any old "
+                  "copy removed")
+            return 0
+        final.parent.mkdir(parents=True, exist_ok=True)
+        final.write_bytes(out.read_bytes())
+    out = final
     drop = accuracy_drop(args.model, out, held_out)
     proto = onnx.load(str(out))
     card = read_card(proto)
     card["quantisation"]["accuracy"] = drop
+    card["quantisation"]["latency"] = speed
+    card["notes"] = (card.get("notes") or "") + (
+        f" int8: {speed['int8_ms']:.1f} ms against fp32 {speed['fp32_ms']:.1f} ms "
+        f"(bare session.run, {speed['provider']}, {speed['threads']} threads)"
+    )
     if "int8" in drop:  # the int8 model's own measured metrics, not the fp32 ones
         test = {
             "frames": drop["frames"],
@@ -180,4 +239,10 @@ def add_cli(subparsers: argparse._SubParsersAction) -> None:
     )
     p.add_argument("--calib-split", default=None, help="split of --data to calibrate on")
     p.add_argument("--eval-split", default=None, help="split of the eval data for the drop")
+    p.add_argument(
+        "--ship-if-faster",
+        action="store_true",
+        help="write the int8 model only if it runs faster than fp32 on the CPU provider "
+        "(and remove an old one otherwise)",
+    )
     p.set_defaults(_run=_run)

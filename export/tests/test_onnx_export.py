@@ -323,4 +323,30 @@ def test_export_card_names_the_graph_and_the_architecture(tmp_path):
     card = E.read_card(report.path)
     assert card["graph"] == "fast" and card["net_scale"] == 0.5
     assert card["prior"] == "pushpull" and card["residual_gate"] == "holes"
-    assert card["frame_height"] == 480
+    assert card["frame_height"] == SMALL[0]  # the export height by default
+
+
+def test_a_frame_is_fitted_to_the_model_size_as_the_runtime_feeds_it():
+    f = E.synthetic_frames(1, (6, 10))[0]
+    big = f.fitted((8, 14))  # centred: 1 row and 2 columns of padding each side
+    assert big.ir.shape == (8, 14)
+    np.testing.assert_array_equal(big.ir[1:7, 2:12], f.ir)
+    assert (big.ir[0, 2:12] == f.ir[0]).all() and (big.ir[1:7, 0] == f.ir[:, 0]).all()
+    assert not big.depth[0].any() and not big.sparse[:, :2].any() and not big.gt[7].any()
+    np.testing.assert_allclose(big.landmarks[:, :2], f.landmarks[:, :2] + [2, 1])
+    small = f.fitted((4, 10))  # cropped: rows 1..4
+    np.testing.assert_array_equal(small.depth, f.depth[1:5])
+
+
+def test_cli_exports_at_864x480_by_default(tmp_path):
+    from acdc_export.cli import main
+
+    model = AcdcNet({"backbone": "lite", **LITE})
+    ckpt = tmp_path / "m.pt"
+    save_checkpoint(ckpt, model, epoch=0)
+    out = tmp_path / "m.onnx"
+    assert main(["onnx", "--checkpoint", str(ckpt), "--out", str(out),
+                 "--parity-frames", "1"]) == 0
+    rt = AcdcRuntime(out, providers="cpu")
+    assert rt.input_size == (480, 864) and rt.model_card["graph"] == "fast"
+    assert not rt.framing(480, 848).cuts and not rt.framing(720, 1280).cuts

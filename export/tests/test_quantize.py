@@ -84,3 +84,29 @@ def test_cli_quantizes_and_cards_the_drop(exported, tmp_path):
     assert card["quantisation"]["accuracy"]["frames"] == 2
     assert card["metrics"]["test"]["frames"] == 2  # the int8 model's own numbers
     assert out.with_suffix(".card.json").is_file()
+
+
+def test_int8_is_written_only_if_faster_and_the_timing_is_carded(exported, tmp_path,
+                                                                 monkeypatch, capsys):
+    from acdc_export.cli import main
+
+    out = tmp_path / "gate-int8.onnx"
+    args = ["quantize", "--model", str(exported[1]), "--out", str(out), "--calib-frames", "2",
+            "--eval-frames", "1", "--ship-if-faster"]
+    slow = {"provider": "CPUExecutionProvider", "threads": 2, "calls": 1, "fp32_ms": 10.0,
+            "int8_ms": 12.0, "int8_faster": False}
+    out.write_bytes(b"stale")  # an old int8 model is removed when int8 loses
+    monkeypatch.setattr(Q, "latency_vs_fp32", lambda *a, **k: slow)
+    assert main(args) == 0
+    assert not out.exists() and "not written" in capsys.readouterr().out
+    monkeypatch.setattr(Q, "latency_vs_fp32",
+                        lambda *a, **k: {**slow, "int8_ms": 8.0, "int8_faster": True})
+    assert main(args) == 0
+    card = E.read_card(out)
+    assert card["quantisation"]["latency"]["int8_ms"] == 8.0 and card["precision"] == "int8"
+
+
+def test_latency_vs_fp32_times_both_models(exported):
+    frame = E.synthetic_frames(1, SMALL)[0]
+    res = Q.latency_vs_fp32(exported[1], exported[1], frame, calls=3)
+    assert res["fp32_ms"] > 0 and res["int8_ms"] > 0 and res["calls"] == 3
