@@ -18,16 +18,21 @@ Inputs, all float32, NCHW with N = 1 (or symbolic) and C = 1:
 
 Output: ``depth_out`` (1, 1, H, W) float32, depth in metres. Every normalisation (IR
 mean 85 / std 55, depth to disparity, the 0.3..20 m range) lives inside the graph, so
-training and runtime cannot drift. H and W are either fixed (the shipped models:
-480 x 832) or symbolic; a symbolic graph accepts multiples of ``acdc.size_multiple``
-(default 32).
+training and runtime cannot drift. H and W are either fixed (the shipped lite model:
+480 x 864, which holds every D435 mode whole; before issue 10, 480 x 832) or symbolic;
+a symbolic graph accepts multiples of ``acdc.size_multiple`` (default 32). A fixed size
+must be a multiple of it and agree with the card's ``input_size``; the warm-up answer
+must have the input's size and be finite, or the model is refused at load.
 
 ``metadata_props`` hold the model card: keys ``acdc.<field>``, each value a JSON text:
 ``acdc.contract`` (1), ``acdc.version``, ``acdc.backbone``, ``acdc.exchange``,
 ``acdc.fusion``, ``acdc.input_size`` ([H, W] or null), ``acdc.size_multiple``,
 ``acdc.depth_range`` ([min, max] metres), ``acdc.trained`` (bool), ``acdc.training``
 (data, seed, epochs...), ``acdc.metrics`` (measured, with the frames they came from),
-``acdc.precision`` ("fp32" | "fp16" | "int8"), ``acdc.notes``.
+``acdc.precision`` ("fp32" | "fp16" | "int8"), ``acdc.notes``; since issue 10 also
+``acdc.graph`` ("fast" | "reference"), ``acdc.prior``, ``acdc.net_scale``,
+``acdc.residual_gate`` and ``acdc.frame_height`` (the camera frame height the model was
+trained at; frames are resized to it, :mod:`acdc_edge.framing`).
 
 Camera modes and sizes the model does not take
 ----------------------------------------------

@@ -21,7 +21,8 @@ from torch import nn
 
 
 def pushpull_fill(value: torch.Tensor, weight: torch.Tensor, levels: int,
-                  saturation: float = 100.0, binary: bool = False) -> torch.Tensor:
+                  saturation: float = 100.0, binary: bool = False,
+                  empty_value: float | None = None) -> torch.Tensor:
     """Fill (B, 1, H, W) ``value`` where ``weight`` (0..1) is 0, from coarser levels.
 
     Push: value and weight averaged 2x2 down ``levels`` times (ceil-mode, any size).
@@ -32,7 +33,9 @@ def pushpull_fill(value: torch.Tensor, weight: torch.Tensor, levels: int,
 
     ``binary=True`` promises a 0/1 ``weight`` with ``value`` already 0 where it is 0 (and
     saturation >= 1): the finest level then needs no weighting or division, the same
-    values in fewer full-size operations."""
+    values in fewer full-size operations. ``empty_value``: the answer everywhere for an
+    image with no sample at all (set at the coarsest level, 1 or 2 pixels, and pulled up
+    from there, instead of a full-size blend at the end)."""
     if binary and saturation < 1.0:
         raise ValueError(f"binary weights need saturation >= 1, got {saturation}")
     values, weights = [value if binary else value * weight], [weight]
@@ -40,6 +43,9 @@ def pushpull_fill(value: torch.Tensor, weight: torch.Tensor, levels: int,
         weights.append(F.avg_pool2d(weights[-1], 2, ceil_mode=True))
         values.append(F.avg_pool2d(values[-1], 2, ceil_mode=True))
     filled = values[-1] / weights[-1].clamp_min(1e-6)
+    if empty_value is not None:  # every level's weight is 0 exactly when the image is empty
+        empty = (weights[-1].sum(dim=(1, 2, 3), keepdim=True) == 0).to(filled.dtype)
+        filled = filled + empty * empty_value
     for i in range(levels - 1, -1, -1):
         vw, w = values[i], weights[i]
         coarse = F.interpolate(filled, size=vw.shape[-2:], mode="bilinear", align_corners=False)
@@ -73,12 +79,10 @@ class DepthPrior(nn.Module):
         merged = s_ok * sparse + (1.0 - s_ok) * (d_ok * depth)
         weight = (merged > 0).to(depth.dtype)
         inv = weight / merged.clamp_min(self.min_depth)  # 1 / depth, 0 where none
-        inv = pushpull_fill(inv, weight, self.levels, self.saturation,
-                            binary=self.saturation >= 1.0)
         # an image with no depth at all: the far end of the range's geometric middle
-        # (a scalar, not full_like: no HxW constant folded into the exported graph)
-        empty = (weight.sum(dim=(1, 2, 3), keepdim=True) == 0).to(depth.dtype)
-        inv = inv * (1.0 - empty) + empty * ((self.dmin * self.dmax) ** 0.5)
+        inv = pushpull_fill(inv, weight, self.levels, self.saturation,
+                            binary=self.saturation >= 1.0,
+                            empty_value=(self.dmin * self.dmax) ** 0.5)
         disp = ((inv - self.dmin) / (self.dmax - self.dmin)).clamp(1e-4, 1 - 1e-4)
         return torch.logit(disp)
 
