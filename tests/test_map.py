@@ -105,6 +105,22 @@ def test_tsdf_fusion_of_an_exact_plane_lies_on_the_plane(tmp_path):
     np.testing.assert_allclose(np.asarray(back.vertices), mesh.vertices, atol=1e-6)
 
 
+def test_align_trajectory_recovers_a_rigid_transform():
+    from acdc_edge.mapping.compare import align_trajectory
+    from acdc_edge.mapping.render import look_at
+
+    rng = np.random.default_rng(2)
+    A = look_at(np.array([3.0, -1.0, 2.0]), np.array([0.0, 1.0, 0.5]), np.array([0, 0, 1.0]))
+    est = np.stack([look_at(rng.normal(size=3), rng.normal(size=3) + 5, np.array([0, 0, 1.0]))
+                    for _ in range(6)])
+    gt = A[None] @ est
+    est[2] = np.nan  # a lost frame is ignored
+    np.testing.assert_allclose(align_trajectory(est, gt), A, atol=1e-9)
+    # two frames: the first pose is mapped exactly
+    two = align_trajectory(est[:2], gt[:2])
+    np.testing.assert_allclose(two @ est[0], gt[0], atol=1e-9)
+
+
 @pytest.fixture(scope="module")
 def mapset(tmp_path_factory):
     from acdc_edge.sim import make_dataset

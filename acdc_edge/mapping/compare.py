@@ -2,7 +2,11 @@
 
 For every active frame of the sequence each method's depth (the raw sensor, a
 completion) is fused with the sequence's poses (the tracker's by default: what a robot
-has); the reference is the ground-truth depth fused with the ground-truth poses. Each
+has); the reference is the ground-truth depth fused with the ground-truth poses. The
+tracker's world frame is its own, so its trajectory is first aligned to the ground
+truth by the rigid transform that best maps its camera positions onto the true ones
+(Umeyama 1991, no scale: the stereo tracker is metric); the remaining position error
+is reported as the trajectory's ATE. Each
 map is then compared with the reference (acdc_edge.mapping.surface) and drawn beside
 it from one viewpoint (acdc_edge.mapping.render), as the paper's Fig. 1.
 """
@@ -37,6 +41,7 @@ class MapComparison:
     frames: int
     skipped: int
     view: np.ndarray  # (4, 4) T_world_cam of the render
+    ate_rmse: float = 0.0  # metres, the fused poses against the ground truth after alignment
 
     def picture(self, size: tuple[int, int] = (360, 480)) -> np.ndarray:
         """Each method's map and the reference side by side (BGR uint8)."""
@@ -60,6 +65,29 @@ def _poses(seq: DataSequence, which: str) -> np.ndarray:
     return poses
 
 
+def align_trajectory(T_est: np.ndarray, T_gt: np.ndarray) -> np.ndarray:
+    """(4, 4) rigid A minimising sum |A p_est - p_gt|^2 over the camera positions of the
+    frames where both poses are finite (Umeyama's closed form, scale 1). With fewer than
+    three such frames, or collinear positions, A maps the first shared pose exactly."""
+    ok = np.isfinite(T_est).all(axis=(1, 2)) & np.isfinite(T_gt).all(axis=(1, 2))
+    if not ok.any():
+        return np.eye(4)
+    p, q = T_est[ok, :3, 3], T_gt[ok, :3, 3]
+    first = int(np.argmax(ok))
+    anchor = T_gt[first] @ np.linalg.inv(T_est[first])
+    if len(p) < 3:
+        return anchor
+    mp, mq = p.mean(0), q.mean(0)
+    U, S, Vt = np.linalg.svd((q - mq).T @ (p - mp))
+    if S[1] < 1e-6 * max(S[0], 1e-12):  # collinear: rotation about the line is free
+        return anchor
+    D = np.diag([1.0, 1.0, np.sign(np.linalg.det(U @ Vt))])
+    A = np.eye(4)
+    A[:3, :3] = U @ D @ Vt
+    A[:3, 3] = mq - A[:3, :3] @ mp
+    return A
+
+
 def compare_maps(
     seq_dir: str | Path,
     methods: Sequence[str] = ("sensor", "acdc"),
@@ -74,12 +102,15 @@ def compare_maps(
     seq = DataSequence.open(seq_dir)
     calib = seq.calibration
     T_used, T_gt = _poses(seq, poses), _poses(seq, "gt")
+    active = [int(i) for i in seq.active_indices[:max_frames]]
+    T_used = align_trajectory(T_used[active], T_gt[active])[None] @ T_used
+    err = np.linalg.norm(T_used[active, :3, 3] - T_gt[active, :3, 3], axis=1)
+    ate = float(np.sqrt(np.nanmean(err**2))) if np.isfinite(err).any() else float("nan")
     runners = {n: build_method(n, calib, model) for n in names}
     needs_right = any(m.needs_right for m in runners.values())
     fusions = {n: TsdfFusion(calib, config) for n in names}
     reference = TsdfFusion(calib, config)
     scale = np.float32(calib.depth_scale)
-    active = [int(i) for i in seq.active_indices[:max_frames]]
     no_gt = 0
     for i in active:
         gt = seq.gt_depth(i)
@@ -106,20 +137,26 @@ def compare_maps(
                     skipped, poses)
     first = next((T_gt[i] for i in active if np.isfinite(T_gt[i]).all()), np.eye(4))
     return MapComparison(seq.name, meshes, ref, metrics, len(active) - skipped, skipped,
-                         overview_pose(ref, first))
+                         overview_pose(ref, first), ate)
 
 
 def markdown_map_table(cmp: MapComparison) -> str:
     """The map metrics per method as a Markdown table."""
-    lines = [f"Map of {cmp.sequence}: {cmp.frames} active frames fused; reference = "
-             "ground-truth depth fused with ground-truth poses.", "",
+    lines = [f"Map of {cmp.sequence}: {cmp.frames} active frames fused ({cmp.skipped} "
+             f"without a pose), pose ATE {100 * cmp.ate_rmse:.1f} cm after alignment; "
+             "reference = ground-truth depth fused with ground-truth poses.", "",
              "| Method | Chamfer [cm] | Accuracy [cm] | Completion [cm] | GT within 2 cm | "
              "GT within 5 cm | Map within 2 cm | Map within 5 cm | Triangles |",
              "|:--|--:|--:|--:|--:|--:|--:|--:|--:|"]
+    def cm(x: float) -> str:
+        return f"{100 * x:.2f}" if np.isfinite(x) else "–"
+
+    def pct(x: float) -> str:
+        return f"{100 * x:.1f}%" if np.isfinite(x) else "–"
+
     for name, m in cmp.metrics.items():
         lines.append(
-            f"| {name} | {100 * m.chamfer:.2f} | {100 * m.accuracy:.2f} | "
-            f"{100 * m.completion:.2f} | {100 * m.completeness_2cm:.1f}% | "
-            f"{100 * m.completeness_5cm:.1f}% | {100 * m.precision_2cm:.1f}% | "
-            f"{100 * m.precision_5cm:.1f}% | {m.triangles} |")
+            f"| {name} | {cm(m.chamfer)} | {cm(m.accuracy)} | {cm(m.completion)} | "
+            f"{pct(m.completeness_2cm)} | {pct(m.completeness_5cm)} | "
+            f"{pct(m.precision_2cm)} | {pct(m.precision_5cm)} | {m.triangles} |")
     return "\n".join(lines) + "\n"
