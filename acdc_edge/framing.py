@@ -182,15 +182,19 @@ class Framing:
             if image.flags.c_contiguous:
                 return image.reshape(1, 1, *image.shape)  # no copy
         window = image[ya.caller_slice(), xa.caller_slice()]
-        (top, bottom), (left, right) = ya.model_pad(), xa.model_pad()
-        if replicate and (top or bottom or left or right):
-            window = cv2.copyMakeBorder(window, top, bottom, left, right, cv2.BORDER_REPLICATE)
-            top = left = 0
-        dst = buffer[0, 0, top : top + window.shape[0], left : left + window.shape[1]]
+        top, left = ya.model, xa.model
+        h, w = window.shape
+        dst = buffer[0, 0, top : top + h, left : left + w]
         if scale is None:
             np.copyto(dst, window, casting="unsafe")
         else:
             np.multiply(window, np.float32(scale), out=dst, casting="unsafe")
+        if replicate:  # the pad border repeats the nearest edge pixel (in place: no copy)
+            plane = buffer[0, 0]
+            plane[top : top + h, :left] = plane[top : top + h, left : left + 1]
+            plane[top : top + h, left + w :] = plane[top : top + h, left + w - 1 : left + w]
+            plane[:top] = plane[top]
+            plane[top + h :] = plane[top + h - 1]
         return buffer
 
     # -- model -> caller ------------------------------------------------------------

@@ -8,7 +8,8 @@ less than wall time when other processes share the cores).
 1. overhead: ``complete()`` against a bare ``session.run`` of the same session on the
    same pre-converted inputs (300 landmark rows, uint16 depth), paired call by call:
    832x480 on a 480x832 model (nothing to crop or pad) and 848x480 on the 480x864 model
-   (the shipped size: the whole D435 frame). Goal: overhead <= 1 ms.
+   (the shipped size: the whole D435 frame); on the lite model and on an add-only graph
+   (whose sub-ms run leaves the overhead visible on a busy machine). Goal: <= 1 ms.
 2. graphs (bare ``session.run``, 832x480): the model shipped before issue 10
    (acdc_edge/models/acdc-lite.onnx), the same network as the new lite model
    (AcdcNet lite, push-pull prior, net_scale 0.5, residual gate "holes") through the
@@ -123,6 +124,30 @@ def overhead(rt: AcdcRuntime, width: int, calls: int, warmup: int) -> dict:
         "overhead_stages_sum_p50_ms": stages["checks"] + stages["rasterise"] + stages["post"],
         "landmarks": len(rows),
     }
+
+
+def trivial_graph(folder: Path, width: int) -> Path:
+    """A contract graph that only adds its inputs (depth + sparse + 1e-3 ir) at 480 x
+    ``width``: its session.run is a fraction of a ms and hardly contends for the cores,
+    so the runtime's own overhead shows above the noise of a shared machine."""
+    import onnx
+    from onnx import TensorProto, helper, numpy_helper
+
+    dims = [1, 1, H, width]
+    io = [helper.make_tensor_value_info(n, TensorProto.FLOAT, dims)
+          for n in ("ir", "depth", "sparse", "depth_out")]
+    nodes = [
+        helper.make_node("Mul", ["ir", "k"], ["irk"]),
+        helper.make_node("Add", ["depth", "sparse"], ["ds"]),
+        helper.make_node("Add", ["ds", "irk"], ["depth_out"]),
+    ]
+    k = numpy_helper.from_array(np.array(1e-3, np.float32), "k")
+    model = helper.make_model(helper.make_graph(nodes, "trivial", io[:3], io[3:], [k]),
+                              opset_imports=[helper.make_opsetid("", 17)])
+    model.ir_version = 9
+    path = folder / f"trivial_{width}.onnx"
+    onnx.save(model, str(path))
+    return path
 
 
 def build_models(folder: Path, checkpoint: str | None) -> dict[str, Path]:
@@ -260,6 +285,10 @@ def main(argv: list[str] | None = None) -> int:
         "lite_conf": LITE_CONF,
     }
     with tempfile.TemporaryDirectory() as tmp:
+        for width, frame_width in ((W, W), (864, 848)):
+            rt = AcdcRuntime(trivial_graph(Path(tmp), width), providers="cpu")
+            results[f"overhead_trivial_{frame_width}"] = overhead(
+                rt, frame_width, 5 * args.calls, args.warmup)
         paths = build_models(Path(tmp), args.checkpoint)
         results["overhead_832"] = overhead(
             AcdcRuntime(paths["fast_832"], providers="cpu"), W, args.calls, args.warmup)
@@ -285,9 +314,10 @@ def _print(r: dict, calls: int) -> None:
           f"{calls} calls; load average {m['load_average_at_start'][0]:.2f} at start, "
           f"{m['load_average_at_end'][0]:.2f} at end")
     print(f"{'':48s} {'median ms':>10s} {'CPU ms':>8s}")
-    for key in ("overhead_832", "overhead_848"):
+    for key in ("overhead_trivial_832", "overhead_trivial_848", "overhead_832", "overhead_848"):
         o = r[key]
-        print(f"{o['input']} on a {o['model_input']} model")
+        what = "trivial (add-only) " if "trivial" in key else ""
+        print(f"{o['input']} on a {o['model_input']} {what}model")
         print(f"  {'bare session.run':46s} {o['bare_session_run_ms']:10.2f}")
         print(f"  {'complete()':46s} {o['complete_ms']:10.2f}")
         print(f"  {'overhead, paired median (goal <= 1 ms)':46s} "
