@@ -4,8 +4,10 @@ from __future__ import annotations
 
 import argparse
 import logging
+import math
 import sys
 from collections.abc import Callable, Sequence
+from typing import Any
 
 from acdc_edge import __version__
 
@@ -59,6 +61,21 @@ def add_verbose(parser: argparse.ArgumentParser, top: bool) -> None:
         default=0 if top else argparse.SUPPRESS,
         help="more logging (-v info, -vv debug)",
     )
+
+
+def json_safe(obj: Any) -> Any:
+    """``obj`` with every NaN / inf float (numpy's too) replaced by None, numpy scalars
+    and arrays by Python numbers and lists: what ``json.dumps(..., allow_nan=False)``
+    accepts, so the files the CLI writes are standard JSON (``NaN`` is not)."""
+    if isinstance(obj, dict):
+        return {str(k): json_safe(v) for k, v in obj.items()}
+    if isinstance(obj, (list, tuple)):
+        return [json_safe(v) for v in obj]
+    if hasattr(obj, "tolist") and not isinstance(obj, (str, bytes)):  # numpy
+        return json_safe(obj.tolist())
+    if isinstance(obj, float) and not math.isfinite(obj):
+        return None
+    return obj
 
 
 def build_parser() -> argparse.ArgumentParser:

@@ -169,3 +169,17 @@ def test_a_shipped_model_name_given_as_a_path_resolves(tmp_path, monkeypatch):
     assert resolve_model(Path("lite-int8")) == shipped_models()["lite-int8"]
     (tmp_path / "lite-int8").write_bytes(b"x")  # a real file of that name wins
     assert resolve_model(Path("lite-int8")) == Path("lite-int8")
+
+
+def test_json_safe_writes_standard_json():
+    import math
+
+    import numpy as np
+
+    from acdc_edge.cli import json_safe
+
+    obj = {"a": float("nan"), "b": [1.5, np.float32(np.inf)], "c": np.array([1, 2]),
+           "d": {"e": np.float64(2.5), "f": None, "g": "x"}, 3: (math.inf, -1)}
+    text = json.dumps(json_safe(obj), allow_nan=False)
+    assert json.loads(text) == {"a": None, "b": [1.5, None], "c": [1, 2],
+                                "d": {"e": 2.5, "f": None, "g": "x"}, "3": [None, -1]}
