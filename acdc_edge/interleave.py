@@ -22,14 +22,19 @@ frame is decided, in this order:
    inverted, with a warning. Metadata without an image vote is taken once the image has
    confirmed it, or once ``trust_metadata_after`` frames have passed without the image
    being able to tell (dots invisible: sunlight, far or black surfaces).
-3. the image vote alone, when there is no metadata.
+3. the image vote alone, when there is no metadata; while the stream is known to
+   alternate it must agree with the phase (a scene whose texture jumps can fake or hide
+   the dots for a frame), else the frame is skipped as a conflict.
 4. the phase: with neither, a frame takes the state of the last labelled frame flipped
    once per frame number since, but only while the stream is known to alternate (never
    before the first labelled frame, never while the emitter looks stuck).
 
 An emitter that stays on or off (``stuck_after`` labelled frames in a row in one state)
 is reported once per episode; its frames keep their (single) state, and the phase is not
-used until the stream alternates again.
+used until the stream alternates again. An image that shows no alternation for
+``stuck_after`` frames (a stuck emitter without metadata, or dots too faint to see) is
+reported too, and the phase is not used while it lasts: those frames are skipped unless
+the metadata settles them. The ON / OFF levels vote only while both are fresh.
 """
 
 from __future__ import annotations
@@ -94,11 +99,13 @@ class Demultiplexer:
         trust_metadata_after: frames after which metadata the image cannot check is
             taken anyway.
         level_rate: weight of a new frame in the ON / OFF contrast levels (an EMA).
+        stale_after: frames after which a level not updated no longer votes (the scene
+            may have changed since).
     """
 
-    def __init__(self, history: int = 8, margin: float = 0.15, disagree_limit: int = 6,
+    def __init__(self, history: int = 8, margin: float = 0.05, disagree_limit: int = 6,
                  stuck_after: int = 8, trust_metadata_after: int = 30,
-                 level_rate: float = 0.3):
+                 level_rate: float = 0.3, stale_after: int = 8):
         if history < 2:
             raise ValueError(f"history must be >= 2, got {history}")
         if not 1 <= disagree_limit <= history:
@@ -111,18 +118,22 @@ class Demultiplexer:
             raise ValueError(f"level_rate must be in (0, 1], got {level_rate}")
         self.margin = margin
         self.max_pair_gap = 4
+        self.stale_after = stale_after
         self.disagree_limit = disagree_limit
         self.stuck_after = stuck_after
         self.trust_metadata_after = trust_metadata_after
         self.level_rate = level_rate
         self._disagree: deque[bool] = deque(maxlen=history)
+        self._phase_disagree: deque[bool] = deque(maxlen=history)
         self.metadata_inverted = False
         self.metadata_confirmed = False
         self.stuck: bool | None = None  # the state the emitter is stuck in, or None
         self.counts = dict.fromkeys(
             (*LABEL_SOURCES, *SKIP_REASONS, "dropped", "disagreements", "inversions",
-             "stuck_episodes"), 0)
+             "phase_conflicts", "stuck_episodes", "flat_episodes"), 0)
         self._levels: dict[bool, float] = {}  # state -> EMA of log contrast
+        self._level_at: dict[bool, int] = {}  # state -> arrival of its last update
+        self._flat = 0  # frames in a row whose contrast matched the frame before's
         self._last: tuple[bool, int | None, int] | None = None  # label, number, arrival
         self._arrivals = 0
         self._prev: tuple[float, int | None] | None = None  # last frame's contrast, number
@@ -132,18 +143,22 @@ class Demultiplexer:
         self._unchecked = 0  # frames with metadata the image could not check
 
     # -- the image ---------------------------------------------------------------------
-    def _levels_vote(self, lc: float) -> bool | None:
+    def _levels_vote(self, lc: float) -> tuple[bool | None, bool]:
+        """(vote, fresh): fresh when both levels were updated in the last
+        ``stale_after`` frames (a level not seen lately may no longer fit the scene)."""
         on, off = self._levels.get(True), self._levels.get(False)
         if on is None or off is None or on - off < math.log1p(self.margin):
-            return None
+            return None, False
+        fresh = all(self._arrivals - self._level_at[s] <= self.stale_after
+                    for s in (True, False))
         mid, dead = (on + off) / 2, (on - off) / 4
         if lc < off - (on - off) or lc > on + (on - off):
-            return None  # far outside both levels (a covered lens, a new scene): no vote
+            return None, False  # far outside both levels (a covered lens, a new scene)
         if lc > mid + dead:
-            return True
+            return True, fresh
         if lc < mid - dead:
-            return False
-        return None
+            return False, fresh
+        return None, False
 
     def _pair_vote(self, c: float, gap: int | None) -> bool | None:
         """Against the frame before (a few frame numbers back at most: the scene must
@@ -154,23 +169,37 @@ class Demultiplexer:
         if prev < _FLAT:
             return None
         ratio = c / max(prev, 1e-9)
+        self._flat = self._flat + 1 if 1 / (1 + self.margin) <= ratio <= 1 + self.margin else 0
+        if self._flat == self.stuck_after:
+            self.counts["flat_episodes"] += 1
+            log.warning("the image has shown no emitter alternation for %d frames: the "
+                        "emitter is stuck, or its dots are not visible (sunlight, far or "
+                        "dark surfaces); frames the metadata cannot settle are skipped",
+                        self._flat)
         if ratio > 1 + self.margin:
             return True
         if ratio < 1 / (1 + self.margin):
             return False
         return None
 
-    def _image_vote(self, c: float, gap: int | None) -> bool | None:
+    def _image_vote(self, c: float, gap: int | None) -> tuple[bool | None, bool]:
+        """(vote, fresh). A stale vote (only old levels back it) may veto a label but
+        never makes one alone."""
         if c < _FLAT:  # a black or flat frame (a covered lens) says nothing
-            return None
-        votes = {v for v in (self._pair_vote(c, gap), self._levels_vote(math.log(c + 1e-6)))
-                 if v is not None}
-        return votes.pop() if len(votes) == 1 else None
+            return None, False
+        pair = self._pair_vote(c, gap)
+        level, fresh = self._levels_vote(math.log(c + 1e-6))
+        if pair is not None and level is not None and pair != level:
+            return None, False
+        if pair is not None:
+            return pair, True
+        return level, fresh
 
     def _learn(self, state: bool, c: float) -> None:
         lc = math.log(c + 1e-6)
         old = self._levels.get(state)
         self._levels[state] = lc if old is None else old + self.level_rate * (lc - old)
+        self._level_at[state] = self._arrivals
 
     # -- the frame number --------------------------------------------------------------
     def _order(self, frame_number: int | None) -> tuple[str | None, int | None]:
@@ -222,10 +251,33 @@ class Demultiplexer:
         return int(frame_number) - number
 
     def _phase(self, steps: int | None) -> bool | None:
-        if steps is None or self.stuck is not None:
+        if steps is None or self.stuck is not None or self.flat:
             return None
         state = self._last[0]
         return state if steps % 2 == 0 else not state
+
+    def _against_phase(self, vote: bool, steps: int | None) -> tuple[bool | None, str]:
+        """An image vote without metadata, checked against the phase of an alternating
+        stream: a contradiction is skipped as a conflict (a scene whose texture jumps can
+        fake or hide the dots' contrast for a frame)."""
+        predicted = self._phase(steps)
+        if predicted is not None and predicted != vote:
+            self.counts["phase_conflicts"] += 1
+            return None, "conflict"
+        return vote, "image"
+
+    @property
+    def flat(self) -> bool:
+        """The image has shown no alternation for ``stuck_after`` frames or more."""
+        return self._flat >= self.stuck_after
+
+    def _declare_stuck(self, state: bool, frames: int) -> None:
+        self.stuck = state
+        self._run = (state, max(self._run[1], self.stuck_after))
+        self.counts["stuck_episodes"] += 1
+        log.warning("the emitter has been %s for about %d frames: it is not alternating "
+                    "(emitter_on_off not set, or HDR / emitter_always_on on?)",
+                    "ON" if state else "OFF", frames)
 
     def _note_run(self, state: bool, steps: int | None) -> None:
         prev, length = self._run
@@ -235,12 +287,8 @@ class Demultiplexer:
             length = length + 1 if prev == state else 1
         self._run = (state, length)
         if length >= self.stuck_after and self.stuck is None:
-            self.stuck = state
-            self.counts["stuck_episodes"] += 1
-            log.warning("the emitter has been %s for %d frames in a row: it is not "
-                        "alternating (emitter_on_off not set, or HDR / emitter_always_on "
-                        "on?)", "ON" if state else "OFF", length)
-        elif length == 1 and self.stuck is not None:
+            self._declare_stuck(state, length)
+        elif length == 1 and self.stuck is not None and prev is not None:
             log.info("the emitter alternates again")
             self.stuck = None
 
@@ -260,24 +308,35 @@ class Demultiplexer:
         if skip is not None:
             self.counts[skip] += 1
             return EmitterDecision(None, skip, c)
-        vote = self._image_vote(c, gap)
-        if vote is not None:  # the image is the evidence the metadata is checked against
+        vote, fresh = self._image_vote(c, gap)
+        steps = self._steps(frame_number)
+        if vote is not None and fresh:  # the evidence the metadata is checked against
             if len(self._levels) < 2 and self._prev is not None:
                 self._learn(not vote, self._prev[0])  # a clear pair teaches both levels
             self._learn(vote, c)
         if emitter_on is not None:
-            state, source = self._metadata(bool(emitter_on) != self.metadata_inverted, vote)
-        elif vote is not None:
-            state, source = vote, "image"
+            meta = bool(emitter_on) != self.metadata_inverted
+            if vote is not None and not fresh:
+                state, source = self._metadata(meta, None) if vote == meta else \
+                    (None, "conflict")
+            else:
+                state, source = self._metadata(meta, vote)
+        elif vote is not None and fresh:
+            state, source = self._against_phase(vote, steps)
+        elif vote is not None:  # stale: only with the phase's agreement
+            predicted = self._phase(steps)
+            state = vote if predicted == vote else None
+            source = "phase" if state is not None else \
+                ("conflict" if predicted is not None else "undecided")
         else:
-            state = self._phase(self._steps(frame_number))
+            state = self._phase(steps)
             source = "phase" if state is not None else "undecided"
         self._prev = (c, None if frame_number is None else int(frame_number))
         self.counts[source] += 1
         if state is not None:
-            if vote is None and source == "metadata":
+            if not (vote is not None and fresh) and source == "metadata":
                 self._learn(state, c)
-            self._note_run(state, self._steps(frame_number))
+            self._note_run(state, steps)
             number = None if frame_number is None else int(frame_number)
             self._last = (state, number, self._arrivals)
         return EmitterDecision(state, source, c)

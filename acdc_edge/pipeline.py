@@ -31,7 +31,8 @@ from acdc_edge.landmarks import LandmarkTracker
 
 log = logging.getLogger(__name__)
 
-STAGES = ("demux", "track", "complete", "sinks", "end_to_end")
+# end_to_end: frame arrival -> sinks done; to_depth: frame arrival -> complete() returned
+STAGES = ("demux", "track", "complete", "sinks", "to_depth", "end_to_end")
 _KEEP = 100_000  # timings kept per stage for the percentiles (bounded memory)
 
 
@@ -104,7 +105,7 @@ class PipelineStats:
     def status_line(self) -> str:
         """One line: completed fps, p50/p99 of the stages, drops, landmarks per frame."""
         parts = [f"{self.frames} frames", f"{self.active} ON at {self.completed_fps():.1f}/s"]
-        for stage in ("complete", "end_to_end"):
+        for stage in ("complete", "to_depth"):
             v = list(self.stage_ms[stage])[-300:]
             if v:
                 parts.append(f"{stage} p50 {_percentile(v, 50):.0f} p99 "
@@ -232,6 +233,8 @@ class Pipeline:
         self.stats.active += 1  # counted once completed (an interrupt may come before)
         self.stats.latency_ms.append(ms)
         self.stats.stage_ms["complete"].append(ms)
+        if frame.arrival_s is not None:
+            self.stats.stage_ms["to_depth"].append((time.perf_counter() - frame.arrival_s) * 1e3)
         return CompletedFrame(frame, dense, landmarks, ms, last.state if last else "none")
 
     def run(self, frames: Iterable[StreamFrame],

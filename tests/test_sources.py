@@ -176,10 +176,10 @@ def test_dataset_errors(tmp_path, dataset):
 
 
 # -- pieces without librealsense --------------------------------------------------------
-def _raw(kind, t, number=0, value=0, emitter=None):
+def _raw(kind, t, number=0, value=0, emitter=None, arrival=0.0):
     data = np.array([value, 0, 0], np.float64) if kind in ("gyro", "accel") else \
         np.full((2, 3), value, np.uint8 if kind != "depth" else np.uint16)
-    return RawFrame(kind, number, t, data, emitter)
+    return RawFrame(kind, number, t, data, emitter, arrival)
 
 
 def test_assembler_groups_by_exposure_and_interpolates_the_accelerometer():
@@ -193,9 +193,7 @@ def test_assembler_groups_by_exposure_and_interpolates_the_accelerometer():
             _raw("ir1", 40_000_000, 2, 20, False), _raw("ir2", 40_000_000, 2, 21),
             _raw("depth", 40_000_000, 2, 22, False)]
     for raw in feed:
-        f = asm.add(raw)
-        if f is not None:
-            out.append(f)
+        out += asm.add(raw)
     assert len(out) == 1 and asm.incomplete == 1
     f = out[0]
     assert f.timestamp_ns == 40_000_000 and f.frame_number == 2 and f.emitter_on is False
@@ -288,6 +286,27 @@ def test_a_legacy_bag_plays():
         np.testing.assert_allclose(row[1:], np.float32(g + a), atol=1e-6)
 
 
+def test_assembler_waits_for_imu_that_lags_the_images():
+    asm = FrameAssembler(imu_expected=True, max_hold_s=10.0)
+    for kind in ("depth", "ir1", "ir2"):
+        assert asm.add(_raw(kind, 20_000_000, 1), now=0.0) == []  # no IMU up to 20 ms yet
+    assert asm.add(_raw("gyro", 10_000_000, value=1), now=0.0) == []
+    assert asm.add(_raw("accel", 10_000_000, value=2), now=0.0) == []
+    assert asm.add(_raw("gyro", 25_000_000, value=3), now=0.0) == []  # accel not there yet
+    out = asm.add(_raw("accel", 25_000_000, value=4), now=0.0)
+    assert len(out) == 1 and out[0].imu[:, 0].tolist() == [10_000_000]
+    # a frame whose IMU never comes is released after max_hold_s, or at the end
+    for kind in ("depth", "ir1", "ir2"):
+        asm.add(_raw(kind, 60_000_000, 2, arrival=1.0), now=1.0)
+    assert asm.release(now=5.0) == []
+    late = asm.release(now=11.5)
+    assert len(late) == 1 and late[0].imu[:, 0].tolist() == [25_000_000]
+    for kind in ("depth", "ir1", "ir2"):
+        asm.add(_raw(kind, 90_000_000, 3, arrival=20.0), now=20.0)
+    last = asm.release(now=20.0, final=True)
+    assert [f.frame_number for f in last] == [3] and last[0].imu is None
+
+
 def test_assembler_groups_streams_stamped_apart():
     # without hardware timestamps each stream is stamped on arrival, a little apart
     asm = FrameAssembler(tolerance_ns=4_000_000)
@@ -295,9 +314,56 @@ def test_assembler_groups_streams_stamped_apart():
     for i in range(4):
         t = i * 33_333_333
         for kind, dt in (("depth", 0), ("ir2", 700_000), ("ir1", 1_300_000)):
-            f = asm.add(_raw(kind, t + dt, number=100 + i, value=i))
-            if f is not None:
-                out.append(f)
+            out += asm.add(_raw(kind, t + dt, number=100 + i, value=i))
     assert [f.frame_number for f in out] == [100, 101, 102, 103] and asm.incomplete == 0
     assert [f.timestamp_ns for f in out] == [i * 33_333_333 + 1_300_000 for i in range(4)]
     assert all((f.depth == i).all() and (f.ir_right == i).all() for i, f in enumerate(out))
+
+
+class _SensorDepthRuntime:
+    """Stands in for the model (these tests are about the emitter states)."""
+
+    def complete(self, ir, depth, landmarks, depth_scale=0.001):
+        return depth.astype(np.float32) * np.float32(depth_scale)
+
+
+@pytest.mark.parametrize("metadata", ["missing", "inverted"])
+def test_replayed_stream_without_or_with_inverted_metadata(tmp_path, camera, metadata):
+    """Through librealsense: a recording without emitter metadata, or with it inverted
+    (as reported on some hosts); the pipeline must label by the image, never wrongly."""
+    from acdc_edge.pipeline import Pipeline
+
+    n = 24
+
+    def frames():
+        for f in SimSource(n, camera=camera):
+            f.emitter_on = None if metadata == "missing" else not f.emitter_on
+            yield f
+
+    path = tmp_path / f"{metadata}.db3"
+    record_frames(path, frames(), camera.calibration)
+    with ReplaySource(path) as replay:
+        got = list(replay)
+    assert all(f.emitter_on is (None if metadata == "missing" else not camera.emitter_on(i))
+               for i, f in enumerate(got))
+    pipe = Pipeline(camera.calibration, _SensorDepthRuntime())
+    done = []
+    stats = pipe.run(got, [done.append])
+    assert all(camera.emitter_on(c.frame.frame_number) for c in done)  # never an OFF frame
+    assert stats.frames == n and stats.active + stats.passive + stats.skipped == n
+    if metadata == "missing":
+        # frame 0, and a frame whose scene texture jumps against the phase, are skipped
+        assert stats.skipped <= 3
+        assert stats.emitter_sources["image"] + stats.emitter_sources["phase"] >= n - 3
+    else:
+        assert stats.metadata_inverted and stats.demux["inversions"] == 1
+        assert stats.skipped <= 8  # the conflicts before the inversion is taken
+
+
+def test_recording_refuses_metadata_on_some_frames_only(tmp_path, camera):
+    frames = list(SimSource(3, camera=camera))
+    frames[2].emitter_on = None
+    with pytest.raises(ValueError, match="metadata on every frame or on none"):
+        record_frames(tmp_path / "mixed.db3", frames, camera.calibration)
+    with ReplaySource(tmp_path / "mixed.db3") as replay:  # what was written is intact
+        assert [f.frame_number for f in replay] == [0, 1]

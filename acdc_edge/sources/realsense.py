@@ -20,6 +20,7 @@ import logging
 import queue
 import threading
 import time
+from collections import deque
 from collections.abc import Iterator
 from dataclasses import dataclass
 from pathlib import Path
@@ -109,9 +110,15 @@ class FrameAssembler:
     incomplete when a later one completes is dropped (counted in ``incomplete``). The
     StreamFrame takes IR1's timestamp and frame number, and the IMU rows (t_ns, gyro
     xyz, accel xyz) of the gyro samples before it, the accelerometer linearly
-    interpolated at each (held at the ends)."""
+    interpolated at each (held at the ends). With ``imu_expected`` a completed frame
+    waits (up to ``max_hold_s``) for the IMU samples up to its time."""
 
-    def __init__(self, max_pending: int = 8, tolerance_ns: int = 4_000_000):
+    def __init__(self, max_pending: int = 8, tolerance_ns: int = 4_000_000,
+                 imu_expected: bool = False, max_hold_s: float = 0.03):
+        self.imu_expected = imu_expected
+        self.max_hold_s = max_hold_s
+        self._ready: deque[StreamFrame] = deque()
+        self._imu_t = {"gyro": -1, "accel": -1}
         self._groups: list[dict[str, RawFrame]] = []
         self._gyro: list[tuple[int, np.ndarray]] = []
         self._accel: list[tuple[int, np.ndarray]] = []
@@ -132,17 +139,22 @@ class FrameAssembler:
             self.incomplete += 1
         return group
 
-    def add(self, raw: RawFrame) -> StreamFrame | None:
+    def add(self, raw: RawFrame, now: float | None = None) -> list[StreamFrame]:
+        """Take one raw frame; return the frames now ready (see :meth:`release`)."""
         if raw.kind == "gyro":
             self._gyro.append((raw.t_ns, raw.data))
-            return None
-        if raw.kind == "accel":
+            self._imu_t["gyro"] = max(self._imu_t["gyro"], raw.t_ns)
+        elif raw.kind == "accel":
             self._accel.append((raw.t_ns, raw.data))
-            return None
-        group = self._group_for(raw)
-        group[raw.kind] = raw
-        if len(group) < len(VIDEO_KINDS):
-            return None
+            self._imu_t["accel"] = max(self._imu_t["accel"], raw.t_ns)
+        else:
+            group = self._group_for(raw)
+            group[raw.kind] = raw
+            if len(group) == len(VIDEO_KINDS):
+                self._complete(group)
+        return self.release(now)
+
+    def _complete(self, group: dict[str, RawFrame]) -> None:
         t = group["ir1"].t_ns
         self._groups.remove(group)
         older = [g for g in self._groups if next(iter(g.values())).t_ns < t]
@@ -152,8 +164,26 @@ class FrameAssembler:
         ir1, ir2, depth = group["ir1"], group["ir2"], group["depth"]
         emitter = ir1.emitter_on if ir1.emitter_on is not None else depth.emitter_on
         arrival = max(g.arrival_s for g in group.values())
-        return StreamFrame(t, ir1.data, ir2.data, depth.data, emitter, self.imu_until(t),
-                           frame_number=ir1.number, arrival_s=arrival)
+        self._ready.append(StreamFrame(t, ir1.data, ir2.data, depth.data, emitter, None,
+                                       frame_number=ir1.number, arrival_s=arrival))
+
+    def release(self, now: float | None = None, final: bool = False) -> list[StreamFrame]:
+        """The completed frames whose IMU samples are all in: the gyro and the
+        accelerometer have reached the frame's time (the motion module's callbacks run on
+        their own thread and can lag the images), or the frame has waited ``max_hold_s``,
+        or ``final`` (the stream ended), or no IMU is expected."""
+        out = []
+        now = time.perf_counter() if now is None else now
+        while self._ready:
+            f = self._ready[0]
+            imu_in = min(self._imu_t.values()) >= f.timestamp_ns
+            if not (final or not self.imu_expected or imu_in
+                    or now - f.arrival_s > self.max_hold_s):
+                break
+            self._ready.popleft()
+            f.imu = self.imu_until(f.timestamp_ns)
+            out.append(f)
+        return out
 
     def imu_until(self, t_ns: int) -> np.ndarray | None:
         """The (N, 7) rows of the gyro samples before ``t_ns`` (None when there are
@@ -262,23 +292,31 @@ class _SensorStreams(FrameSource):
 
     stall_s = 5.0  # no frame for this long: an error (a pulled cable, a stuck file)
     blocking = False  # a full intake drops (a camera) or waits (a file: none lost)
+    imu_hold_s = 0.03  # how long a frame waits for IMU samples up to its time
 
     def _start(self, rs, streams: dict) -> None:
         self._rs = rs
         self._intake: queue.Queue = queue.Queue(maxsize=64 if self.blocking else 512)
         self._closing = threading.Event()
         self.intake_drops = 0
-        self._assembler = FrameAssembler()
+        imu = "gyro" in streams and "accel" in streams
+        self._assembler = FrameAssembler(imu_expected=imu, max_hold_s=self.imu_hold_s)
         by_sensor: dict = {}
-        for s, p in streams.values():
-            by_sensor.setdefault(id(s), (s, []))[1].append(p)
+        # the motion module first: a playback starts with the first sensor started, and
+        # what it plays before a sensor is started is lost to that sensor
+        for kind in (*IMU_KINDS, *VIDEO_KINDS):
+            if kind in streams:
+                s, p = streams[kind]
+                by_sensor.setdefault(id(s), (s, []))[1].append(p)
         self._sensors = []
         try:
             for s, profiles in by_sensor.values():
                 s.open(profiles)
                 self._sensors.append(s)
+            self._before_start()
             for s in self._sensors:
                 s.start(self._callback)
+            self._after_start()
         except RuntimeError as exc:
             self.close()
             raise SourceError(self._open_error(exc)) from None
@@ -286,6 +324,12 @@ class _SensorStreams(FrameSource):
 
     def _open_error(self, exc: Exception) -> str:
         return f"cannot start streaming: {exc}"
+
+    def _before_start(self) -> None:
+        pass
+
+    def _after_start(self) -> None:
+        pass
 
     def _callback(self, frame) -> None:
         try:
@@ -310,7 +354,8 @@ class _SensorStreams(FrameSource):
     def _finished(self) -> bool:
         return False
 
-    def _raw_frames(self) -> Iterator[RawFrame]:
+    def _raw_frames(self) -> Iterator[RawFrame | None]:
+        """Raw frames as they come; None about every 50 ms without one (a heartbeat)."""
         last = time.monotonic()
         while True:
             try:
@@ -321,6 +366,7 @@ class _SensorStreams(FrameSource):
                 self._check_alive()
                 if time.monotonic() - last > self.stall_s:
                     raise SourceError(self._stall_message()) from None
+                yield None
                 continue
             last = time.monotonic()
             yield raw
@@ -332,10 +378,10 @@ class _SensorStreams(FrameSource):
         return f"no frames for {self.stall_s:.0f} s"
 
     def _frames(self) -> Iterator[StreamFrame]:
+        asm = self._assembler
         for raw in self._raw_frames():
-            frame = self._assembler.add(raw)
-            if frame is not None:
-                yield frame
+            yield from (asm.release() if raw is None else asm.add(raw))
+        yield from asm.release(final=True)
 
     @property
     def incomplete(self) -> int:
@@ -367,6 +413,7 @@ class ReplaySource(_SensorStreams):
 
     stall_s = 10.0
     blocking = True
+    imu_hold_s = 1.0  # playback threads can lag each other; nothing is lost by waiting
 
     def __init__(self, path: str | Path, realtime: bool = False, imu: bool = True):
         rs = import_rs()
@@ -394,6 +441,14 @@ class ReplaySource(_SensorStreams):
 
     def _open_error(self, exc: Exception) -> str:
         return f"{self.path}: cannot play the recording: {exc}"
+
+    def _before_start(self) -> None:
+        # a playback starts with the first sensor started; what it plays before the
+        # others are started is lost to them: hold it until all are
+        self._playback.pause()
+
+    def _after_start(self) -> None:
+        self._playback.resume()
 
     def _finished(self) -> bool:
         try:

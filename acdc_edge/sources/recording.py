@@ -98,6 +98,7 @@ class RecordingWriter:
         self.frames = 0
         self.imu_rows = 0
         self._imu_number = 0
+        self._has_metadata = False
         self._closed = False
 
     def _video(self, stream, index, fmt, bpp, uid, intr, fps):
@@ -156,7 +157,12 @@ class RecordingWriter:
                 self._imu_number += 1
                 self.imu_rows += 1
         md = self._rs.frame_metadata_value
+        if frame.emitter_on is None and self._has_metadata:
+            # software_sensor metadata is sticky: this frame would repeat the last state
+            raise ValueError("frame.emitter_on is None after frames with emitter metadata: "
+                             "a recording has metadata on every frame or on none")
         if frame.emitter_on is not None:
+            self._has_metadata = True
             on = int(bool(frame.emitter_on))
             self._stereo.set_metadata(md.frame_laser_power_mode, on)
             self._stereo.set_metadata(md.frame_emitter_mode, on)
