@@ -92,7 +92,9 @@ def add_eval(p: argparse.ArgumentParser):
     from acdc_edge.eval.methods import METHODS
 
     p.add_argument("--data", required=True,
-                   help="dataset folder: acdc-edge synth, make-middlebury or the ACDC release")
+                   help="dataset folder (acdc-edge synth, make-middlebury, the ACDC release), or "
+                   "replay:FILE, a recording without ground truth: scored on held-out blocks "
+                   "of its sensor depth")
     p.add_argument("--split", default="test", help="split of splits.json, or 'all' (default test)")
     p.add_argument("--methods", default=None,
                    help=f"comma-separated, from {','.join(METHODS)}; acdc:MODEL for another "
@@ -120,10 +122,8 @@ def add_eval(p: argparse.ArgumentParser):
         from acdc_edge.eval.evaluate import run_evaluation, total_frames
         from acdc_edge.eval.report import _json_safe, markdown_table, write_report
 
-        if str(args.data).startswith("replay:"):
-            raise ValueError("replay:FILE (hold-out scoring of a recording without ground "
-                             "truth) is not implemented yet; evaluate a dataset folder")
-        data = Path(args.data)
+        replay = str(args.data).startswith("replay:")
+        data = Path(str(args.data)[len("replay:"):] if replay else args.data)
         split = None if args.split == "all" else args.split
         if args.methods is None:
             methods, missing = _default_methods()
@@ -133,11 +133,19 @@ def add_eval(p: argparse.ArgumentParser):
         else:
             methods = [m.strip() for m in args.methods.split(",") if m.strip()]
         keep = args.figure_frames if (args.figure or args.ply) else 0
-        total = total_frames(data, split, args.max_frames)
-        with tqdm(total=total, unit="frame", desc="eval") as bar:
-            report = run_evaluation(data, split, methods, model=args.model,
-                                    max_frames=args.max_frames,
-                                    on_frame=lambda: bar.update(1), keep=keep)
+        model = None if args.model is None else str(args.model)
+        if replay:
+            from acdc_edge.eval.holdout import run_replay_holdout
+
+            with tqdm(total=args.max_frames, unit="frame", desc="eval replay") as bar:
+                report = run_replay_holdout(data, methods, model, args.max_frames,
+                                            on_frame=lambda: bar.update(1), keep=keep)
+        else:
+            total = total_frames(data, split, args.max_frames)
+            with tqdm(total=total, unit="frame", desc="eval") as bar:
+                report = run_evaluation(data, split, methods, model=model,
+                                        max_frames=args.max_frames,
+                                        on_frame=lambda: bar.update(1), keep=keep)
         result = report.as_dict()
         print(markdown_table(result, args.title))
         if args.out:

@@ -139,8 +139,8 @@ def test_cli_eval_writes_table_figure_and_clouds(dataset, tmp_path, capsys):
 
 
 def test_cli_eval_bad_input_is_one_line(dataset, tmp_path, capsys):
-    assert main(["eval", "--data", "replay:rec.db3"]) == 1
-    assert "not implemented yet" in capsys.readouterr().err
+    assert main(["eval", "--data", "replay:no-such-recording.db3"]) == 1
+    assert "recording no-such-recording.db3 not found" in capsys.readouterr().err
     assert main(["eval", "--data", str(dataset), "--methods", "sensor,magic"]) == 1
     err = capsys.readouterr().err
     assert "unknown method" in err and "Traceback" not in err

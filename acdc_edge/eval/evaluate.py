@@ -84,6 +84,7 @@ class EvalReport:
     skipped_no_gt: int
     kept: list[KeptFrame]
     image_ids: list[tuple[str, int]]
+    note: str | None = None  # what the numbers measure, when it is not ground truth
 
     def as_dict(self) -> dict[str, Any]:
         """The report as JSON-able data: the means per method and every image's metrics."""
@@ -94,7 +95,7 @@ class EvalReport:
         }
         return {
             "data": self.data, "split": self.split, "frames": self.frames,
-            "skipped_no_gt": self.skipped_no_gt,
+            "skipped_no_gt": self.skipped_no_gt, "note": self.note,
             "methods": {name: {**res.summary(), "per_image": per_image[name]}
                         for name, res in self.methods.items()},
         }

@@ -62,11 +62,14 @@ def markdown_table(report: dict[str, Any], title: str | None = None) -> str:
         lines.append("| " + " | ".join(cells) + " |")
     skipped = report.get("skipped_no_gt", 0)
     note = f"{report['frames']} active frames of {report['data']}"
-    note += f" (split {report['split']})" if report.get("split") else " (all sequences)"
+    if not str(report["data"]).startswith("replay:"):
+        note += f" (split {report['split']})" if report.get("split") else " (all sequences)"
     if skipped:
         note += f"; {skipped} frames without ground truth skipped"
     lines += ["", note + ". Rel, RMSE, δ as the official code; %val = share of GT pixels "
               "with a prediction; w/ and w/o init = pixels with and without sensor depth."]
+    if report.get("note"):
+        lines += ["", f"**{report['note']}.**"]
     return "\n".join(lines) + "\n"
 
 
