@@ -17,7 +17,9 @@ AcdcNet's eval forward with:
 - only the finest head, as a depthwise 3x3 over the three branches' features (each
   branch's softmax(alpha) weight folded in) plus a channel sum: the 1-channel conv that
   ORT pads to 16 output channels, and the branch combination, in two cheap ops;
-- the push-pull prior and the residual gate as arithmetic (``networks/depth_prior.py``).
+- the push-pull prior and the residual gate as arithmetic (``networks/depth_prior.py``),
+  and the tail (logit of the prior, + residual, sigmoid, disparity to depth) in closed
+  form with one Exp (:func:`prior_residual_depth`).
 
 Parity against the torch model is checked on every export (``onnx_export.parity``).
 """
@@ -204,5 +206,21 @@ class FastAcdcNet(nn.Module):
             return disp_to_depth(upsample(torch.sigmoid(logit), size), lo, hi)
         residual = upsample(logit, size)
         if self.gate:
-            residual = residual * (1.0 - ((depth >= lo) & (depth <= hi)).to(depth.dtype))
-        return disp_to_depth(torch.sigmoid(self.prior(depth, sparse) + residual), lo, hi)
+            residual = residual * (1.0 - self.prior.in_range(depth))
+        return prior_residual_depth(self.prior, self.prior.inverse_depth(depth, sparse),
+                                    residual)
+
+
+def prior_residual_depth(prior: nn.Module, inv: torch.Tensor, residual: torch.Tensor
+                         ) -> torch.Tensor:
+    """AcdcNet's tail, 1 / (Dmin + (Dmax - Dmin) sigmoid(logit(p) + r)) with p the prior's
+    clamped disparity, in closed form: with a = (Dmax - Dmin) p, b = (Dmax - Dmin) - a,
+    E = exp(-r), sigmoid(logit(p) + r) = a / (a + b E), so depth = (a + b E) /
+    (Dmin (a + b E) + (Dmax - Dmin) a). One Exp instead of a Log and a Sigmoid at full
+    size; equal up to float rounding (r = 0 gives the prior's depth). r is clamped to
+    +-40, where the sigmoid is saturated in float32 anyway (|logit(p)| <= 9.3), so that
+    exp cannot overflow."""
+    span = prior.dmax - prior.dmin
+    a = (inv - prior.dmin).clamp(1e-4 * span, (1 - 1e-4) * span)
+    s = a + (span - a) * torch.exp(-residual.clamp(-40.0, 40.0))
+    return s / (prior.dmin * s + span * a)

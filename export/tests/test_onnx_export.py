@@ -350,3 +350,19 @@ def test_cli_exports_at_864x480_by_default(tmp_path):
     rt = AcdcRuntime(out, providers="cpu")
     assert rt.input_size == (480, 864) and rt.model_card["graph"] == "fast"
     assert not rt.framing(480, 848).cuts and not rt.framing(720, 1280).cuts
+
+
+def test_the_closed_form_tail_equals_sigmoid_of_logit_plus_residual():
+    from acdc_export.fast_graph import prior_residual_depth
+    from acdc_export.model import disp_to_depth
+    from acdc_export.networks.depth_prior import DepthPrior
+
+    prior = DepthPrior(0.3, 20.0)
+    inv = torch.tensor([0.0, 0.05, 0.2, 1.0, 3.0, 3.4, 10.0]).view(1, 1, 1, -1).repeat(1, 1, 9, 1)
+    r = torch.tensor([-1e4, -100.0, -40, -3, 0, 3, 40, 100, 1e4]).view(1, 1, -1, 1)
+    r = r.expand(1, 1, 9, 7)
+    disp = ((inv.double() - prior.dmin) / (prior.dmax - prior.dmin)).clamp(1e-4, 1 - 1e-4)
+    ref = disp_to_depth(torch.sigmoid(torch.logit(disp) + r.double()), 0.3, 20.0)
+    got = prior_residual_depth(prior, inv, r)
+    assert torch.isfinite(got).all()
+    torch.testing.assert_close(got.double(), ref, atol=1e-5, rtol=1e-5)

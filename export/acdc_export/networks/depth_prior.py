@@ -70,6 +70,11 @@ class DepthPrior(nn.Module):
         self.levels = levels
 
     def forward(self, depth: torch.Tensor, sparse: torch.Tensor) -> torch.Tensor:
+        disp = ((self.inverse_depth(depth, sparse) - self.dmin) / (self.dmax - self.dmin))
+        return torch.logit(disp.clamp(1e-4, 1 - 1e-4))
+
+    def inverse_depth(self, depth: torch.Tensor, sparse: torch.Tensor) -> torch.Tensor:
+        """The filled inverse depth (1 / m) before the sigmoid space: (B, 1, H, W)."""
         # masks as 0/1 arithmetic, not Where: onnxruntime runs a full-size Where with a
         # scalar branch several times slower than a Mul (issue 10); same values exactly
         s_ok, d_ok = self.in_range(sparse), self.in_range(depth)
@@ -80,11 +85,9 @@ class DepthPrior(nn.Module):
         weight = (merged > 0).to(depth.dtype)
         inv = weight / merged.clamp_min(self.min_depth)  # 1 / depth, 0 where none
         # an image with no depth at all: the far end of the range's geometric middle
-        inv = pushpull_fill(inv, weight, self.levels, self.saturation,
-                            binary=self.saturation >= 1.0,
-                            empty_value=(self.dmin * self.dmax) ** 0.5)
-        disp = ((inv - self.dmin) / (self.dmax - self.dmin)).clamp(1e-4, 1 - 1e-4)
-        return torch.logit(disp)
+        return pushpull_fill(inv, weight, self.levels, self.saturation,
+                             binary=self.saturation >= 1.0,
+                             empty_value=(self.dmin * self.dmax) ** 0.5)
 
     def in_range(self, d: torch.Tensor) -> torch.Tensor:
         """1.0 where ``d`` is inside [min_depth, max_depth], else 0.0 (same dtype)."""
