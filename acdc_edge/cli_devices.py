@@ -56,7 +56,8 @@ def add_live_arguments(p: argparse.ArgumentParser) -> None:
                    help="frames the capture queue holds before dropping the oldest (default 2)")
 
 
-def _status_printer(stream=sys.stderr):
+def _status_printer(stream=None):
+    stream = stream if stream is not None else sys.stderr  # the one in use now
     tty = stream.isatty()
     state = {"n": 0}
 
