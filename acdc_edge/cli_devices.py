@@ -144,7 +144,9 @@ def run_live(args: argparse.Namespace) -> int:
           f"{d.get('duplicate', 0)}, reordered {d.get('reordered', 0)}, conflicts "
           f"{d.get('conflict', 0)}" + (", metadata INVERTED" if stats.metadata_inverted else "")
           + (f", emitter STUCK {'ON' if stats.stuck else 'OFF'}" if stats.stuck is not None
-             else ""))
+             else "")
+          + (f"; no alternation seen in the image {d['flat_episodes']} time(s) (emitter stuck "
+             "or dots not visible)" if d.get("flat_episodes") else ""))
     s = summary["stage_ms"]
     stages = ", ".join(f"{k} {v['p50']:.1f}/{v['p99']:.1f}" for k, v in s.items())
     print(f"{summary['completed_per_s']:.1f} ON frames/s over {stats.wall_s:.1f} s; "

@@ -90,6 +90,7 @@ class PipelineStats:
     capture_drops: int = 0  # frames the capture queue dropped (a slow consumer)
     demux: dict = field(default_factory=dict)  # the demultiplexer's counts
     stuck: bool | None = None
+    flat: bool = False  # the image shows no alternation (stuck emitter, invisible dots)
     metadata_inverted: bool = False
     errors: list[str] = field(default_factory=list)
     wall_s: float = 0.0
@@ -116,6 +117,8 @@ class PipelineStats:
             parts.append(f"landmarks {np.mean(list(self.landmarks)[-30:]):.0f}")
         if self.stuck is not None:
             parts.append(f"EMITTER STUCK {'ON' if self.stuck else 'OFF'}")
+        elif self.flat:
+            parts.append("NO ALTERNATION SEEN")
         return " | ".join(parts)
 
     def summary(self) -> dict:
@@ -200,6 +203,7 @@ class Pipeline:
         self.stats.emitter_sources[decision.source] += 1
         self.stats.demux = self.demux.counts
         self.stats.stuck = self.demux.stuck
+        self.stats.flat = self.demux.flat
         self.stats.metadata_inverted = self.demux.metadata_inverted
         t1 = time.perf_counter()
         self.stats.stage_ms["demux"].append((t1 - t0) * 1e3)
