@@ -1,0 +1,69 @@
+"""The sinks: 16-bit millimetre PNGs with their index, PLY point clouds checked against a
+hand-computed back-projection, the preview, and the window's refusal without a display."""
+
+from __future__ import annotations
+
+import cv2
+import numpy as np
+import pytest
+
+from acdc_edge.calibration import StereoCalibration
+from acdc_edge.pipeline import CompletedFrame, StreamFrame
+from acdc_edge.sinks import DepthPngSink, PreviewSink, WindowSink, depth_to_mm, write_ply
+
+CAL = StereoCalibration(width=4, height=3, fx=2.0, fy=4.0, cx=1.5, cy=1.0, baseline=0.05)
+
+
+def completed(ts: int, dense: np.ndarray) -> CompletedFrame:
+    h, w = dense.shape
+    ir = np.full((h, w), 100, np.uint8)
+    f = StreamFrame(ts, ir, ir, np.full((h, w), 1500, np.uint16), True)
+    return CompletedFrame(f, dense.astype(np.float32), np.zeros((0, 3)), 1.0, "tracked")
+
+
+def test_depth_to_mm_rounds_and_marks_what_it_cannot_hold():
+    d = np.array([[0.0, 0.0004, 0.0006, 1.2344], [65.535, 65.6, np.nan, -1.0]])
+    assert depth_to_mm(d).tolist() == [[0, 0, 1, 1234], [65535, 0, 0, 0]]
+
+
+def test_depth_png_sink_writes_millimetres_and_an_index(tmp_path):
+    sink = DepthPngSink(tmp_path)
+    dense = np.array([[1.0, 2.5, 0.3, 10.0]] * 3)
+    for ts in (1_000_000_000, 1_066_666_667):
+        sink(completed(ts, dense))
+    sink.close()
+    img = cv2.imread(str(tmp_path / "depth" / "1066666667.png"), cv2.IMREAD_UNCHANGED)
+    assert img.dtype == np.uint16 and img[0].tolist() == [1000, 2500, 300, 10000]
+    assert (tmp_path / "depth" / "data.csv").read_text().splitlines() == [
+        "#timestamp [ns],filename", "1000000000,1000000000.png", "1066666667,1066666667.png"]
+    assert sink.written == 2
+
+
+def test_ply_back_projects_through_the_pinhole(tmp_path):
+    depth = np.zeros((3, 4), np.float32)
+    depth[2, 3] = 2.0  # u = 3, v = 2
+    depth[0, 0] = 1.0  # u = 0, v = 0
+    n = write_ply(tmp_path / "p.ply", depth, CAL, np.arange(12, dtype=np.uint8).reshape(3, 4))
+    assert n == 2
+    raw = (tmp_path / "p.ply").read_bytes()
+    header, body = raw.split(b"end_header\n")
+    assert b"element vertex 2" in header
+    pts = np.frombuffer(body, dtype=[("x", "<f4"), ("y", "<f4"), ("z", "<f4"), ("i", "u1")])
+    # x = (u - cx) / fx * z, y = (v - cy) / fy * z
+    assert pts[0].tolist() == pytest.approx(((0 - 1.5) / 2 * 1, (0 - 1.0) / 4 * 1, 1.0, 0))
+    assert pts[1].tolist() == pytest.approx(((3 - 1.5) / 2 * 2, (2 - 1.0) / 4 * 2, 2.0, 11))
+
+
+def test_preview_is_written_on_close(tmp_path):
+    sink = PreviewSink(tmp_path, 0.001, "test", every=1000)
+    sink(completed(1, np.full((48, 64), 1.5)))
+    sink.close()
+    assert cv2.imread(str(tmp_path / "preview.png")) is not None
+
+
+def test_window_needs_a_display(monkeypatch):
+    monkeypatch.delenv("DISPLAY", raising=False)
+    monkeypatch.delenv("WAYLAND_DISPLAY", raising=False)
+    monkeypatch.setattr("sys.platform", "linux")
+    with pytest.raises(RuntimeError, match="needs a display"):
+        WindowSink()
