@@ -53,7 +53,8 @@ def add_live_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--no-depth", action="store_true",
                    help="do not write depth/<timestamp>.png (16-bit, millimetres)")
     p.add_argument("--queue", type=int, default=2,
-                   help="frames the capture queue holds before dropping the oldest (default 2)")
+                   help="frames the capture queue holds (default 2); when the model falls "
+                        "behind, the oldest frame of the newcomer's emitter state is dropped")
 
 
 def _status_printer(stream=None):
