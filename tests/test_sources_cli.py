@@ -197,3 +197,31 @@ def test_ctrl_c_stops_cleanly_and_flushes(tmp_path):
     assert summary["active"] - 1 <= len(pngs) <= summary["active"]
     assert not list((out / "depth").glob("*.tmp*"))
     assert all(cv2.imread(str(p), cv2.IMREAD_UNCHANGED) is not None for p in pngs)
+
+
+def test_ctrl_c_during_record_leaves_a_playable_file(tmp_path):
+    import signal
+
+    from acdc_edge.sources.realsense import ReplaySource
+
+    path = tmp_path / "cut.db3"
+    proc = subprocess.Popen([sys.executable, "-m", "acdc_edge", "record", "--device", "sim",
+                             "--frames", "500", "--out", str(path)],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    try:
+        deadline = time.monotonic() + 60
+        while time.monotonic() < deadline and (not path.exists()
+                                               or path.stat().st_size < 2_000_000):
+            time.sleep(0.05)  # a few frames are in
+        proc.send_signal(signal.SIGINT)
+        out, err = proc.communicate(timeout=60)
+    finally:
+        proc.kill()
+    assert proc.returncode == 0, err
+    assert "(stopped by Ctrl-C)" in out
+    n = int(out.split("wrote ")[1].split(" frames")[0])
+    with ReplaySource(path) as replay:
+        frames = [f.frame_number for f in replay]
+    # the interrupt may land between writing a frame and counting it
+    assert 1 <= n < 500 and n <= len(frames) <= n + 1
+    assert frames == list(range(len(frames)))
