@@ -207,11 +207,12 @@ class AcdcRuntime:
         }
         t1 = time.perf_counter()
         stats = None
-        if sparse is not None and plan.scaled:  # as rows: resizing would lose landmarks
-            v, u = np.nonzero(sparse)
-            rows, sparse = np.column_stack([u, v, sparse[v, u]]).astype(np.float64), None
         if rows is not None:
             sparse, stats = rasterise_landmarks(plan.resize_rows(rows), *plan.resized)
+        elif sparse is not None and plan.scaled:  # as rows: resizing would lose landmarks
+            v, u = np.nonzero(sparse)
+            pixels = np.column_stack([u, v, sparse[v, u]]).astype(np.float64)
+            sparse = rasterise_landmarks(plan.resize_rows(pixels), *plan.resized)[0]
         if sparse is None:
             feeds["sparse"] = self._zeros(plan.model_size)
         else:
