@@ -34,7 +34,11 @@ is reported once per episode; its frames keep their (single) state, and the phas
 used until the stream alternates again. An image that shows no alternation for
 ``stuck_after`` frames (a stuck emitter without metadata, or dots too faint to see) is
 reported too, and the phase is not used while it lasts: those frames are skipped unless
-the metadata settles them. The ON / OFF levels vote only while both are fresh.
+the metadata settles them. A vote from levels not refreshed lately (the scene may have
+changed since) can veto a label but never makes one alone.
+
+What cannot be recovered: metadata that is inverted from the start while the dots are
+invisible is trusted after ``trust_metadata_after`` frames (nothing contradicts it).
 """
 
 from __future__ import annotations
