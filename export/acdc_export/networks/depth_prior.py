@@ -90,5 +90,7 @@ class DepthPrior(nn.Module):
                              empty_value=(self.dmin * self.dmax) ** 0.5)
 
     def in_range(self, d: torch.Tensor) -> torch.Tensor:
-        """1.0 where ``d`` is inside [min_depth, max_depth], else 0.0 (same dtype)."""
-        return ((d >= self.min_depth) & (d <= self.max_depth)).to(d.dtype)
+        """1.0 where ``d`` is inside [min_depth, max_depth], else 0.0 (same dtype): as
+        clamp(d) == d, three operations in the exported graph instead of four (the same
+        values for finite d)."""
+        return (d.clamp(self.min_depth, self.max_depth) == d).to(d.dtype)
