@@ -165,8 +165,8 @@ def test_a_shipped_model_name_given_as_a_path_resolves(tmp_path, monkeypatch):
 
     from acdc_edge.session import resolve_model, shipped_models
 
-    monkeypatch.chdir(tmp_path)  # no file called lite-int8 here
-    assert resolve_model(Path("lite-int8")) == shipped_models()["lite-int8"]
+    monkeypatch.chdir(tmp_path)  # no file called lite here
+    assert resolve_model(Path("lite")) == shipped_models()["lite"]
     (tmp_path / "lite-int8").write_bytes(b"x")  # a real file of that name wins
     assert resolve_model(Path("lite-int8")) == Path("lite-int8")
 
