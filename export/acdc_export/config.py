@@ -127,7 +127,8 @@ def load_conf_file(path: str | Path) -> dict:
         data = json.loads(text)
     if not isinstance(data, dict):
         raise ValueError(f"{path}: a config file holds a mapping, got {type(data).__name__}")
-    return data
+    # top-level keys starting with "_" are comments (JSON has none of its own)
+    return {k: v for k, v in data.items() if not str(k).startswith("_")}
 
 
 def make_conf(path: str | Path | None = None, overrides: dict | None = None) -> dict:
