@@ -62,3 +62,32 @@ def test_eval_errors_name_the_problem(dataset, tmp_path, capsys):
         evaluate(dataset, "nope", methods=("sensor",))
     assert main(["eval", "--data", str(tmp_path / "missing"), "--methods", "sensor"]) == 1
     assert "error" in capsys.readouterr().err
+
+
+def test_eval_rough_edges_name_the_problem(tmp_path, capsys):
+    """A bogus split lists only real splits; a folder without ground truth says which
+    sequences it looked at; no splits.json says how to evaluate anyway; a wrong-size
+    depth PNG names its file."""
+    import shutil
+
+    import cv2
+
+    root = tmp_path / "set"
+    make_dataset(root, sequences=1, frames=3, seed=4, width=96, height=64,
+                 sequences_per_scene=1)
+    assert main(["eval", "--data", str(root), "--split", "bogus"]) == 1
+    err = capsys.readouterr().err
+    assert "split 'bogus'" in err and "'test', 'train', 'val'" in err
+    assert "seed" not in err and "scenes" not in err  # metadata keys are not splits
+    bare = tmp_path / "bare"
+    shutil.copytree(next(p for p in root.iterdir() if (p / "ir0").is_dir()), bare / "seq")
+    assert main(["eval", "--data", str(bare)]) == 1
+    assert "--split all" in capsys.readouterr().err
+    assert main(["eval", "--data", str(bare), "--split", "all"]) == 1
+    err = capsys.readouterr().err
+    assert "all sequences" in err and "None" not in err
+    seq = Sequence.open(bare / "seq")
+    png = seq._image_path("depth0", 0)
+    cv2.imwrite(str(png), np.zeros((10, 12), np.uint16))
+    with pytest.raises(ValueError, match=r"depth0.*12x10 image.*96x64"):
+        seq.depth0(0)

@@ -28,7 +28,8 @@ from acdc_edge.data.release_calibration import (
 log = logging.getLogger(__name__)
 
 
-def _read_image(path: Path, dtype) -> np.ndarray:
+def _read_image(path: Path, dtype, shape: tuple[int, int] | None = None) -> np.ndarray:
+    """One image of a sequence; ``shape`` (H, W): the size every image must have."""
     if not path.is_file():
         raise DatasetError(f"{path}: file not found")
     img = cv2.imread(str(path), cv2.IMREAD_UNCHANGED)
@@ -38,6 +39,9 @@ def _read_image(path: Path, dtype) -> np.ndarray:
         img = img[..., 0]
     if img.dtype != dtype:
         raise DatasetError(f"{path}: expected a {np.dtype(dtype)} image, got {img.dtype}")
+    if shape is not None and img.shape[:2] != tuple(shape):
+        raise DatasetError(f"{path}: a {img.shape[1]}x{img.shape[0]} image where the sequence's "
+                           f"calibration says {shape[1]}x{shape[0]}")
     return img
 
 
@@ -126,6 +130,7 @@ class Sequence:
         cal_file = None if calibration_file is None else Path(calibration_file)
         calib, self.T_body_ir0, self.metadata = _load_calibration(self.path, cal_file)
         self.calibration = calibration if calibration is not None else calib
+        self._shape = (int(self.calibration.height), int(self.calibration.width))
         ts0, names0, _ = _image_table(self.path / L.IR0 / L.DATA_CSV, 2)
         ts1, names1, fields1 = _image_table(self.path / L.IR1 / L.DATA_CSV, 3)
         tsd, namesd, _ = _image_table(self.path / L.DEPTH0 / L.DATA_CSV, 2)
@@ -199,15 +204,15 @@ class Sequence:
     # -- images ----------------------------------------------------------------------
     def ir0(self, i: int) -> np.ndarray:
         """Left IR image (H, W) uint8 of frame i."""
-        return _read_image(self._image_path(L.IR0, i), np.uint8)
+        return _read_image(self._image_path(L.IR0, i), np.uint8, self._shape)
 
     def ir1(self, i: int) -> np.ndarray:
         """Right IR image (H, W) uint8 of frame i."""
-        return _read_image(self._image_path(L.IR1, i), np.uint8)
+        return _read_image(self._image_path(L.IR1, i), np.uint8, self._shape)
 
     def depth0(self, i: int) -> np.ndarray:
         """Sensor depth (H, W) uint16 in depth units (calibration.depth_scale), 0 = none."""
-        return _read_image(self._image_path(L.DEPTH0, i), np.uint16)
+        return _read_image(self._image_path(L.DEPTH0, i), np.uint16, self._shape)
 
     def _gt_depth_path(self, i: int) -> Path | None:
         name = L.image_name(int(self.timestamps[self._index(i)]))
@@ -222,7 +227,7 @@ class Sequence:
         p = self._gt_depth_path(i)
         if p is None:
             return None
-        return _read_image(p, np.uint16).astype(np.float32) * np.float32(
+        return _read_image(p, np.uint16, self._shape).astype(np.float32) * np.float32(
             self.calibration.depth_scale
         )
 

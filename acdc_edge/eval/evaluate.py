@@ -43,10 +43,20 @@ def split_sequences(root: str | Path, split: str | None) -> list[Path]:
         return list_sequences(root)
     if not (root / "splits.json").is_file() and (root / split).is_dir():
         return list_sequences(root / split)
+    if not (root / "splits.json").is_file():
+        raise ValueError(f"{root}: no splits.json and no {split!r} folder; pass --split all to "
+                         "evaluate every sequence")
     splits = read_splits(root)
-    if split not in splits:
-        raise ValueError(f"split {split!r} not in {root / 'splits.json'}: has {sorted(splits)}")
+    # splits.json also holds metadata (seed, size, scenes ...): splits are lists of names
+    names = sorted(k for k, v in splits.items()
+                   if isinstance(v, list) and all(isinstance(n, str) for n in v))
+    if split not in names:
+        raise ValueError(f"split {split!r} not in {root / 'splits.json'}: has {names} (or all)")
     return [root / name for name in splits[split]]
+
+
+def _which(split: str | None) -> str:
+    return "all sequences" if split is None else f"split {split!r}"
 
 
 @dataclass
@@ -127,7 +137,7 @@ def run_evaluation(
     plan = _frame_list(root, split, max_frames)
     total = sum(len(idx) for _, idx in plan)
     if total == 0:
-        raise ValueError(f"no active frame under {root} (split {split})")
+        raise ValueError(f"no active frame under {root} ({_which(split)})")
     keep_at = set(np.linspace(0, total - 1, keep).round().astype(int).tolist()) if keep else set()
     model_name = None if model is None else str(model)
     by_calib: dict = {}
@@ -173,7 +183,7 @@ def run_evaluation(
             if on_frame is not None:
                 on_frame()
     if not ids:
-        raise ValueError(f"no active frame with ground truth under {root} (split {split}): "
+        raise ValueError(f"no active frame with ground truth under {root} ({_which(split)}): "
                          f"{skipped} active frames have no {root / 'colmap_gt_flt'} depth")
     if skipped:
         log.warning("skipped %d active frames without ground truth", skipped)
