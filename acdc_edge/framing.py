@@ -197,6 +197,49 @@ class Framing:
             plane[top + h :] = plane[top + h - 1]
         return buffer
 
+    def rasterise_rows(
+        self, rows: np.ndarray, buffer: np.ndarray, previous: np.ndarray | None
+    ) -> tuple[tuple[int, int, int, int], np.ndarray]:
+        """Landmark rows (u, v, z) of the caller's frame into the model input ``buffer``
+        (1, 1, Ht, Wt), in place: the rule of ``acdc_edge.landmarks.rasterise_landmarks``
+        (nearest pixel floor(x + 0.5), the nearest landmark wins a shared pixel; z <= 0 or
+        non-finite values are invalid) on the (resized) frame, then only the pixels the
+        model sees are written. ``previous``: the flat indices written last time into
+        this buffer (zeroed first; None: the whole buffer is zeroed). Returns the counts
+        (written, outside, invalid, occluded) on the (resized) frame and the flat indices
+        written now. No HxW array is allocated or copied."""
+        plane = buffer[0, 0]
+        if previous is None:
+            plane[:] = 0.0
+        else:
+            plane.flat[previous] = 0.0
+        r = np.asarray(self.resize_rows(rows), dtype=np.float64)
+        u, v, z = r[:, 0], r[:, 1], r[:, 2]
+        with np.errstate(invalid="ignore", over="ignore"):
+            z32 = z.astype(np.float32)
+            valid = np.isfinite(u) & np.isfinite(v) & np.isfinite(z) & (z > 0) & (z32 > 0)
+            cf, rf = np.floor(u[valid] + 0.5), np.floor(v[valid] + 0.5)
+        h, w = self.resized
+        inside = (cf >= 0) & (rf >= 0) & (cf < w) & (rf < h)
+        cols, rws, zs = cf[inside].astype(np.int64), rf[inside].astype(np.int64), z32[valid][inside]
+        cell = rws * w + cols
+        order = np.lexsort((zs, cell))  # by pixel, nearest first
+        cell, zs = cell[order], zs[order]
+        first = np.empty(len(cell), bool)
+        first[:1] = True
+        np.not_equal(cell[1:], cell[:-1], out=first[1:])
+        cell, zs = cell[first], zs[first]
+        rws, cols = cell // w, cell % w
+        n_valid, n_inside = int(valid.sum()), int(inside.sum())
+        counts = (len(cell), n_valid - n_inside, len(r) - n_valid, n_inside - len(cell))
+        # caller (resized) pixel -> model pixel, only inside the window the model sees
+        my, mx = rws - self.ya.caller + self.ya.model, cols - self.xa.caller + self.xa.model
+        seen = ((rws >= self.ya.caller) & (rws < self.ya.caller + self.ya.length)
+                & (cols >= self.xa.caller) & (cols < self.xa.caller + self.xa.length))
+        index = my[seen] * self.xa.target + mx[seen]
+        plane.flat[index] = zs[seen]
+        return counts, index
+
     # -- model -> caller ------------------------------------------------------------
 
     def to_caller(self, pred: np.ndarray) -> np.ndarray:

@@ -57,7 +57,7 @@ import numpy as np
 
 from acdc_edge.frame_checks import check_depth, check_ir, check_landmarks
 from acdc_edge.framing import Framing
-from acdc_edge.landmarks import RasteriseStats, rasterise_landmarks
+from acdc_edge.landmarks import RasteriseStats
 from acdc_edge.session import (  # noqa: F401 - re-exported: the runtime's public names
     CONTRACT_VERSION,
     DEFAULT_MODEL,
@@ -207,16 +207,25 @@ class AcdcRuntime:
         }
         t1 = time.perf_counter()
         stats = None
-        if rows is not None:
-            sparse, stats = rasterise_landmarks(plan.resize_rows(rows), *plan.resized)
-        elif sparse is not None and plan.scaled:  # as rows: resizing would lose landmarks
+        if sparse is not None and plan.scaled:  # as rows: resizing would lose landmarks
             v, u = np.nonzero(sparse)
-            pixels = np.column_stack([u, v, sparse[v, u]]).astype(np.float64)
-            sparse = rasterise_landmarks(plan.resize_rows(pixels), *plan.resized)[0]
-        if sparse is None:
+            rows = np.column_stack([u, v, sparse[v, u]]).astype(np.float64)
+            sparse, from_image = None, True
+        else:
+            from_image = False
+        if rows is not None:
+            # straight into the model buffer; only last call's landmark pixels are cleared
+            previous = self._local.sparse_written.get(plan.caller)
+            counts, written = plan.rasterise_rows(rows, buffers["sparse"], previous)
+            self._local.sparse_written[plan.caller] = written
+            feeds["sparse"] = buffers["sparse"]
+            if not from_image:
+                stats = RasteriseStats(*counts)
+        elif sparse is None:
             feeds["sparse"] = self._zeros(plan.model_size)
         else:
             feeds["sparse"] = plan.to_model(sparse, buffers["sparse"])
+            self._local.sparse_written[plan.caller] = None  # the whole window was written
         t2 = time.perf_counter()
         pred = self._run(feeds)[0, 0]
         t3 = time.perf_counter()
@@ -303,10 +312,13 @@ class AcdcRuntime:
         cache = getattr(self._local, "buffers", None)
         if cache is None:
             cache = self._local.buffers = {}
+            self._local.sparse_written = {}  # caller size -> landmark pixels in the buffer
         key = plan.caller
         if key not in cache:
             if len(cache) >= 4:  # a caller cycling through sizes: keep memory bounded
                 cache.clear()
+                self._local.sparse_written.clear()
+            self._local.sparse_written[key] = np.zeros(0, np.int64)  # a zeroed buffer
             cache[key] = {
                 name: np.zeros((1, 1, *plan.model_size), np.float32) for name in INPUT_NAMES
             }

@@ -91,3 +91,32 @@ def test_a_fixed_model_too_small_for_the_frame_is_an_error(tmp_path):
     ir, depth, _ = ramp(480, 848)
     with pytest.raises(ValueError, match=r"takes 320x256 frames; a 848x480 frame .* would lose"):
         rt.complete(ir, depth)
+
+
+@pytest.mark.parametrize(
+    "caller, model, frame_height",
+    [((480, 832), (480, 832), 480), ((480, 848), (480, 864), 480),
+     ((480, 848), (480, 832), 480), ((720, 1280), None, 480), ((60, 90), (64, 96), None)],
+)
+def test_rows_rasterised_into_the_model_buffer_equal_the_native_rasteriser(caller, model,
+                                                                           frame_height):
+    from acdc_edge.framing import Framing
+    from acdc_edge.landmarks import rasterise_landmarks
+
+    plan = Framing.plan(caller, model, 32, frame_height)
+    h, w = caller
+    rng = np.random.default_rng(3)
+    rows = np.column_stack([rng.uniform(-20, w + 20, 400), rng.uniform(-20, h + 20, 400),
+                            rng.uniform(-1, 8, 400)])
+    rows[:50, :2] = rows[50:100, :2]  # shared pixels: the nearest must win
+    rows[100:105] = [[np.nan, 5, 1], [5, np.inf, 1], [5, 5, np.nan], [5, 5, 0], [5, 5, 1e-300]]
+    ref, stats = rasterise_landmarks(plan.resize_rows(rows), *plan.resized)
+    buffer = np.full((1, 1, *plan.model_size), 7.0, np.float32)  # stale content
+    counts, _ = plan.rasterise_rows(rows, buffer, None)
+    assert counts == (stats.written, stats.outside, stats.invalid, stats.occluded)
+    zero = np.zeros((1, 1, *plan.model_size), np.float32)
+    np.testing.assert_array_equal(buffer, plan.to_model(ref, zero))
+    # a second call clears only what the first wrote
+    plan.rasterise_rows(rows[:10], buffer, _)
+    ref2 = rasterise_landmarks(plan.resize_rows(rows[:10]), *plan.resized)[0]
+    np.testing.assert_array_equal(buffer, plan.to_model(ref2, np.zeros_like(zero)))
