@@ -140,6 +140,9 @@ def add_run(p: argparse.ArgumentParser):
     p.add_argument("--providers", default="auto", help="onnxruntime providers (default auto)")
     p.add_argument("--threads", type=_positive_int("--threads", 1), default=None,
                    help="onnxruntime intra-op threads (default: onnxruntime's)")
+    p.add_argument("--spin", action="store_true",
+                   help="let onnxruntime's threads busy-wait (faster only when the model has "
+                   "the cores to itself; slower beside the tracker)")
     p.add_argument("--no-landmarks", action="store_true", help="complete without landmarks")
     p.add_argument("--save-depth", action="store_true",
                    help="also write depth/<timestamp>.png (uint16 millimetres) per ON frame")
@@ -165,7 +168,8 @@ def add_run(p: argparse.ArgumentParser):
         out = ensure_writable_dir(args.out, "--out")
         providers = [p.strip() for p in args.providers.split(",")] if "," in args.providers \
             else args.providers
-        runtime = AcdcRuntime(args.model, providers=providers, threads=args.threads)
+        runtime = AcdcRuntime(args.model, providers=providers, threads=args.threads,
+                              spin=args.spin)
         cam = SimulatedD435i(SimConfig(seed=args.seed))
         pipe = Pipeline(cam.calibration, runtime, use_landmarks=not args.no_landmarks)
         scale = cam.calibration.depth_scale
@@ -191,11 +195,16 @@ def add_run(p: argparse.ArgumentParser):
                                  done.landmarks, "sim")
         write_preview(out / "preview.png", sheet)
         summary = stats.summary()
-        summary["model"] = {k: runtime.model_card.get(k) for k in ("name", "backbone",
-                                                                    "precision", "trained")}
+        summary["model"] = {"name": runtime.model_name,
+                            **{k: runtime.model_card.get(k) for k in ("backbone", "precision",
+                                                                      "trained")}}
         summary["providers"] = runtime.providers
         summary["metrics"] = {k: m.mean() for k, m in metrics.items()}
-        (out / "summary.json").write_text(json.dumps(summary, indent=2))
+        from acdc_edge.cli import json_safe
+
+        # standard JSON: a metric without pixels is null, never NaN
+        (out / "summary.json").write_text(json.dumps(json_safe(summary), indent=2,
+                                                     allow_nan=False))
         c = cam.calibration
         print(f"device sim: D435i {c.width}x{c.height} interleaved, model "
               f"{runtime.model_path.name} on {runtime.providers[0]}")

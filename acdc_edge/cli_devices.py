@@ -86,7 +86,8 @@ def run_live(args: argparse.Namespace) -> int:
     out = ensure_writable_dir(args.out, "--out")
     providers = [p.strip() for p in args.providers.split(",")] if "," in args.providers \
         else args.providers
-    runtime = AcdcRuntime(args.model, providers=providers, threads=args.threads)
+    runtime = AcdcRuntime(args.model, providers=providers, threads=args.threads,
+                          spin=args.spin)
     source = open_source(args.device, realtime=args.realtime, **_mode_kwargs(args))
     stop = threading.Event()
     sinks: list = []
@@ -130,13 +131,15 @@ def run_live(args: argparse.Namespace) -> int:
     summary["device"] = {"spec": args.device, "name": source.info.name,
                          "serial": source.info.serial, "firmware": source.info.firmware}
     summary["calibration"] = source.calibration.to_dict()
-    summary["model"] = runtime.model_path.name
+    summary["model"] = {"name": runtime.model_name, "file": runtime.model_path.name}
     summary["providers"] = runtime.providers
     summary["stopped"] = "ctrl-c" if stopped_by_user else ("error" if error else "end")
     summary["depth_pngs"] = 0 if args.no_depth else sinks[0].written
     if error is not None:
         summary["errors"].append(str(error))
-    (out / "summary.json").write_text(json.dumps(summary, indent=2))
+    from acdc_edge.cli import json_safe
+
+    (out / "summary.json").write_text(json.dumps(json_safe(summary), indent=2, allow_nan=False))
     d = stats.demux
     print(f"frames {stats.frames}: {stats.active} ON completed, {stats.passive} OFF tracked, "
           f"{stats.skipped} skipped; emitter from {dict(stats.emitter_sources)}")

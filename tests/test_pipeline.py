@@ -82,7 +82,10 @@ def test_bad_frame_is_a_clear_error(runtime, camera):
 def test_run_command_writes_preview_and_summary(tmp_path, capsys):
     assert main(["run", "--device", "sim", "--out", str(tmp_path), "--frames", "6",
                  "--threads", "1", "--save-depth"]) == 0
-    summary = json.loads((tmp_path / "summary.json").read_text())
+    text = (tmp_path / "summary.json").read_text()
+    # standard JSON (no NaN: a split without pixels is null) naming the model it ran
+    summary = json.loads(text, parse_constant=lambda c: pytest.fail(f"non-standard {c}"))
+    assert summary["model"]["name"] == "acdc-lite"
     assert summary["active"] == 2 and summary["passive"] == 3 and summary["skipped"] == 1
     assert (tmp_path / "preview.png").stat().st_size > 10_000
     assert len(list((tmp_path / "depth").glob("*.png"))) == 2
