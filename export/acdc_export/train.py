@@ -78,18 +78,30 @@ def validate(model, loader, device) -> tuple[dict, dict | None]:
     return metrics.mean(), first
 
 
-def reference_metrics(loader) -> dict:
-    """The classical fills' metrics on the same validation frames (what the network must
-    beat): nearest-pixel fill of the sensor depth (``acdc_edge.eval.baselines``)."""
-    from acdc_edge.eval.baselines import nearest_fill
+def reference_metrics(loader, model_conf: dict | None = None) -> dict:
+    """What the network must beat, on the same validation frames: the classical fills of
+    the sensor depth (nearest pixel, OpenCV Telea; ``acdc_edge.eval.baselines``) and, for
+    a prior model, its in-graph prior alone (the model with zero heads)."""
+    from acdc_edge.eval.baselines import nearest_fill, telea_fill
 
-    metrics = DepthMetrics()
+    prior = None
+    if model_conf and model_conf.get("prior") == "pushpull":
+        prior = AcdcNet({**model_conf, "head_init_std": 0.0, "pretrained": None}).eval()
+    metrics = {"nearest": DepthMetrics(), "telea": DepthMetrics()}
+    if prior is not None:
+        metrics["prior"] = DepthMetrics()
     for batch in loader:
+        if prior is not None:
+            with torch.no_grad():
+                prior_depth = prior(batch["ir"], batch["depth"], batch["sparse"])
         for i in range(batch["ir"].shape[0]):
             if batch["gt_depth"][i].max() > 0:
-                sd = batch["depth_sd"][i, 0].numpy()
-                metrics.add(nearest_fill(sd), batch["gt_depth"][i, 0].numpy(), sd)
-    return {"nearest": metrics.mean()}
+                sd, gt = batch["depth_sd"][i, 0].numpy(), batch["gt_depth"][i, 0].numpy()
+                metrics["nearest"].add(nearest_fill(sd), gt, sd)
+                metrics["telea"].add(telea_fill(sd), gt, sd)
+                if prior is not None:
+                    metrics["prior"].add(prior_depth[i, 0].numpy(), gt, sd)
+    return {k: m.mean() for k, m in metrics.items()}
 
 
 def image_grid(sample: dict, max_depth: float = 10.0) -> torch.Tensor:
@@ -199,10 +211,11 @@ def train(conf: dict, data_dir, out_dir: str, resume: bool = True) -> dict:
 
         writer = SummaryWriter(str(out / "tb"))
         if val_loader is not None and not (out / "reference.json").is_file():
-            ref = reference_metrics(val_loader)
+            ref = reference_metrics(val_loader, conf["model"])
             (out / "reference.json").write_text(json.dumps(ref, indent=2))
-            log.info("validation reference (nearest fill): %s",
-                     json.dumps(ref["nearest"].get("without_initial", {})))
+            log.info("validation reference, abs_rel without initial depth: %s",
+                     {k: round(v.get("without_initial", {}).get("abs_rel", float("nan")), 4)
+                      for k, v in ref.items()})
     started = time.time()
     deadline = deadline_from(tc, started)
     step = start_epoch * len(train_loader)

@@ -14,7 +14,7 @@ from sim_sequences import sim_sequence
 from torch.nn.parallel import DistributedDataParallel
 from torch.utils.data import DataLoader
 
-from acdc_edge.eval import image_metrics
+from acdc_edge.eval import DepthMetrics, image_metrics
 from acdc_export.config import make_conf
 from acdc_export.data import ActiveFrames
 from acdc_export.model import AcdcNet, load_checkpoint
@@ -124,3 +124,29 @@ def test_resume_continues_like_one_run(tmp_path):
     for (name, x), y in zip(a.state_dict().items(), b.state_dict().values(), strict=True):
         torch.testing.assert_close(x, y, msg=name)
     assert np.isclose(straight["all"]["abs_rel"], resumed["all"]["abs_rel"])
+
+
+def test_reference_rows_on_the_validation_frames():
+    """The fills the network must beat, on its own validation frames: nearest keeps every
+    sensor pixel (so equals the sensor where it has depth), and a prior model's zero-head
+    twin is its push-pull prior, which passes the sensor through too where no landmark
+    overrides it."""
+    from acdc_edge.eval.baselines import nearest_fill
+    from acdc_export.train import reference_metrics
+
+    conf = make_conf(overrides={**TINY, "model": {**TINY["model"], "prior": "pushpull"}})
+    loader = DataLoader(ActiveFrames([sim_sequence(3)], conf["data"]), 2)
+    ref = reference_metrics(loader, conf["model"])
+    assert set(ref) == {"nearest", "telea", "prior"}
+    sensor = DepthMetrics()
+    by_hand = DepthMetrics()
+    for batch in loader:
+        for i in range(batch["ir"].shape[0]):
+            sd, gt = batch["depth_sd"][i, 0].numpy(), batch["gt_depth"][i, 0].numpy()
+            sensor.add(sd, gt, sd)
+            by_hand.add(nearest_fill(sd), gt, sd)
+    s, n = sensor.mean(), ref["nearest"]
+    assert n["with_initial"]["abs_rel"] == pytest.approx(s["with_initial"]["abs_rel"], rel=1e-6)
+    assert n["without_initial"]["abs_rel"] == pytest.approx(
+        by_hand.mean()["without_initial"]["abs_rel"], rel=1e-6)
+    assert ref["prior"]["all"]["completeness"] == 1.0
