@@ -62,7 +62,7 @@ class AcdcNet(nn.Module):
         self.branches = 3 if conf["fusion"] == "branches" else 1
         self.encoder = ResNetEncoder(
             conf["backbone"],
-            in_channels=1 if self.branches == 3 else 3,
+            in_channels=1 if self.branches == 3 else 3 + int(bool(conf["prior_input"])),
             branches=self.branches,
             exchange=conf["exchange"] if self.branches == 3 else "none",
             threshold=conf["exchange_threshold"],
@@ -82,6 +82,9 @@ class AcdcNet(nn.Module):
             raise ValueError("residual_gate='holes' needs prior='pushpull' (it gates the "
                              "residual on the prior)")
         net_factor(conf["net_scale"])  # validates it
+        if conf["prior_input"] and (conf["prior"] != "pushpull" or conf["fusion"] != "concat"):
+            raise ValueError("prior_input needs prior='pushpull' and fusion='concat' (the "
+                             "prior's depth is a fourth input channel)")
         if conf["prior"] not in ("none", "pushpull"):
             raise ValueError(f"prior must be 'none' or 'pushpull', got {conf['prior']!r}")
         self.prior = None
@@ -114,12 +117,16 @@ class AcdcNet(nn.Module):
             for head in self.decoder.heads:
                 head.bias.fill_(float(torch.logit(torch.tensor(d))))
 
-    def normalise(self, ir, depth, sparse) -> torch.Tensor:
-        """(3B, 1, H, W) branch inputs (depth, IR, sparse), or (B, 3, H, W) for concat."""
+    def normalise(self, ir, depth, sparse, prior_depth=None) -> torch.Tensor:
+        """(3B, 1, H, W) branch inputs (depth, IR, sparse), or (B, 3, H, W) for concat
+        (B, 4, H, W with the prior's depth as a fourth channel)."""
         ir = (ir - self.ir_stats[0]) / self.ir_stats[1]
         depth = depth / self.conf["depth_norm"]
         sparse = sparse / self.conf["depth_norm"]
-        return torch.cat([depth, ir, sparse], dim=0 if self.branches == 3 else 1)
+        parts = [depth, ir, sparse]
+        if prior_depth is not None:
+            parts.append(prior_depth / self.conf["depth_norm"])
+        return torch.cat(parts, dim=0 if self.branches == 3 else 1)
 
     def combine(self, logits: torch.Tensor) -> torch.Tensor:
         """sum_m softmax(alpha)_m f_m: (M B, 1, h, w) -> (B, 1, h, w)."""
@@ -139,12 +146,18 @@ class AcdcNet(nn.Module):
         size = (ir.shape[-2], ir.shape[-1])
         net_ir, net_depth, net_sparse = downscale_inputs(ir, depth, sparse,
                                                          self.conf["net_scale"])
-        logits = self.decoder(self.encoder(self.normalise(net_ir, net_depth, net_sparse)))
         lo, hi = self.conf["min_depth"], self.conf["max_depth"]
-        if self.prior is not None:
+        prior = self.prior(depth, sparse) if self.prior is not None else None
+        net_prior = None
+        if self.conf["prior_input"]:
+            # the network sees the fill it corrects (pooled like the IR)
+            net_prior = downscale_inputs(disp_to_depth(torch.sigmoid(prior), lo, hi), depth,
+                                         sparse, self.conf["net_scale"])[0]
+        logits = self.decoder(self.encoder(self.normalise(net_ir, net_depth, net_sparse,
+                                                          net_prior)))
+        if prior is not None:
             # every scale is a full-size residual on the prior's logit (the prior keeps
             # the sensor's detail that a stride-4 head would blur away)
-            prior = self.prior(depth, sparse)
             gate = None
             if self.conf["residual_gate"] == "holes":
                 # 1 where the sensor has no depth in range: only there the net may move

@@ -241,3 +241,22 @@ def test_num_scales_limits_the_loss_to_the_finest():
     assert one.item() == pytest.approx(0.0, abs=1e-7)
     sd2 = losses.l_sd(depths[1], b["depth_sd"]).item()
     assert two.item() == pytest.approx(0.01 * sd2 / 4, rel=1e-5)  # w_sd / l^2 at l = 2
+
+
+def test_prior_input_is_a_fourth_channel_of_the_concat_net():
+    conf = {"backbone": "lite", "prior": "pushpull", "fusion": "concat", "prior_input": True,
+            "net_scale": 0.5, "residual_gate": "holes", "dropblock_prob": 0.0}
+    model = AcdcNet(conf).eval()
+    assert model.encoder.conv1.in_channels == 4
+    ir, depth, sparse = _inputs()
+    seen = {}
+    model.encoder.conv1.register_forward_hook(lambda m, i, o: seen.update(x=i[0]))
+    with torch.no_grad():
+        model(ir, depth, sparse)
+        prior = model.prior(depth, sparse)
+    from acdc_export.model import disp_to_depth
+
+    expected = F.avg_pool2d(disp_to_depth(torch.sigmoid(prior), 0.3, 20.0), 2) / 5.0
+    assert torch.allclose(seen["x"][:, 3:], expected, atol=1e-6)
+    with pytest.raises(ValueError, match="prior_input"):
+        AcdcNet({"backbone": "lite", "prior": "pushpull", "prior_input": True})
