@@ -54,7 +54,11 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--threads", default="auto")
     ap.add_argument("--out", default=str(HERE / "results" / "memory.json"))
     args = ap.parse_args(argv)
-    cases = {"import only (baseline)": "none", "lite fp32": "lite", "lite int8": "lite-int8"}
+    from acdc_edge.session import shipped_models
+
+    cases = {"import only (baseline)": "none", "lite fp32": "lite"}
+    if shipped_models()["lite-int8"].is_file():  # int8 ships only where it is faster
+        cases["lite int8"] = "lite-int8"
     results = {
         "date_utc": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
         "protocol": f"fresh process: import, load (warm-up), {args.calls} complete() calls on "

@@ -39,6 +39,8 @@ def split_sequences(root: str | Path, split: str | None) -> list[Path]:
     splits.json (our layout) or, without one, from the folder ``root/split`` (the released
     ACDC layout: <root>/<split>/<seq>, ground truth in <root>/colmap_gt_flt)."""
     root = Path(root)
+    if not root.is_dir():
+        raise ValueError(f"{root}: dataset folder not found")
     if split is None:
         return list_sequences(root)
     if not (root / "splits.json").is_file() and (root / split).is_dir():
