@@ -46,7 +46,7 @@ def _build() -> Path:
     if not (BUILD / "CMakeCache.txt").exists():
         subprocess.run(configure, check=True, capture_output=True, text=True, timeout=120)
     r = subprocess.run(["cmake", "--build", str(BUILD), "-j", "2"], capture_output=True,
-                       text=True, timeout=240)
+                       text=True, timeout=600)  # a loaded 2-core machine needs minutes
     assert r.returncode == 0, r.stdout[-4000:] + r.stderr[-4000:]
     built = sorted(BUILD.glob("_native*.so"))
     assert built, f"no _native*.so in {BUILD}"
