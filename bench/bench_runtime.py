@@ -43,7 +43,7 @@ import numpy as np
 import onnxruntime as ort
 
 from acdc_edge.landmarks import rasterise_landmarks
-from acdc_edge.runtime import AcdcRuntime, shipped_models
+from acdc_edge.runtime import AcdcRuntime
 
 HERE = Path(__file__).resolve().parent
 H, W = 480, 832
@@ -265,6 +265,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--calls", type=int, default=100)
     ap.add_argument("--warmup", type=int, default=10)
     ap.add_argument("--checkpoint", help="a lite AcdcNet checkpoint (default: untrained)")
+    ap.add_argument("--before", help="an older 480x832 model to time beside (e.g. the one "
+                    "shipped before issue 10, from git history)")
     ap.add_argument("--out", default=str(HERE / "results" / "runtime.json"))
     args = ap.parse_args(argv)
     if args.calls < 100:
@@ -294,7 +296,9 @@ def main(argv: list[str] | None = None) -> int:
             AcdcRuntime(paths["fast_832"], providers="cpu"), W, args.calls, args.warmup)
         results["overhead_848"] = overhead(
             AcdcRuntime(paths["fast_864"], providers="cpu"), 848, args.calls, args.warmup)
-        shipped = {"shipped_before": shipped_models()["lite"]}
+        # the model shipped before issue 10 (832x480, network at full resolution), when
+        # given: `git show 9c49dd8:acdc_edge/models/acdc-lite.onnx > before.onnx`
+        shipped = {"shipped_before": Path(args.before)} if args.before else {}
         results["graphs_bare_832"] = graphs(
             {**shipped, **{k: paths[k] for k in ("reference_832", "fast_832", "fast_832_int8")}},
             args.calls, args.warmup)

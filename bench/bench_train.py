@@ -7,8 +7,8 @@ medians over ``--iters`` steps after one warm-up step. The cases:
 - ``before``: the lite prior model as it trained before issue 9 (network at 416x240 on
   416x240 frames, photometric term at all four scales) with the kernels it had then
   (``F.avg_pool2d`` SSIM, NCHW ``F.max_pool2d`` in the CRP blocks and DropBlock);
-- ``kernels``: the same model and loss with today's kernels (separable SSIM sums, shifted
-  maxima);
+- ``kernels``: the same model and loss with today's kernels (separable SSIM sums,
+  channels-last max pools);
 - ``recipe``: the shipped lite recipe (export/configs/lite.json): 832x480 frames, the
   network at 416x240 (net_scale 0.5) beside the full-resolution prior, photometric term at
   the finest scale, the hold-out term;
@@ -67,15 +67,15 @@ def synthetic_batch(batch: int, width: int, height: int) -> dict[str, torch.Tens
 @contextlib.contextmanager
 def legacy_kernels():
     """The kernels as they were before issue 9, patched in for the 'before' case only."""
-    saved = (losses.box3, refinenet_decoder.max_pool5, resnet_encoder.shift_max_pool)
+    saved = (losses.box3, refinenet_decoder.max_pool5, resnet_encoder.max_pool_same)
     losses.box3 = lambda x: F.avg_pool2d(x, 3, 1)
     refinenet_decoder.max_pool5 = lambda x: F.max_pool2d(x, 5, 1, 2)
-    resnet_encoder.shift_max_pool = (
-        lambda x, k, fill=0.0: F.max_pool2d(x, k, 1, k // 2))
+    resnet_encoder.max_pool_same = (
+        lambda x, k, channels_last=None: F.max_pool2d(x, k, 1, k // 2))
     try:
         yield
     finally:
-        losses.box3, refinenet_decoder.max_pool5, resnet_encoder.shift_max_pool = saved
+        losses.box3, refinenet_decoder.max_pool5, resnet_encoder.max_pool_same = saved
 
 
 def timed_step(model, optim, data, conf) -> dict[str, float]:

@@ -14,7 +14,7 @@ from acdc_export import losses
 from acdc_export.config import make_conf
 from acdc_export.data import ActiveFrames, FrameCache, holdout_mask
 from acdc_export.model import AcdcNet, downscale_inputs
-from acdc_export.networks.refinenet_decoder import max_pool5, shift_max_pool
+from acdc_export.networks.refinenet_decoder import max_pool5, max_pool_same
 
 torch.set_num_threads(1)
 
@@ -86,18 +86,19 @@ def test_box3_ssim_matches_avg_pool():
 
 
 @pytest.mark.parametrize("k", [3, 5, 7])
-def test_shift_max_pool_matches_max_pool(k):
+def test_training_max_pool_matches_max_pool(k):
     g = torch.Generator().manual_seed(k)
     x = torch.randn(2, 3, 13, 17, generator=g, requires_grad=True)
     ref = F.max_pool2d(x, k, 1, k // 2)
-    ours = shift_max_pool(x, k)
-    assert torch.equal(ours, ref)
+    ours = max_pool_same(x, k)  # the channels-last path (x requires grad)
+    assert torch.equal(ours, ref) and ours.is_contiguous()
     up = torch.randn(ref.shape, generator=g)
     (ga,) = torch.autograd.grad((ref * up).sum(), x)
     (gb,) = torch.autograd.grad((ours * up).sum(), x)
-    assert torch.allclose(ga, gb, atol=1e-6)  # ties aside (none in random floats)
+    assert torch.allclose(ga, gb, atol=1e-6)
     with torch.no_grad():
         assert torch.equal(max_pool5(x), F.max_pool2d(x, 5, 1, 2))
+        assert torch.equal(max_pool_same(x, k, channels_last=True), ref)
 
 
 def test_holdout_loss_by_hand():

@@ -27,31 +27,22 @@ class ResidualConvUnit(nn.Module):
         return x + self.conv2(F.relu(self.conv1(F.relu(x))))
 
 
-def shift_max_pool(x: torch.Tensor, k: int, fill: float = float("-inf")) -> torch.Tensor:
-    """Stride-1 k x k max pool with "same" padding, as k - 1 elementwise maxima of shifted
-    slices per axis (a max is separable). The values of ``F.max_pool2d(x, k, 1, k // 2)``
-    (odd k); on a CPU in training it is several times faster than the pooling kernel,
-    which runs single-threaded in NCHW and stores indices for its backward."""
-    p = k // 2
-    x = F.pad(x, [p, p, 0, 0], value=fill)
-    w = x.shape[-1] - 2 * p
-    rows = x[..., 0:w]
-    for i in range(1, k):
-        rows = torch.maximum(rows, x[..., i : i + w])
-    x = F.pad(rows, [0, 0, p, p], value=fill)
-    h = x.shape[-2] - 2 * p
-    out = x[..., 0:h, :]
-    for i in range(1, k):
-        out = torch.maximum(out, x[..., i : i + h, :])
-    return out
+def max_pool_same(x: torch.Tensor, k: int, channels_last: bool | None = None) -> torch.Tensor:
+    """Stride-1 k x k max pool with "same" padding (odd k), ``F.max_pool2d(x, k, 1, k // 2)``.
+
+    While training (``x.requires_grad``, or ``channels_last=True``) it pools a channels-last
+    copy: on a CPU the NCHW kernel runs single-threaded and its backward is slow;
+    channels-last forward + backward measured about 4x faster. Otherwise the plain
+    operator, so the exported graph keeps one MaxPool node."""
+    if x.requires_grad if channels_last is None else channels_last:
+        x = x.contiguous(memory_format=torch.channels_last)
+        return F.max_pool2d(x, k, 1, k // 2).contiguous()
+    return F.max_pool2d(x, k, 1, k // 2)
 
 
 def max_pool5(x: torch.Tensor) -> torch.Tensor:
-    """``F.max_pool2d(x, 5, 1, 2)``: shifted maxima when training (fast backward on a
-    CPU), the pooling operator otherwise (one MaxPool node in the exported graph)."""
-    if x.requires_grad:
-        return shift_max_pool(x, 5)
-    return F.max_pool2d(x, 5, 1, 2)
+    """The CRP blocks' 5x5 stride-1 max pool (``max_pool_same(x, 5)``)."""
+    return max_pool_same(x, 5)
 
 
 class ChainedResidualPooling(nn.Module):

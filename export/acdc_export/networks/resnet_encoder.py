@@ -18,7 +18,7 @@ import torch.nn.functional as F
 from torch import nn
 
 from acdc_export.networks.exchange import BranchBatchNorm2d
-from acdc_export.networks.refinenet_decoder import shift_max_pool
+from acdc_export.networks.refinenet_decoder import max_pool_same
 
 log = logging.getLogger(__name__)
 
@@ -51,9 +51,8 @@ class DropBlock2d(nn.Module):
         gamma = self.drop_prob * h * w / (bs**2 * (h - bs + 1) * (w - bs + 1))
         seeds = torch.bernoulli(torch.full((n, c, h - bs + 1, w - bs + 1), gamma, device=x.device))
         seeds = F.pad(seeds, [bs // 2, (bs - 1) // 2, bs // 2, (bs - 1) // 2])
-        if bs % 2:
-            # seeds are 0/1: the shifted-maxima pool (fast on a CPU) with zero padding
-            keep = 1.0 - shift_max_pool(seeds, bs, fill=0.0)[..., :h, :w]
+        if bs % 2:  # channels-last pooling (fast on a CPU); seeds are 0/1, no gradient
+            keep = 1.0 - max_pool_same(seeds, bs, channels_last=True)[..., :h, :w]
         else:
             keep = 1.0 - F.max_pool2d(seeds, kernel_size=bs, stride=1,
                                       padding=bs // 2)[..., :h, :w]
