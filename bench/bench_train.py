@@ -145,6 +145,37 @@ def bench_loading(data: Path, samples: int) -> dict:
     return out
 
 
+def bench_pools(iters: int = 20) -> dict:
+    """Forward + backward of one CRP-sized 5x5 stride-1 max pool (6x16x60x104), three ways:
+    the NCHW kernel, shifted ``torch.maximum`` slices, and the channels-last kernel."""
+
+    def shifted(x, k=5):
+        p = k // 2
+        x = F.pad(x, [p, p, p, p], value=float("-inf"))
+        h, w = x.shape[-2] - 2 * p, x.shape[-1] - 2 * p
+        rows = x[..., :, 0:w]
+        for i in range(1, k):
+            rows = torch.maximum(rows, x[..., :, i:i + w])
+        out = rows[..., 0:h, :]
+        for i in range(1, k):
+            out = torch.maximum(out, rows[..., i:i + h, :])
+        return out
+
+    x = torch.randn(6, 16, 60, 104, generator=torch.Generator().manual_seed(0),
+                    requires_grad=True)
+    ways = {"nchw": lambda x: F.max_pool2d(x, 5, 1, 2), "shifted maxima": shifted,
+            "channels-last": refinenet_decoder.max_pool5}
+    out = {}
+    for name, fn in ways.items():
+        for _ in range(3):
+            fn(x).sum().backward()
+        t = time.perf_counter()
+        for _ in range(iters):
+            fn(x).sum().backward()
+        out[name] = round(1000 * (time.perf_counter() - t) / iters, 1)
+    return out
+
+
 def main() -> int:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--threads", type=int, default=1, help="torch threads (default 1)")
@@ -164,13 +195,16 @@ def main() -> int:
         print(f"{name:12s} {r['size']:>8s} {r['batch']:5d} {r['forward_ms']:8.0f} "
               f"{r['loss_ms']:8.0f} {r['backward_step_ms']:9.0f} {r['step_ms']:8.0f} "
               f"{r['samples_per_s']:10.2f}", flush=True)
+    pools = bench_pools()
+    print("5x5 max pool, forward + backward, ms: "
+          + ", ".join(f"{k} {v}" for k, v in pools.items()))
     loading = bench_loading(args.data, 20) if args.data else None
     if loading:
         print(f"loading one sample: PNG {loading['png_ms']} ms, cache {loading['cache_ms']} ms")
     result = {"bench": "train", "threads": torch.get_num_threads(), "torch": torch.__version__,
               "cpu": platform.processor() or platform.machine(), "iters": args.iters,
               "device": "cuda" if torch.cuda.is_available() else "cpu", "rows": rows,
-              "loading": loading}
+              "max_pool_fwd_bwd_ms": pools, "loading": loading}
     out = HERE / "results" / "train.json"
     out.parent.mkdir(parents=True, exist_ok=True)
     out.write_text(json.dumps(result, indent=2))

@@ -2,7 +2,8 @@
 
 Reads the TensorBoard event files that ``acdc-export train`` writes under ``RUN/tb`` and
 draws, per run, the training loss terms against the step and the validation metrics
-(abs_rel over all pixels, with and without initial sensor depth) against the epoch;
+(abs_rel in the holes, i.e. without initial sensor depth, and over all pixels) against the
+epoch;
 dashed lines mark reference values given with ``--ref NAME=VALUE`` (e.g. the nearest
 fill's abs_rel in the holes on the same validation frames).
 """
@@ -12,8 +13,8 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-SERIES_TRAIN = ("train/total", "train/photo", "train/holdout", "train/supervised")
-SERIES_VAL = ("val_all/abs_rel", "val_with_initial/abs_rel", "val_without_initial/abs_rel")
+SERIES_TRAIN = ("train/total", "train/holdout", "train/supervised")
+SERIES_VAL = ("val_without_initial/abs_rel", "val_all/abs_rel")
 
 
 def read_scalars(run: str | Path) -> dict[str, list[tuple[int, float]]]:
@@ -59,7 +60,7 @@ def plot(runs: list[Path], out: Path, refs: dict[str, float], window: int = 25) 
             if tag in data:
                 steps, vals = zip(*data[tag], strict=True)
                 ax_t.plot(steps, smooth(list(vals), window), label=f"{run.name}: {tag[6:]}")
-        for tag, style in zip(SERIES_VAL, ("-o", "--s", ":^"), strict=True):
+        for tag, style in zip(SERIES_VAL, ("-o", ":s"), strict=True):
             if tag in data:
                 epochs, vals = zip(*data[tag], strict=True)
                 name = tag.split("/")[0].removeprefix("val_")
@@ -70,7 +71,8 @@ def plot(runs: list[Path], out: Path, refs: dict[str, float], window: int = 25) 
                       color="grey", fontsize=8)
     ax_t.set(xlabel="optimiser step", ylabel=f"loss term (mean of {window} steps)",
              yscale="log", title="training")
-    ax_v.set(xlabel="epoch", ylabel="abs_rel (GT 0.3-10 m)", title="validation")
+    ax_v.set(xlabel="epoch", ylabel="abs_rel (GT 0.3-10 m)",
+             title="validation: in the holes (without initial depth) and all pixels")
     for ax in (ax_t, ax_v):
         ax.grid(alpha=0.3)
         ax.legend(fontsize=7)
