@@ -32,6 +32,7 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
+from acdc_export.graph_rewrites import exchange_rows
 from acdc_export.model import disp_to_depth, downscale_inputs, upsample
 
 __all__ = ["FastAcdcNet", "fold_bn"]
@@ -79,16 +80,7 @@ class _BranchConv(nn.Module):
     def forward(self, xs: list[torch.Tensor]) -> list[torch.Tensor]:
         ys = [conv(x) for conv, x in zip(self.convs, xs, strict=True)]
         if self.rows:
-            out = list(ys)
-            for m, mask in self.rows:
-                others = [ys[j] for j in range(len(ys)) if j != m]
-                other = others[0]
-                for o in others[1:]:
-                    other = torch.maximum(other, o) if self.mode == "max" else other + o
-                if self.mode == "mean":
-                    other = other / len(others)
-                out[m] = torch.where(mask, other, ys[m])
-            ys = out
+            ys = exchange_rows(ys, self.rows, self.mode)
         return [F.relu(y) for y in ys] if self.relu else ys
 
 
