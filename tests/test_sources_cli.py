@@ -170,7 +170,8 @@ def test_ctrl_c_stops_cleanly_and_flushes(tmp_path):
 
     cam = SimulatedD435i(SimConfig(seed=2, width=212, height=120))
     rec = tmp_path / "long.db3"
-    src = SimSource(90, camera=cam)  # 3 s at 30 fps, replayed in real time
+    src = SimSource(300, camera=cam)  # 10 s at 30 fps, replayed in real time: the interrupt
+    # lands mid-stream even on a loaded machine
     record_frames(rec, src, src.calibration, src.info)
     out = tmp_path / "run"
     proc = subprocess.Popen([sys.executable, "-m", "acdc_edge", "run", "--device",
@@ -190,7 +191,7 @@ def test_ctrl_c_stops_cleanly_and_flushes(tmp_path):
     assert proc.returncode == 0, err
     assert "stopped (Ctrl-C)" in rest
     summary = json.loads((out / "summary.json").read_text())
-    assert summary["stopped"] == "ctrl-c" and summary["frames"] < 90
+    assert summary["stopped"] == "ctrl-c" and summary["frames"] < 300
     pngs = list((out / "depth").glob("*.png"))
     # the interrupt may land between a completion and its PNG, never inside a PNG
     assert len(pngs) == summary["depth_pngs"] >= 1
@@ -214,7 +215,7 @@ def test_ctrl_c_during_record_leaves_a_playable_file(tmp_path):
                                                or path.stat().st_size < 2_000_000):
             time.sleep(0.05)  # a few frames are in
         proc.send_signal(signal.SIGINT)
-        out, err = proc.communicate(timeout=60)
+        out, err = proc.communicate(timeout=180)  # closing the recorder, on a loaded machine
     finally:
         proc.kill()
     assert proc.returncode == 0, err
