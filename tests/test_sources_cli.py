@@ -162,6 +162,15 @@ def test_record_rejects_other_formats(tmp_path, capsys):
     assert ".db3" in capsys.readouterr().err
 
 
+def _interruptible() -> None:
+    """In the child before exec: SIGINT back to its default. A test run started in the
+    background has SIGINT ignored, the child would inherit that, and Python then installs
+    no KeyboardInterrupt handler."""
+    import signal
+
+    signal.signal(signal.SIGINT, signal.SIG_DFL)
+
+
 def test_ctrl_c_stops_cleanly_and_flushes(tmp_path):
     import signal
 
@@ -176,7 +185,8 @@ def test_ctrl_c_stops_cleanly_and_flushes(tmp_path):
     out = tmp_path / "run"
     proc = subprocess.Popen([sys.executable, "-m", "acdc_edge", "run", "--device",
                              f"replay:{rec}", "--realtime", "--out", str(out), "--threads",
-                             "1"], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+                             "1"], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                            preexec_fn=_interruptible)
     try:
         for line in proc.stdout:  # wait until it streams
             if line.startswith("model "):
@@ -208,7 +218,8 @@ def test_ctrl_c_during_record_leaves_a_playable_file(tmp_path):
     path = tmp_path / "cut.db3"
     proc = subprocess.Popen([sys.executable, "-m", "acdc_edge", "record", "--device", "sim",
                              "--frames", "500", "--out", str(path)],
-                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                            preexec_fn=_interruptible)
     try:
         deadline = time.monotonic() + 60
         while time.monotonic() < deadline and (not path.exists()
