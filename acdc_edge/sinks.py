@@ -45,12 +45,19 @@ class DepthPngSink:
         name = f"{int(done.frame.timestamp_ns)}.png"
         path = self.folder / name
         tmp = path.with_name(name + ".tmp.png")
-        if not cv2.imwrite(str(tmp), depth_to_mm(done.dense)):
-            raise OSError(f"could not write {path}")
-        os.replace(tmp, path)  # never a half-written PNG under the final name
-        self._csv.write(f"{int(done.frame.timestamp_ns)},{name}\n")
-        self._csv.flush()
-        self.written += 1
+        try:
+            if not cv2.imwrite(str(tmp), depth_to_mm(done.dense)):
+                raise OSError(f"could not write {path}")
+            os.replace(tmp, path)  # never a half-written PNG under the final name
+        finally:
+            # decided by what is on disk, so a Ctrl-C landing anywhere in the try leaves
+            # either no trace of this frame or its PNG listed in data.csv and counted
+            if tmp.exists():
+                tmp.unlink()
+            elif path.exists():
+                self._csv.write(f"{int(done.frame.timestamp_ns)},{name}\n")
+                self._csv.flush()
+                self.written += 1
 
     def close(self) -> None:
         if not self._csv.closed:
@@ -110,10 +117,13 @@ def write_ply(path: Path, depth_m: np.ndarray, calibration: StereoCalibration,
               f"element vertex {len(z)}\nproperty float x\nproperty float y\n"
               "property float z\nproperty uchar intensity\nend_header\n")
     tmp = Path(path).with_suffix(".ply.tmp")
-    with open(tmp, "wb") as fh:
-        fh.write(header.encode("ascii"))
-        fh.write(rec.tobytes())
-    os.replace(tmp, path)
+    try:
+        with open(tmp, "wb") as fh:
+            fh.write(header.encode("ascii"))
+            fh.write(rec.tobytes())
+        os.replace(tmp, path)
+    finally:
+        tmp.unlink(missing_ok=True)  # interrupted or failed before the rename
     return len(z)
 
 

@@ -67,3 +67,33 @@ def test_window_needs_a_display(monkeypatch):
     monkeypatch.setattr("sys.platform", "linux")
     with pytest.raises(RuntimeError, match="needs a display"):
         WindowSink()
+
+
+def test_an_interrupted_png_leaves_no_trace_and_the_index_matches(tmp_path, monkeypatch):
+    """Ctrl-C while a PNG is written: no temporary file stays, and what is on disk is
+    exactly what data.csv lists and the sink counts."""
+    import acdc_edge.sinks as sinks
+
+    sink = DepthPngSink(tmp_path)
+    sink(completed(1, np.full((4, 6), 1.5)))
+    real_replace = sinks.os.replace
+
+    def interrupted(src, dst):
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(sinks.os, "replace", interrupted)
+    with pytest.raises(KeyboardInterrupt):
+        sink(completed(2, np.full((4, 6), 2.5)))
+
+    def after_rename(src, dst):
+        real_replace(src, dst)
+        raise KeyboardInterrupt  # the rename done, the bookkeeping not yet reached
+
+    monkeypatch.setattr(sinks.os, "replace", after_rename)
+    with pytest.raises(KeyboardInterrupt):
+        sink(completed(3, np.full((4, 6), 3.5)))
+    sink.close()
+    folder = tmp_path / "depth"
+    assert sorted(p.name for p in folder.iterdir()) == ["1.png", "3.png", "data.csv"]
+    rows = (folder / "data.csv").read_text().splitlines()[1:]
+    assert rows == ["1,1.png", "3,3.png"] and sink.written == 2
