@@ -112,9 +112,8 @@ def merge_conf(base: dict, update: dict, path: str = "") -> dict:
     return out
 
 
-def load_conf_file(path: str | Path) -> dict:
-    """Read a JSON or YAML config file into a dict (YAML needs PyYAML)."""
-    path = Path(path)
+def _read_conf(path: Path) -> dict:
+    """A JSON or YAML config file as written, comment keys included."""
     text = path.read_text()
     if path.suffix.lower() in (".yaml", ".yml"):
         try:
@@ -128,8 +127,37 @@ def load_conf_file(path: str | Path) -> dict:
         data = json.loads(text)
     if not isinstance(data, dict):
         raise ValueError(f"{path}: a config file holds a mapping, got {type(data).__name__}")
-    # top-level keys starting with "_" are comments (JSON has none of its own)
-    return {k: v for k, v in data.items() if not str(k).startswith("_")}
+    return data
+
+
+def load_conf_file(path: str | Path, _seen: tuple[Path, ...] = ()) -> dict:
+    """Read a JSON or YAML config file into a dict (YAML needs PyYAML).
+
+    Top-level keys starting with "_" are comments (JSON has none of its own), except
+    ``"_base": "other.json"``: that file (relative to this one) is read first and this one
+    merged over it, so a variant of a recipe states only what it changes."""
+    path = Path(path)
+    if path.resolve() in _seen:
+        raise ValueError(f"{path}: '_base' files include each other in a loop")
+    data = _read_conf(path)
+    own = {k: v for k, v in data.items() if not str(k).startswith("_")}
+    base = data.get("_base")
+    if base is None:
+        return own
+    if not isinstance(base, str):
+        raise ValueError(f"{path}: '_base' names a config file, got {base!r}")
+    merged = load_conf_file(path.parent / base, (*_seen, path.resolve()))
+    return _deep_update(merged, own)
+
+
+def _deep_update(base: dict, update: dict) -> dict:
+    out = copy.deepcopy(base)
+    for key, value in update.items():
+        if isinstance(out.get(key), dict) and isinstance(value, dict):
+            out[key] = _deep_update(out[key], value)
+        else:
+            out[key] = copy.deepcopy(value)
+    return out
 
 
 def make_conf(path: str | Path | None = None, overrides: dict | None = None) -> dict:

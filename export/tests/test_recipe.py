@@ -261,3 +261,27 @@ def test_prior_input_is_a_fourth_channel_of_the_concat_net():
     assert torch.allclose(seen["x"][:, 3:], expected, atol=1e-6)
     with pytest.raises(ValueError, match="prior_input"):
         AcdcNet({"backbone": "lite", "prior": "pushpull", "prior_input": True})
+
+
+def test_a_config_variant_states_only_what_it_changes(tmp_path):
+    import json
+
+    (tmp_path / "a.json").write_text(json.dumps(
+        {"model": {"backbone": "lite", "net_scale": 0.5}, "train": {"lr": 1e-3}}))
+    (tmp_path / "b.json").write_text(json.dumps(
+        {"_base": "a.json", "_comment": "x", "model": {"fusion": "concat"}}))
+    conf = make_conf(tmp_path / "b.json")
+    assert conf["model"]["backbone"] == "lite" and conf["model"]["net_scale"] == 0.5
+    assert conf["model"]["fusion"] == "concat" and conf["train"]["lr"] == 1e-3
+    assert conf["model"]["exchange"] == "max"  # the defaults under both
+    (tmp_path / "a.json").write_text(json.dumps({"_base": "b.json"}))
+    with pytest.raises(ValueError, match="loop"):
+        make_conf(tmp_path / "b.json")
+    # the shipped variants are the lite recipe plus their one change
+    from pathlib import Path
+
+    configs = Path(__file__).resolve().parents[1] / "configs"
+    lite = make_conf(configs / "lite.json")
+    concat = make_conf(configs / "lite_concat_prior.json")
+    assert {k for k in lite["model"] if lite["model"][k] != concat["model"][k]} == {
+        "fusion", "prior_input"}
