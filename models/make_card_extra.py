@@ -26,10 +26,8 @@ def main(argv: list[str]) -> int:
     conf = ckpt.get("train_conf", {})
     loss = conf.get("loss", {})
     data = ckpt.get("data", {})
-    reference = None
-    for name in ("reference.json",):
-        if (ckpt_path.parent / name).is_file():
-            reference = json.loads((ckpt_path.parent / name).read_text())
+    ref_file = ckpt_path.parent / "reference.json"  # written by the training loop
+    reference = json.loads(ref_file.read_text()) if ref_file.is_file() else None
     try:
         commit = subprocess.run(["git", "rev-parse", "--short", "HEAD"], capture_output=True,
                                 text=True, check=True).stdout.strip()

@@ -88,15 +88,17 @@ def parse_refs(items: list[str]) -> dict[str, float]:
     for item in items:
         name, sep, value = item.rpartition("=")
         try:
+            if not (sep and name):
+                raise ValueError
             refs[name] = float(value)
         except ValueError:
-            sep = ""
-        if not sep or not name:
-            raise ValueError(f"--ref takes NAME=VALUE, got {item!r}")
+            raise ValueError(f"--ref takes NAME=VALUE, got {item!r}") from None
     return refs
 
 
 def run(args: argparse.Namespace) -> int:
+    if args.window < 1:
+        raise ValueError(f"--window must be >= 1 step, got {args.window}")
     path = plot([Path(r) for r in args.runs], Path(args.out), parse_refs(args.ref or []),
                 args.window)
     print(f"wrote {path}")

@@ -215,6 +215,12 @@ def test_curves_read_back_what_training_logged(tmp_path):
     assert img is not None and img.shape[1] > 1000
     with pytest.raises(ValueError, match="NAME=VALUE"):
         parse_refs(["nearest"])
+    with pytest.raises(ValueError, match="NAME=VALUE"):
+        parse_refs(["nearest=fast"])
+    from acdc_export.cli import main as export_cli
+
+    assert export_cli(["curves", str(tmp_path / "run"), "--out", str(tmp_path / "d.png"),
+                       "--window", "0"]) == 1
     with pytest.raises(ValueError, match="no TensorBoard"):
         read_scalars(tmp_path / "missing")
 
