@@ -31,6 +31,8 @@ default_conf: dict[str, Any] = {
         "rcu_kernel": None,  # RCU conv size; None -> 3, or 1 for 'lite' (the 30 ms budget)
         "prior": "none",  # 'none' (the paper) | 'pushpull': refine a classical fill (ours)
         "prior_saturation": 100.0,  # push-pull: keep cells with any sample (4: classic)
+        "prior_relax": None,  # [iterations, from level, to level]: Jacobi steps of the
+        # Laplace equation in the prior's pull (a multigrid harmonic fill; None: plain)
         "net_scale": 1.0,  # the network runs on inputs resized by this (0.5: 832x480 -> 416x240);
         # the prior and the output stay at the input size (ours: the 20 ms budget)
         "residual_gate": "none",  # 'none' | 'holes': the residual only where the sensor has
@@ -94,6 +96,8 @@ default_conf: dict[str, Any] = {
         "stop_at": None,  # ISO-8601 UTC time: checkpoint and stop cleanly by then
         "max_minutes": None,  # wall-time budget for this invocation
         "max_steps_per_epoch": None,  # cap on optimiser steps per epoch (short runs)
+        "init_from": None,  # a checkpoint whose model weights start a new run (fine-tune;
+        # the optimiser and schedule start fresh; ignored when the run resumes)
     },
 }
 

@@ -91,8 +91,14 @@ class AcdcNet(nn.Module):
         if conf["prior"] == "pushpull":
             # residual on a classical fill (not in the paper; see networks/depth_prior.py):
             # zero heads, so the untrained net answers the prior itself
+            relax = conf["prior_relax"] or (0, 1, None)
+            if len(relax) != 3:
+                raise ValueError(f"prior_relax must be [iterations, from level, to level], "
+                                 f"got {conf['prior_relax']!r}")
             self.prior = DepthPrior(conf["min_depth"], conf["max_depth"],
-                                    saturation=conf["prior_saturation"])
+                                    saturation=conf["prior_saturation"], relax=int(relax[0]),
+                                    relax_from=int(relax[1]),
+                                    relax_to=None if relax[2] is None else int(relax[2]))
             # heads: zero bias, and weights zero (the untrained net answers the prior
             # exactly) or, with head_init_std > 0, small random ones, so that the loss
             # reaches the decoder from the first step (zero heads pass it no gradient)

@@ -204,6 +204,11 @@ def train(conf: dict, data_dir, out_dir: str, resume: bool = True) -> dict:
         start_epoch, best = ckpt["epoch"] + 1, ckpt.get("best_abs_rel", best)
         metrics = ckpt.get("metrics", {})
         log.info("resumed from %s at epoch %d", out / "last.pt", start_epoch)
+    elif tc["init_from"]:
+        init = torch.load(tc["init_from"], map_location=device, weights_only=True)
+        model.load_state_dict(init["model"])
+        log.info("model weights from %s (epoch %s); optimiser and schedule fresh",
+                 tc["init_from"], init.get("epoch"))
     net = DistributedDataParallel(model) if world > 1 else model
     writer = None
     if rank == 0:

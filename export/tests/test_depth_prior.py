@@ -61,3 +61,61 @@ def test_untrained_prior_model_answers_the_sensor_depth():
     with torch.no_grad():
         out = model(torch.rand(1, 1, 64, 96) * 255, depth, torch.zeros_like(depth))
     torch.testing.assert_close(out, torch.full_like(out, 3.0), rtol=1e-4, atol=1e-4)
+
+
+def _plane_with_holes(h=96, w=160):
+    """Inverse depth of a tilted plane (affine in u, v: exact for a pinhole camera), with
+    a large hole inside and a band missing along the left border, as the sensor leaves."""
+    v, u = torch.meshgrid(torch.arange(h, dtype=torch.float32),
+                          torch.arange(w, dtype=torch.float32), indexing="ij")
+    inv = (0.35 + 0.004 * u + 0.002 * v).view(1, 1, h, w)
+    weight = torch.ones_like(inv)
+    weight[..., 20:70, 50:120] = 0
+    weight[..., :, :24] = 0
+    return inv, weight
+
+
+def test_relaxed_fill_is_harmonic_and_reproduces_a_plane_across_a_hole():
+    inv, weight = _plane_with_holes()
+    hole = weight == 0
+    plain = pushpull_fill(inv * weight, weight, levels=7)
+    relaxed = pushpull_fill(inv * weight, weight, levels=7, relax=64, relax_from=0)
+    err_plain = (plain - inv).abs()[hole].mean().item()
+    err_relaxed = (relaxed - inv).abs()[hole & (torch.arange(160) >= 24)].mean().item()
+    # the interior hole is closed by the plane on all sides: the harmonic solution is
+    # the plane itself (an affine function has a zero Laplacian)
+    assert err_relaxed < 0.1 * err_plain, (err_relaxed, err_plain)
+    assert err_relaxed < 2e-3
+    torch.testing.assert_close(relaxed[weight > 0], inv[weight > 0])
+    # one Jacobi step at the finest level by hand: each empty pixel is the mean of its
+    # 4 neighbours (3 at the border) of the step before, sample pixels unchanged
+    one = pushpull_fill(inv * weight, weight, levels=7, relax=1, relax_from=0, relax_to=0)
+    xp = torch.nn.functional.pad(plain, (1, 1, 1, 1))
+    cp = torch.nn.functional.pad(torch.ones_like(plain), (1, 1, 1, 1))
+    nb = xp[..., :-2, 1:-1] + xp[..., 2:, 1:-1] + xp[..., 1:-1, :-2] + xp[..., 1:-1, 2:]
+    cnt = cp[..., :-2, 1:-1] + cp[..., 2:, 1:-1] + cp[..., 1:-1, :-2] + cp[..., 1:-1, 2:]
+    torch.testing.assert_close(one, torch.where(hole, nb / cnt, inv * weight))
+
+
+def test_coarse_relaxation_helps_the_prior_and_keeps_the_sensor():
+    inv, weight = _plane_with_holes()
+    depth = torch.where(weight > 0, 1.0 / inv, torch.zeros_like(inv))
+    sparse = torch.zeros_like(depth)
+    plain = DepthPrior(0.3, 20.0).inverse_depth(depth, sparse)
+    relaxed = DepthPrior(0.3, 20.0, relax=8, relax_from=3, relax_to=6).inverse_depth(
+        depth, sparse)
+    hole = weight == 0
+    inner = torch.zeros_like(hole)
+    inner[..., 20:70, 50:120] = True  # the interior hole: the plane on every side
+    err = lambda x: (x - inv).abs()[inner].mean().item()  # noqa: E731
+    assert err(relaxed) < 0.5 * err(plain), (err(relaxed), err(plain))
+    torch.testing.assert_close(relaxed[~hole], inv[~hole])
+
+
+def test_model_builds_the_relaxed_prior_from_its_config():
+    model = AcdcNet({"backbone": "lite", "prior": "pushpull", "prior_relax": [8, 3, 6]})
+    assert (model.prior.relax, model.prior.relax_from, model.prior.relax_to) == (8, 3, 6)
+    import pytest
+
+    with pytest.raises(ValueError, match="prior_relax"):
+        AcdcNet({"backbone": "lite", "prior": "pushpull", "prior_relax": [8, 3]})

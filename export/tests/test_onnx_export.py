@@ -366,3 +366,20 @@ def test_the_closed_form_tail_equals_sigmoid_of_logit_plus_residual():
     got = prior_residual_depth(prior, inv, r)
     assert torch.isfinite(got).all()
     torch.testing.assert_close(got.double(), ref, atol=1e-5, rtol=1e-5)
+
+
+def test_fast_graph_with_the_relaxed_prior_holds_parity():
+    # the multigrid relaxation of the prior (prior_relax) exports as plain convs; at
+    # 64x96 levels 1-3 exist, so relax there
+    from acdc_export.fast_graph import FastAcdcNet
+
+    model = randomised({**LITE, "residual_gate": "holes", "prior_relax": [6, 1, 3]})
+    frame = inputs(seed=5)
+    with torch.no_grad():
+        ref = model(*frame.tensors())
+        got = FastAcdcNet(model)(*frame.tensors())
+        plain = randomised({**LITE, "residual_gate": "holes"})(*frame.tensors())
+    torch.testing.assert_close(got, ref, atol=1e-4, rtol=1e-5)
+    assert (plain - ref).abs().max() > 1e-3  # the relaxation did change the holes
+    proto = E.to_onnx(model, SMALL, graph="fast")
+    assert ort_vs_torch(model, proto, frame) <= E.PARITY_TOL_M

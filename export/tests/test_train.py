@@ -126,6 +126,26 @@ def test_resume_continues_like_one_run(tmp_path):
     assert np.isclose(straight["all"]["abs_rel"], resumed["all"]["abs_rel"])
 
 
+def test_init_from_starts_a_fresh_run_from_another_runs_weights(tmp_path):
+    overrides = {**TINY, "train": {**TINY["train"], "max_steps_per_epoch": 1, "epochs": 1}}
+    data = ([sim_sequence(1)], [sim_sequence(3)])
+    train(make_conf(overrides=overrides), data, str(tmp_path / "a"))
+    source, _ = load_checkpoint(tmp_path / "a" / "last.pt")
+    # lr 0: the new run's weights are exactly the source's (BN statistics aside)
+    fine = {**overrides, "train": {**overrides["train"], "lr": 0.0,
+                                   "init_from": str(tmp_path / "a" / "last.pt")}}
+    train(make_conf(overrides=fine), data, str(tmp_path / "b"))
+    tuned, ckpt = load_checkpoint(tmp_path / "b" / "last.pt")
+    assert ckpt["epoch"] == 0  # a new run: its own epochs, optimiser and schedule
+    params = dict(tuned.named_parameters())
+    for name, x in source.named_parameters():
+        torch.testing.assert_close(params[name], x, msg=name)
+    fresh = {**overrides, "train": {**overrides["train"], "lr": 0.0}}
+    train(make_conf(overrides=fresh), data, str(tmp_path / "c"))
+    other, _ = load_checkpoint(tmp_path / "c" / "last.pt")
+    assert any(not torch.equal(p, params[n]) for n, p in other.named_parameters())
+
+
 def test_reference_rows_on_the_validation_frames():
     """The fills the network must beat, on its own validation frames: nearest keeps every
     sensor pixel (so equals the sensor where it has depth), and a prior model's zero-head

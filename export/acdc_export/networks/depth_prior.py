@@ -22,7 +22,8 @@ from torch import nn
 
 def pushpull_fill(value: torch.Tensor, weight: torch.Tensor, levels: int,
                   saturation: float = 100.0, binary: bool = False,
-                  empty_value: float | None = None) -> torch.Tensor:
+                  empty_value: float | None = None, relax: int = 0,
+                  relax_from: int = 1, relax_to: int | None = None) -> torch.Tensor:
     """Fill (B, 1, H, W) ``value`` where ``weight`` (0..1) is 0, from coarser levels.
 
     Push: value and weight averaged 2x2 down ``levels`` times (ceil-mode, any size).
@@ -35,7 +36,16 @@ def pushpull_fill(value: torch.Tensor, weight: torch.Tensor, levels: int,
     saturation >= 1): the finest level then needs no weighting or division, the same
     values in fewer full-size operations. ``empty_value``: the answer everywhere for an
     image with no sample at all (set at the coarsest level, 1 or 2 pixels, and pulled up
-    from there, instead of a full-size blend at the end)."""
+    from there, instead of a full-size blend at the end).
+
+    ``relax``: Jacobi iterations of the Laplace equation after the pull at each level
+    from ``relax_from`` to ``relax_to`` (0 = the finest; default: to the coarsest): the
+    empty cells take the mean of their four neighbours, the cells with samples keep
+    their blend. Plain push-pull is smooth but
+    does not reproduce an affine function across a hole; the harmonic fill does, and
+    the inverse depth of a plane is affine in the pixel coordinates. A few iterations per
+    coarse level make it a multigrid Laplace solver (cheap: level 1 has a quarter of the
+    pixels)."""
     if binary and saturation < 1.0:
         raise ValueError(f"binary weights need saturation >= 1, got {saturation}")
     values, weights = [value if binary else value * weight], [weight]
@@ -50,11 +60,30 @@ def pushpull_fill(value: torch.Tensor, weight: torch.Tensor, levels: int,
         vw, w = values[i], weights[i]
         coarse = F.interpolate(filled, size=vw.shape[-2:], mode="bilinear", align_corners=False)
         if binary and i == 0:  # alpha = w, own = value
-            return w * vw + (1.0 - w) * coarse
-        own = vw / w.clamp_min(1e-6)
-        alpha = (saturation * w).clamp(max=1.0)
-        filled = alpha * own + (1.0 - alpha) * coarse
+            alpha, own = w, vw
+            filled = w * vw + (1.0 - w) * coarse
+        else:
+            own = vw / w.clamp_min(1e-6)
+            alpha = (saturation * w).clamp(max=1.0)
+            filled = alpha * own + (1.0 - alpha) * coarse
+        if relax and relax_from <= i <= (levels if relax_to is None else relax_to):
+            filled = _relax(filled, alpha * own, 1.0 - alpha, relax)
     return filled
+
+
+def _relax(x: torch.Tensor, kept: torch.Tensor, free: torch.Tensor, iterations: int
+           ) -> torch.Tensor:
+    """``iterations`` Jacobi steps x = kept + free * mean of the 4 neighbours of x: the
+    empty cells (free 1) converge to the harmonic fill of the cells with samples.
+    At the border the mean is over the neighbours inside the image (the graph
+    Laplacian's natural boundary). Three operations a step: the neighbour count and the
+    free share are folded into one factor before the loop."""
+    kernel = x.new_tensor([[0.0, 1.0, 0.0], [1.0, 0.0, 1.0], [0.0, 1.0, 0.0]]).view(1, 1, 3, 3)
+    count = F.conv2d(torch.ones_like(x[:1]), kernel, padding=1)
+    factor = free / count
+    for _ in range(iterations):
+        x = kept + factor * F.conv2d(x, kernel, padding=1)
+    return x
 
 
 class DepthPrior(nn.Module):
@@ -62,8 +91,10 @@ class DepthPrior(nn.Module):
     logit (B, 1, H, W) in the model's sigmoid space, and the prior's depth."""
 
     def __init__(self, min_depth: float, max_depth: float, levels: int = 9,
-                 saturation: float = 100.0):
+                 saturation: float = 100.0, relax: int = 0, relax_from: int = 1,
+                 relax_to: int | None = None):
         super().__init__()
+        self.relax, self.relax_from, self.relax_to = int(relax), int(relax_from), relax_to
         self.saturation = float(saturation)
         self.dmin, self.dmax = 1.0 / max_depth, 1.0 / min_depth
         self.min_depth, self.max_depth = min_depth, max_depth
@@ -87,7 +118,9 @@ class DepthPrior(nn.Module):
         # an image with no depth at all: the far end of the range's geometric middle
         return pushpull_fill(inv, weight, self.levels, self.saturation,
                              binary=self.saturation >= 1.0,
-                             empty_value=(self.dmin * self.dmax) ** 0.5)
+                             empty_value=(self.dmin * self.dmax) ** 0.5,
+                             relax=self.relax, relax_from=self.relax_from,
+                             relax_to=self.relax_to)
 
     def in_range(self, d: torch.Tensor) -> torch.Tensor:
         """1.0 where ``d`` is inside [min_depth, max_depth], else 0.0 (same dtype): as
