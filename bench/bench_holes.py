@@ -5,11 +5,13 @@ see them: about numDisparities pixels) and leaves them empty; the other holes si
 shiny, far and occluded surfaces. This splits abs_rel in the holes (pixels with ground
 truth in 0.3-10 m and no sensor depth, on the centre 832 columns as the paper evaluates)
 into the band (the first ``--band`` columns) and the rest, for each classical fill, the
-in-graph push-pull prior alone, and, with ``--model``, a model through ``AcdcRuntime``.
+plain push-pull prior alone, with ``--checkpoint`` that checkpoint's in-graph prior alone
+(e.g. with the multigrid relaxation), and, with ``--model``, a model through
+``AcdcRuntime``.
 Writes bench/results/holes.json.
 
     .venv/bin/python bench/bench_holes.py --data out/sim-test --split all --frames 40 \
-        [--model acdc_edge/models/acdc-lite.onnx]
+        [--model acdc_edge/models/acdc-lite.onnx] [--checkpoint CKPT.pt]
 """
 
 from __future__ import annotations
@@ -27,13 +29,14 @@ from acdc_edge.eval.evaluate import split_sequences
 HERE = Path(__file__).resolve().parent
 
 
-def pushpull_prior(depth: np.ndarray, sparse: np.ndarray) -> np.ndarray:
-    """The shipped model's in-graph prior alone (torch, the export side's module)."""
+def pushpull_prior(depth: np.ndarray, sparse: np.ndarray, prior=None) -> np.ndarray:
+    """An in-graph prior alone (torch, the export side's module): ``prior`` (a
+    DepthPrior, e.g. a checkpoint's), by default the plain push-pull one."""
     import torch
 
     from acdc_export.networks.depth_prior import DepthPrior
 
-    prior = DepthPrior(0.3, 20.0)
+    prior = prior or DepthPrior(0.3, 20.0)
     with torch.no_grad():
         t = lambda a: torch.from_numpy(np.ascontiguousarray(a, np.float32))[None, None]  # noqa: E731
         logit = prior(t(depth), t(sparse))
@@ -47,7 +50,14 @@ def main() -> int:
     p.add_argument("--frames", type=int, default=40, help="active frames, evenly spaced")
     p.add_argument("--band", type=int, default=100, help="band width in px (default 100)")
     p.add_argument("--model", default=None, help="also an ONNX model (AcdcRuntime)")
+    p.add_argument("--checkpoint", default=None,
+                   help="also the in-graph prior of this checkpoint's model, alone")
     args = p.parse_args()
+    ckpt_prior = None
+    if args.checkpoint:
+        from acdc_export.model import load_checkpoint
+
+        ckpt_prior = load_checkpoint(args.checkpoint)[0].prior
     from acdc_edge.landmarks import rasterise_landmarks
 
     rt = None
@@ -74,6 +84,8 @@ def main() -> int:
         methods = {"nearest": nearest_fill(depth), "telea": telea_fill(depth),
                    "morphological": morphological_fill(depth),
                    "pushpull prior": pushpull_prior(depth, sparse)}
+        if ckpt_prior is not None:
+            methods["checkpoint prior"] = pushpull_prior(depth, sparse, ckpt_prior)
         if rt is not None:
             methods["model"] = rt.complete(seq.ir0(t), raw, None if pts is None
                                            else np.asarray(pts)[:, :3])
@@ -101,6 +113,7 @@ def main() -> int:
                                         for r in ("holes", "band", "inner")))
     out = HERE / "results" / "holes.json"
     out.write_text(json.dumps({"bench": "holes", "data": str(args.data), "split": args.split,
+                               "model": args.model, "checkpoint": args.checkpoint,
                                "frames": len(pick), "band_px": args.band,
                                "band_share_of_holes": round(float(np.mean(band_share)), 3),
                                "rows": rows}, indent=2))

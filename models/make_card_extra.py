@@ -3,8 +3,12 @@ per-layer exchange report (how many channels L_gamma drove under the threshold),
 training saw (poses and landmarks from the native tracker, self-supervised losses and
 their weights, the recipe), the classical references on its validation frames, and notes.
 
-    .venv/bin/python models/make_card_extra.py runs/lite_v2/best.pt OUT.json
-    CARD_JSON=OUT.json models/build_shipped.sh runs/lite_v2/best.pt out/sim-calib out/sim-test-999
+    .venv/bin/python models/make_card_extra.py runs/lite_v3/best.pt OUT.json \
+        [export/configs/lite_harmonic.json]
+    CARD_JSON=OUT.json models/build_shipped.sh runs/lite_v3/best.pt out/sim-calib out/sim-test-999
+
+A run that started from another run's weights (``train.init_from``) counts that run's
+optimiser steps too, and the card names the chain.
 """
 
 from __future__ import annotations
@@ -17,11 +21,31 @@ from pathlib import Path
 from acdc_export.model import load_checkpoint
 
 
+def run_steps(ckpt: dict) -> int:
+    """Optimiser steps of the run that wrote ``ckpt`` (epochs x the per-epoch cap)."""
+    conf = ckpt.get("train_conf", {}).get("train", {})
+    return (ckpt.get("epoch", -1) + 1) * (conf.get("max_steps_per_epoch") or 0)
+
+
+def chain(ckpt: dict) -> list[dict]:
+    """The runs whose weights this checkpoint started from (``train.init_from``), oldest
+    first, each with its epoch and steps."""
+    out = []
+    init = ckpt.get("train_conf", {}).get("train", {}).get("init_from")
+    while init and Path(init).is_file():
+        _, parent = load_checkpoint(init)
+        out.insert(0, {"checkpoint": init, "epoch": parent.get("epoch"),
+                       "optimiser_steps": run_steps(parent)})
+        init = parent.get("train_conf", {}).get("train", {}).get("init_from")
+    return out
+
+
 def main(argv: list[str]) -> int:
-    if len(argv) != 2:
+    if len(argv) not in (2, 3):
         print(__doc__, file=sys.stderr)
         return 2
     ckpt_path, out = Path(argv[0]), Path(argv[1])
+    recipe = argv[2] if len(argv) == 3 else "export/configs/lite.json"
     model, ckpt = load_checkpoint(ckpt_path)
     conf = ckpt.get("train_conf", {})
     loss = conf.get("loss", {})
@@ -33,7 +57,13 @@ def main(argv: list[str]) -> int:
                                 text=True, check=True).stdout.strip()
     except (OSError, subprocess.CalledProcessError):
         commit = None
-    steps = (ckpt.get("epoch", -1) + 1) * (conf.get("train", {}).get("max_steps_per_epoch") or 0)
+    parents = chain(ckpt)
+    steps = run_steps(ckpt) + sum(p["optimiser_steps"] for p in parents)
+    relax = conf.get("model", {}).get("prior_relax")
+    prior = ("an in-graph push-pull prior at full resolution" if not relax else
+             f"an in-graph push-pull prior at full resolution with a multigrid Laplace "
+             f"relaxation of its inverse depth ({relax[0]} Jacobi steps at pyramid levels "
+             f"{relax[1]}-{relax[2]}: a harmonic fill, which reproduces a plane across a hole)")
     extra = {
         "exchange_report": model.exchange_report(),
         "training_signal": {
@@ -43,20 +73,20 @@ def main(argv: list[str]) -> int:
                                                 "w_gamma", "w_holdout", "w_supervised")},
             "holdout": conf.get("data", {}).get("holdout"),
             "crop": conf.get("data", {}).get("crop"),
-            "optimiser_steps": steps,
-            "recipe": "export/configs/lite.json", "code_commit": commit,
+            "optimiser_steps": steps, "started_from": parents or None,
+            "recipe": recipe, "code_commit": commit,
         },
         "validation_references": reference,
         "notes": (
             "ACDC-Net lite (three branches, max exchange after each block's bn2) at half "
-            "resolution (net_scale 0.5) on an in-graph push-pull prior at full resolution; "
-            "the learned residual moves the prior only where the sensor has no depth "
-            "(residual_gate 'holes'). Trained self-supervised on simulator frames: the "
+            f"resolution (net_scale 0.5) on {prior}; the learned residual moves the prior "
+            "only where the sensor has no depth (residual_gate 'holes'). Trained self-supervised on simulator frames: the "
             "paper's photometric, sensor-depth, landmark, smoothness and gamma losses plus "
             "our hold-out term (sensor depth hidden from the input, the sensor's own depth "
             "as the target); poses and landmarks from the native tracker, no ground truth "
-            "in the loss. Early in training (see training.epoch and optimiser_steps): in "
-            "the holes it is close to its prior; docs/TRAINING.md has the curves."),
+            "in the loss. Still early in training (see optimiser_steps): what the learned "
+            "residual adds to its prior is measured in docs/TRAINING.md and "
+            "docs/RESULTS.md (bench/bench_inputs.py, 'prior alone')."),
     }
     out.write_text(json.dumps(extra, indent=1))
     print(f"wrote {out}: {extra['exchange_report']['exchanged']} of "
