@@ -80,8 +80,9 @@ def main(argv: list[str]) -> int:
         "notes": (
             "ACDC-Net lite (three branches, max exchange after each block's bn2) at half "
             f"resolution (net_scale 0.5) on {prior}; the learned residual moves the prior "
-            "only where the sensor has no depth (residual_gate 'holes'). Trained self-supervised on simulator frames: the "
-            "paper's photometric, sensor-depth, landmark, smoothness and gamma losses plus "
+            "only where the sensor has no depth (residual_gate 'holes'). Trained "
+            "self-supervised on simulator frames: the paper's photometric, sensor-depth, "
+            "landmark, smoothness and gamma losses plus "
             "our hold-out term (sensor depth hidden from the input, the sensor's own depth "
             "as the target); poses and landmarks from the native tracker, no ground truth "
             "in the loss. Still early in training (see optimiser_steps): what the learned "
