@@ -5,11 +5,18 @@ Besides types, shapes and finiteness, depth is checked for a plausible range: fl
 depth in millimetres, or uint16 depth with ``depth_scale=1``, looks like a scene
 hundreds of metres away. The check reads a strided sample (one pixel in 64), so it costs
 microseconds: the median of the sample's valid depths above ``IMPLAUSIBLE_DEPTH_M`` (the
-D435's z16 range ends at 65.5 m at its default 1 mm unit) is an error.
+D435's z16 range ends at 65.5 m at its default 1 mm unit) is an error. uint16 depth
+whose largest value (65535 units) cannot reach that range (any scale up to 1.5 mm per
+unit, the D435's default among them) is not read at all.
+
+The checks run right after the network, on caches it has emptied, where each numpy call
+costs microseconds more than on a warm cache: the common path (uint8 IR, uint16 depth,
+landmark rows) makes few of them.
 """
 
 from __future__ import annotations
 
+import math
 from typing import Any
 
 import numpy as np
@@ -17,6 +24,7 @@ import numpy as np
 DEFAULT_DEPTH_SCALE = 0.001  # metres per z16 unit, the D435i default
 IMPLAUSIBLE_DEPTH_M = 100.0
 _SAMPLE_STRIDE = 8  # rows and columns: one pixel in 64
+_UINT16_MAX = 65535
 
 
 def describe(arr: np.ndarray) -> str:
@@ -57,7 +65,7 @@ def check_depth(
         scale = DEFAULT_DEPTH_SCALE if depth_scale is None else depth_scale
         if isinstance(scale, bool) or not isinstance(scale, (int, float, np.floating, np.integer)):
             raise TypeError(f"depth_scale must be a number (metres per unit), got {scale!r}")
-        if not (np.isfinite(scale) and scale > 0):
+        if not (math.isfinite(scale) and scale > 0):
             raise ValueError(f"depth_scale must be finite and > 0 (metres per unit), got {scale}")
         check_plausible_depth(depth, float(scale), "depth")
         return depth, float(scale)
@@ -78,6 +86,8 @@ def check_depth(
 def check_plausible_depth(depth: np.ndarray, scale: float | None, name: str) -> None:
     """ValueError when the valid depths of a strided sample have a median above
     ``IMPLAUSIBLE_DEPTH_M`` metres (millimetres passed as metres, or a scale of 1)."""
+    if scale is not None and _UINT16_MAX * scale <= IMPLAUSIBLE_DEPTH_M:
+        return  # no uint16 value is that far at this scale
     sample = depth[::_SAMPLE_STRIDE, ::_SAMPLE_STRIDE]
     valid = sample[sample > 0]
     if not valid.size:
@@ -138,7 +148,8 @@ def check_landmarks(
                 f"landmarks must be real-valued (N, 3) rows of (u, v, z), got {landmarks.dtype}"
             )
         z = landmarks[:, 2]
-        _check_median("landmarks", z[np.isfinite(z) & (z > 0)])
+        if np.count_nonzero(z > IMPLAUSIBLE_DEPTH_M):  # a cheap gate (NaN: False)
+            _check_median("landmarks", z[np.isfinite(z) & (z > 0)])
         return landmarks, None
     raise ValueError(
         f"landmarks must be None, (N, 3) rows of (u px, v px, z m) or an HxW sparse image "

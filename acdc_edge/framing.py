@@ -25,11 +25,20 @@ Two steps, decided once per caller size (:meth:`Framing.plan`):
      column/row (edge replication), logged once as a warning. More than
      ``MAX_CUT_FRACTION`` (10%) cut from an axis is an error: the model does not take
      such frames.
+
+With graph contract 2 (:mod:`acdc_edge.runtime`) the model's inputs keep the camera's
+dtypes: :meth:`Framing.to_model` passes a frame of the model's size as it is and otherwise
+makes a same-dtype copy into the model-size buffer (uint8 IR, uint16 depth: memcpy
+speed); the graph converts to float32 and answers only :attr:`Framing.window`, which
+:meth:`Framing.from_window` takes back to the caller's size (nothing to do unless the
+frame was cut or resized). Contract 1 models get float32 buffers and their whole
+answer, :meth:`Framing.to_caller`.
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import cached_property
 
 import cv2
 import numpy as np
@@ -174,11 +183,13 @@ class Framing:
         replicate: bool = False,
         scale: float | None = None,
     ) -> np.ndarray:
-        """The (resized) image as a (1, 1, Ht, Wt) float32 model input (times ``scale``
-        if given), written into ``buffer`` (whose pad border is zero) unless the image can
-        be passed as it is."""
+        """The (resized) image as a (1, 1, Ht, Wt) model input of ``buffer``'s dtype
+        (times ``scale`` if given), written into ``buffer`` (whose pad border is zero)
+        unless the image can be passed as it is (the model's size and dtype, contiguous:
+        no copy). A same-dtype copy (contract 2's uint8 / uint16 inputs) runs at memcpy
+        speed; a converting one (contract 1's float32 inputs) is the slow kind."""
         ya, xa = self.ya, self.xa
-        if ya.identity and xa.identity and scale is None and image.dtype == np.float32:
+        if ya.identity and xa.identity and scale is None and image.dtype == buffer.dtype:
             if image.flags.c_contiguous:
                 return image.reshape(1, 1, *image.shape)  # no copy
         window = image[ya.caller_slice(), xa.caller_slice()]
@@ -191,69 +202,108 @@ class Framing:
             np.multiply(window, np.float32(scale), out=dst, casting="unsafe")
         if replicate:  # the pad border repeats the nearest edge pixel (in place: no copy)
             plane = buffer[0, 0]
-            plane[top : top + h, :left] = plane[top : top + h, left : left + 1]
-            plane[top : top + h, left + w :] = plane[top : top + h, left + w - 1 : left + w]
-            plane[:top] = plane[top]
-            plane[top + h :] = plane[top + h - 1]
+            if left or w < xa.target:
+                plane[top : top + h, :left] = plane[top : top + h, left : left + 1]
+                plane[top : top + h, left + w :] = plane[top : top + h, left + w - 1 : left + w]
+            if top or h < ya.target:
+                plane[:top] = plane[top]
+                plane[top + h :] = plane[top + h - 1]
         return buffer
+
+    @cached_property
+    def _bounds(self) -> np.ndarray:
+        """(width, height) of the (resized) frame: pixel (column, row) bounds (uint64)."""
+        return np.array(self.resized[::-1], np.uint64)
+
+    @cached_property
+    def _window_is_caller(self) -> bool:
+        return not (self.cuts or self.scaled)
+
+    @cached_property
+    def window(self) -> np.ndarray:
+        """``[top, left, height, width]`` (int64, read only) of the model pixels that map
+        to the caller's (resized) frame: the crop a contract-2 graph answers."""
+        out = np.array([self.ya.model, self.xa.model, self.ya.length, self.xa.length], np.int64)
+        out.setflags(write=False)
+        return out
 
     def rasterise_rows(
         self, rows: np.ndarray, buffer: np.ndarray, previous: np.ndarray | None
     ) -> tuple[tuple[int, int, int, int], np.ndarray]:
         """Landmark rows (u, v, z) of the caller's frame into the model input ``buffer``
-        (1, 1, Ht, Wt), in place: the rule of ``acdc_edge.landmarks.rasterise_landmarks``
-        (nearest pixel floor(x + 0.5), the nearest landmark wins a shared pixel; z <= 0 or
-        non-finite values are invalid) on the (resized) frame, then only the pixels the
-        model sees are written. ``previous``: the flat indices written last time into
-        this buffer (zeroed first; None: the whole buffer is zeroed). Returns the counts
-        (written, outside, invalid, occluded) on the (resized) frame and the flat indices
-        written now. No HxW array is allocated or copied."""
-        plane = buffer[0, 0]
+        (1, 1, Ht, Wt) float32, in place: the rule of
+        ``acdc_edge.landmarks.rasterise_landmarks`` (nearest pixel floor(x + 0.5), the
+        nearest landmark wins a shared pixel; z <= 0 or non-finite values are invalid) on
+        the (resized) frame, then only the pixels the model sees are written.
+        ``previous``: the flat indices written last time into this buffer (zeroed first;
+        None: the whole buffer is zeroed). Returns the counts (written, outside, invalid,
+        occluded) on the (resized) frame and the flat indices written now. No HxW array
+        is allocated or copied, and few numpy calls are made (each costs microseconds on
+        the caches the network has just emptied)."""
+        flat = buffer.reshape(-1)
         if previous is None:
-            plane[:] = 0.0
+            flat[:] = 0.0
         else:
-            plane.flat[previous] = 0.0
+            flat[previous] = 0.0
         r = np.asarray(self.resize_rows(rows), dtype=np.float64)
-        u, v, z = r[:, 0], r[:, 1], r[:, 2]
+        ya, xa = self.ya, self.xa
         with np.errstate(invalid="ignore", over="ignore"):
-            z32 = z.astype(np.float32)
-            valid = np.isfinite(u) & np.isfinite(v) & np.isfinite(z) & (z > 0) & (z32 > 0)
-            cf, rf = np.floor(u[valid] + 0.5), np.floor(v[valid] + 0.5)
-        h, w = self.resized
-        inside = (cf >= 0) & (rf >= 0) & (cf < w) & (rf < h)
-        cols, rws, zs = cf[inside].astype(np.int64), rf[inside].astype(np.int64), z32[valid][inside]
-        cell = rws * w + cols
-        order = np.lexsort((zs, cell))  # by pixel, nearest first
-        cell, zs = cell[order], zs[order]
-        first = np.empty(len(cell), bool)
+            z32 = r[:, 2].astype(np.float32)
+            pix = np.floor(r[:, :2] + 0.5).astype(np.int64)  # non-finite: not `valid`
+            finite = np.isfinite(r)
+        # (column, row) in [0, w) x [0, h): a negative one (or a huge one, cast to
+        # INT64_MIN or saturated) is a huge unsigned value
+        in_frame = pix.view(np.uint64) < self._bounds
+        valid = finite[:, 0] & finite[:, 1] & finite[:, 2] & (z32 > 0)  # z32 > 0: no underflow
+        inside = valid & in_frame[:, 0] & in_frame[:, 1]
+        if self.cuts:  # unique caller pixels, then only those the model sees
+            cell = pix[:, 1] * self.resized[1] + pix[:, 0]
+        else:  # caller pixel -> model pixel is one to one: unique model pixels
+            cell = pix[:, 1] * xa.target + pix[:, 0] + (ya.model * xa.target + xa.model)
+        # one sort by (pixel, depth): positive float32 values order as their bit patterns
+        key = (cell[inside] << 32) | z32[inside].view(np.uint32)
+        key.sort()
+        cell = key >> 32
+        first = np.empty(len(key), bool)
         first[:1] = True
-        np.not_equal(cell[1:], cell[:-1], out=first[1:])
-        cell, zs = cell[first], zs[first]
-        rws, cols = cell // w, cell % w
-        n_valid, n_inside = int(valid.sum()), int(inside.sum())
+        np.not_equal(cell[1:], cell[:-1], out=first[1:])  # the nearest of each pixel
+        key, cell = key[first], cell[first]
+        zs = key.astype(np.uint32).view(np.float32)  # the low 32 bits
+        n_valid, n_inside = int(np.count_nonzero(valid)), len(first)
         counts = (len(cell), n_valid - n_inside, len(r) - n_valid, n_inside - len(cell))
-        # caller (resized) pixel -> model pixel, only inside the window the model sees
-        my, mx = rws - self.ya.caller + self.ya.model, cols - self.xa.caller + self.xa.model
-        seen = ((rws >= self.ya.caller) & (rws < self.ya.caller + self.ya.length)
-                & (cols >= self.xa.caller) & (cols < self.xa.caller + self.xa.length))
-        index = my[seen] * self.xa.target + mx[seen]
-        plane.flat[index] = zs[seen]
+        if not self.cuts:
+            index = cell
+        else:  # caller (resized) pixel -> model pixel, inside the window the model sees
+            rws, cols = np.divmod(cell, self.resized[1])
+            seen = ((rws >= ya.caller) & (rws < ya.caller + ya.length)
+                    & (cols >= xa.caller) & (cols < xa.caller + xa.length))
+            rws, cols, zs = rws[seen], cols[seen], zs[seen]
+            index = (rws + (ya.model - ya.caller)) * xa.target + (cols + (xa.model - xa.caller))
+        flat[index] = zs
         return counts, index
 
     # -- model -> caller ------------------------------------------------------------
 
     def to_caller(self, pred: np.ndarray) -> np.ndarray:
-        """The model's Ht x Wt prediction at the caller's H x W."""
+        """The model's whole Ht x Wt prediction (contract 1) at the caller's H x W."""
         ya, xa = self.ya, self.xa
         if ya.identity and xa.identity:
-            out = pred  # the session's fresh output: no copy needed
-        else:
-            out = pred[ya.model_slice(), xa.model_slice()]
-            (top, bottom), (left, right) = ya.caller_border(), xa.caller_border()
-            if top or bottom or left or right:
-                out = cv2.copyMakeBorder(out, top, bottom, left, right, cv2.BORDER_REPLICATE)
-            elif not self.scaled:
-                out = out.copy()  # not a view into the session's output
+            return pred  # the session's fresh output: no copy needed
+        window = pred[ya.model_slice(), xa.model_slice()]
+        if not (self.cuts or self.scaled):
+            return window.copy()  # not a view into the session's output
+        return self.from_window(window)
+
+    def from_window(self, pred: np.ndarray) -> np.ndarray:
+        """The model's prediction on :attr:`window` (contract 2 answers only that) at the
+        caller's H x W: the cut border filled from the nearest predicted pixel, resized
+        back if the frame was resized; as it is (the session's fresh output) otherwise."""
+        if self._window_is_caller:
+            return pred
+        (top, bottom), (left, right) = self.ya.caller_border(), self.xa.caller_border()
+        out = pred
+        if top or bottom or left or right:
+            out = cv2.copyMakeBorder(out, top, bottom, left, right, cv2.BORDER_REPLICATE)
         if self.scaled:
             return cv2.resize(out, self.caller[::-1], interpolation=cv2.INTER_LINEAR)
         return np.ascontiguousarray(out, dtype=np.float32)

@@ -8,24 +8,43 @@ The integrator's API is one class and one method::
 numpy in, numpy out; no torch. Everything else here (``timings``, ``model_card``,
 ``last_landmark_stats``, ``providers``) is advanced.
 
-The ONNX graph contract (version 1; ``acdc_export.onnx_export`` writes it)
+The ONNX graph contract (version 2; ``acdc_export.onnx_export`` writes it)
 --------------------------------------------------------------------------
-Inputs, all float32, NCHW with N = 1 (or symbolic) and C = 1:
+Inputs, NCHW with N = 1 (or symbolic) and C = 1, at the model's size H x W (the frame
+centred in it, :mod:`acdc_edge.framing`):
 
-- ``ir``     (1, 1, H, W) the raw left IR image, 0..255 (not normalised);
-- ``depth``  (1, 1, H, W) the sensor's depth in metres, 0 = no depth;
-- ``sparse`` (1, 1, H, W) landmark depth in metres at landmark pixels, 0 elsewhere.
+- ``ir``          (1, 1, H, W) uint8, the raw left IR image (not normalised), the border
+  around the frame edge-replicated;
+- ``depth``       (1, 1, H, W) uint16, the sensor's depth in its units, 0 = no depth (and
+  in the border), and ``depth_scale`` (1, 1, 1, 1) float32, metres per unit: the graph
+  takes depth x depth_scale (broadcast). Depth already in metres goes in as a
+  (1, 1, 1, 1) ``depth`` of 1 with the (1, 1, H, W) metres as ``depth_scale``;
+- ``sparse``      (1, 1, H, W) float32, landmark depth in metres at landmark pixels, 0
+  elsewhere;
+- ``window``      (4,) int64, ``[top, left, height, width]``: the caller's frame in the
+  model's.
 
-Output: ``depth_out`` (1, 1, H, W) float32, depth in metres. Every normalisation (IR
-mean 85 / std 55, depth to disparity, the 0.3..20 m range) lives inside the graph, so
-training and runtime cannot drift. H and W are either fixed (the shipped lite model:
-480 x 864, which holds every D435 mode whole; before issue 10, 480 x 832) or symbolic;
-a symbolic graph accepts multiples of ``acdc.size_multiple`` (default 32). A fixed size
-must be a multiple of it and agree with the card's ``input_size``; the warm-up answer
-must have the input's size and be finite, or the model is refused at load.
+Output: ``depth_out`` (1, 1, height, width) float32, depth in metres on ``window``. The
+conversions (uint8 / uint16 to float, the depth scale) and the crop run inside the
+graph, next to the network's first and last layers, so ``complete`` makes no full-frame
+numpy pass on an 832x480 frame and only same-dtype copies on an 848x480 one
+(``acdc_export.graph_framing``). Every normalisation (IR mean 85 / std 55, depth to
+disparity, the 0.3..20 m range) lives inside the graph too, so training and runtime
+cannot drift. H and W are either fixed (the shipped lite model: 480 x 864, which holds
+every D435 mode whole) or symbolic; a symbolic graph accepts multiples of
+``acdc.size_multiple`` (default 32). A fixed size must be a multiple of it and agree with
+the card's ``input_size``; the warm-up answer must have the window's size and be finite,
+or the model is refused at load.
+
+Version 1 (models exported before issue 10's last step) is still run: inputs ``ir``,
+``depth``, ``sparse``, all float32 (1, 1, H, W) (raw IR 0..255, metres, metres), output
+(1, 1, H, W) at the model's size; the runtime then converts each frame in numpy (slower:
+bench/bench_runtime.py times complete() through both). A card that names a newer
+contract than this runtime knows, or one that disagrees with the graph's inputs, is
+refused at load.
 
 ``metadata_props`` hold the model card: keys ``acdc.<field>``, each value a JSON text:
-``acdc.contract`` (1), ``acdc.version``, ``acdc.backbone``, ``acdc.exchange``,
+``acdc.contract`` (2), ``acdc.version``, ``acdc.backbone``, ``acdc.exchange``,
 ``acdc.fusion``, ``acdc.input_size`` ([H, W] or null), ``acdc.size_multiple``,
 ``acdc.depth_range`` ([min, max] metres), ``acdc.trained`` (bool), ``acdc.training``
 (data, seed, epochs...), ``acdc.metrics`` (measured, with the frames they came from),
@@ -59,6 +78,7 @@ from acdc_edge.frame_checks import check_depth, check_ir, check_landmarks
 from acdc_edge.framing import Framing
 from acdc_edge.landmarks import RasteriseStats
 from acdc_edge.session import (  # noqa: F401 - re-exported: the runtime's public names
+    CONTRACT_INPUTS,
     CONTRACT_VERSION,
     DEFAULT_MODEL,
     INPUT_NAMES,
@@ -85,6 +105,14 @@ DEFAULT_INPUT_SIZE = (480, 832)  # (H, W) warm-up size of a symbolic graph
 # providers on which binding inputs/outputs avoids host<->device staging per call
 _IO_BINDING_PROVIDERS = {"TensorrtExecutionProvider", "CUDAExecutionProvider"}
 _MAX_FRAMINGS = 8  # caller sizes whose plan and buffers are kept
+# contract 2's depth input for depth given in metres (the metres go in as depth_scale)
+_ONE_UNIT = np.ones((1, 1, 1, 1), np.uint16)
+_ONE_UNIT.setflags(write=False)
+# per contract: the dtype of each per-thread input buffer
+_BUFFER_DTYPES = {
+    1: {"ir": np.float32, "depth": np.float32, "sparse": np.float32},
+    2: {"ir": np.uint8, "depth": np.uint16, "depth_metres": np.float32, "sparse": np.float32},
+}
 
 
 class AcdcRuntime:
@@ -115,9 +143,11 @@ class AcdcRuntime:
         FileNotFoundError: ``model`` names no file.
 
     Loading runs one warm-up inference on a plain frame (TensorRT builds its engine then,
-    CPU allocates its arenas), so the first ``complete`` is not an outlier. Inputs are
-    converted into per-thread buffers reused across calls; on CUDA / TensorRT the
-    session runs through IO binding. ``complete`` may be called from several threads at
+    CPU allocates its arenas), so the first ``complete`` is not an outlier. A frame of
+    the model's size goes to the session as the caller's own arrays; others are framed
+    into per-thread buffers reused across calls (contract 2: same-dtype copies; the
+    conversions to float32 run in the graph); on CUDA / TensorRT the session runs
+    through IO binding. ``complete`` may be called from several threads at
     once (onnxruntime sessions are thread safe; the bookkeeping here is locked).
     """
 
@@ -141,9 +171,14 @@ class AcdcRuntime:
                 "auto" if auto else "as listed",
                 self.providers[0],
             )
-        self.input_size: tuple[int, int] | None = check_contract(self._session, self.model_path)
         meta = self._session.get_modelmeta()
         self.model_card: dict[str, Any] = parse_card(meta.custom_metadata_map)
+        self.contract, self.input_size = check_contract(
+            self._session, self.model_path, self.model_card)
+        if self.contract < CONTRACT_VERSION:
+            log.info("model %s follows graph contract %d (float32 inputs): frames are "
+                     "converted in numpy; re-export it (acdc-export onnx) for contract %d",
+                     self.model_path.name, self.contract, CONTRACT_VERSION)
         self._size_multiple = int(self.model_card.get("size_multiple") or DEFAULT_SIZE_MULTIPLE)
         if self.input_size is not None:
             check_fixed_size(self.model_path, self.input_size, self.model_card,
@@ -159,6 +194,7 @@ class AcdcRuntime:
         self._local = threading.local()
         self._framings: dict[tuple[int, int], Framing] = {}
         self._zero_inputs: dict[tuple[int, int], np.ndarray] = {}
+        self._scale_inputs: dict[float, np.ndarray] = {}
         self._warm_up()
 
     # -- public -----------------------------------------------------------------------
@@ -195,41 +231,13 @@ class AcdcRuntime:
             RuntimeError: onnxruntime failed while running the model.
         """
         t0 = time.perf_counter()
-        ir = check_ir(ir)
-        height, width = ir.shape
-        depth_m, scale = check_depth(depth, (height, width), depth_scale)
-        rows, sparse = check_landmarks(landmarks, (height, width))
-        plan = self._framing(height, width)
-        buffers = self._buffers(plan)
-        feeds = {
-            "ir": plan.to_model(plan.resize_ir(ir), buffers["ir"], replicate=True),
-            "depth": plan.to_model(plan.resize_depth(depth_m), buffers["depth"], scale=scale),
-        }
+        plan, feeds, rows, sparse = self._frame_inputs(ir, depth, landmarks, depth_scale)
         t1 = time.perf_counter()
-        stats = None
-        if sparse is not None and plan.scaled:  # as rows: resizing would lose landmarks
-            v, u = np.nonzero(sparse)
-            rows = np.column_stack([u, v, sparse[v, u]]).astype(np.float64)
-            sparse, from_image = None, True
-        else:
-            from_image = False
-        if rows is not None:
-            # straight into the model buffer; only last call's landmark pixels are cleared
-            previous = self._local.sparse_written.get(plan.caller)
-            counts, written = plan.rasterise_rows(rows, buffers["sparse"], previous)
-            self._local.sparse_written[plan.caller] = written
-            feeds["sparse"] = buffers["sparse"]
-            if not from_image:
-                stats = RasteriseStats(*counts)
-        elif sparse is None:
-            feeds["sparse"] = self._zeros(plan.model_size)
-        else:
-            feeds["sparse"] = plan.to_model(sparse, buffers["sparse"])
-            self._local.sparse_written[plan.caller] = None  # the whole window was written
+        feeds["sparse"], stats = self._sparse_input(plan, rows, sparse)
         t2 = time.perf_counter()
         pred = self._run(feeds)[0, 0]
         t3 = time.perf_counter()
-        out = plan.to_caller(pred)
+        out = plan.from_window(pred) if self.contract >= 2 else plan.to_caller(pred)
         t4 = time.perf_counter()
         self._timings.record(
             (t1 - t0) * 1e3, (t2 - t1) * 1e3, (t3 - t2) * 1e3, (t4 - t3) * 1e3, (t4 - t0) * 1e3
@@ -238,6 +246,20 @@ class AcdcRuntime:
             with self._state_lock:
                 self._last_landmark_stats = stats
         return out
+
+    def model_inputs(
+        self,
+        ir: np.ndarray,
+        depth: np.ndarray,
+        landmarks: np.ndarray | None = None,
+        depth_scale: float | None = None,
+    ) -> dict[str, np.ndarray]:
+        """The session feeds ``complete`` builds for these arguments (advanced: for
+        benchmarks and debugging), as copies: name -> array, as in the graph contract
+        above. Same checks and errors as ``complete``."""
+        plan, feeds, rows, sparse = self._frame_inputs(ir, depth, landmarks, depth_scale)
+        feeds["sparse"], _ = self._sparse_input(plan, rows, sparse)
+        return {name: np.array(arr, copy=True) for name, arr in feeds.items()}
 
     def framing(self, height: int, width: int) -> Framing:
         """How a ``width`` x ``height`` frame is fed to this model (advanced): its resized
@@ -306,7 +328,54 @@ class AcdcRuntime:
                 self._framings[key] = plan
         return plan
 
-    def _buffers(self, plan: Framing) -> dict[str, np.ndarray]:
+    def _frame_inputs(self, ir, depth, landmarks, depth_scale):
+        """The checks, then the IR and depth feeds (contract 2: the raw arrays at the
+        model's size, no conversion; contract 1: float32 in numpy). Returns (plan, feeds,
+        landmark rows or None, sparse image or None)."""
+        ir = check_ir(ir)
+        height, width = ir.shape
+        depth, scale = check_depth(depth, (height, width), depth_scale)
+        rows, sparse = check_landmarks(landmarks, (height, width))
+        plan = self._framing(height, width)
+        buffers = self._buffers(plan)
+        feeds = {"ir": plan.to_model(plan.resize_ir(ir), buffers["ir"], replicate=True)}
+        depth = plan.resize_depth(depth)
+        if self.contract < 2:
+            feeds["depth"] = plan.to_model(depth, buffers["depth"], scale=scale)
+        elif scale is not None:  # z16 units: the graph scales them
+            feeds["depth"] = plan.to_model(depth, buffers["depth"])
+            feeds["depth_scale"] = self._scale_input(scale)
+        else:  # metres: one unit, the metres as the per-pixel scale
+            feeds["depth"] = _ONE_UNIT
+            feeds["depth_scale"] = plan.to_model(depth, buffers["depth_metres"])
+        if self.contract >= 2:
+            feeds["window"] = plan.window
+        return plan, feeds, rows, sparse
+
+    def _sparse_input(self, plan: Framing, rows, sparse):
+        """The sparse feed (rows rasterised straight into this thread's buffer, only the
+        last call's landmark pixels cleared) and the rows' stats (None for an image)."""
+        stats = None
+        if sparse is not None and plan.scaled:  # as rows: resizing would lose landmarks
+            v, u = np.nonzero(sparse)
+            rows = np.column_stack([u, v, sparse[v, u]]).astype(np.float64)
+            sparse, from_image = None, True
+        else:
+            from_image = False
+        buffers = self._buffers(plan)
+        if rows is not None:
+            previous = self._local.sparse_written.get(plan.caller)
+            counts, written = plan.rasterise_rows(rows, buffers["sparse"], previous)
+            self._local.sparse_written[plan.caller] = written
+            if not from_image:
+                stats = RasteriseStats(*counts)
+            return buffers["sparse"], stats
+        if sparse is None:
+            return self._zeros(plan.model_size), None
+        self._local.sparse_written[plan.caller] = None  # the whole window was written
+        return plan.to_model(sparse, buffers["sparse"]), None
+
+    def _buffers(self, plan: Framing) -> _InputBuffers:
         """This thread's input buffers for a caller size: reused across calls (a fresh
         1.6 MB array per input costs page faults, ~0.3 ms each); zero outside the window."""
         cache = getattr(self._local, "buffers", None)
@@ -314,15 +383,24 @@ class AcdcRuntime:
             cache = self._local.buffers = {}
             self._local.sparse_written = {}  # caller size -> landmark pixels in the buffer
         key = plan.caller
-        if key not in cache:
+        buffers = cache.get(key)
+        if buffers is None:
             if len(cache) >= 4:  # a caller cycling through sizes: keep memory bounded
                 cache.clear()
                 self._local.sparse_written.clear()
             self._local.sparse_written[key] = np.zeros(0, np.int64)  # a zeroed buffer
-            cache[key] = {
-                name: np.zeros((1, 1, *plan.model_size), np.float32) for name in INPUT_NAMES
-            }
-        return cache[key]
+            buffers = cache[key] = _InputBuffers(plan.model_size, _BUFFER_DTYPES[self.contract])
+        return buffers
+
+    def _scale_input(self, scale: float) -> np.ndarray:
+        """A shared (1, 1, 1, 1) float32 ``depth_scale`` input (read only)."""
+        arr = self._scale_inputs.get(scale)
+        if arr is None:
+            arr = np.full((1, 1, 1, 1), scale, np.float32)
+            arr.setflags(write=False)
+            if len(self._scale_inputs) < 16:  # a caller varying the scale: bounded
+                self._scale_inputs[scale] = arr
+        return arr
 
     def _zeros(self, size: tuple[int, int]) -> np.ndarray:
         """A shared all-zero input (read only: onnxruntime never writes its inputs)."""
@@ -333,15 +411,45 @@ class AcdcRuntime:
 
     def _warm_up(self) -> None:
         """One run on a plain frame (IR 100, depth 2 m, no landmarks): allocates the
-        arenas, and checks the answer's size and finiteness."""
+        arenas, and checks the answer's size and finiteness (contract 2: on a window one
+        pixel in from each side, so a graph that ignores ``window`` is caught)."""
         size = self.input_size or tuple(self.model_card.get("input_size") or DEFAULT_INPUT_SIZE)
-        feeds = {
-            "ir": np.full((1, 1, *size), 100.0, np.float32),
-            "depth": np.full((1, 1, *size), 2.0, np.float32),
-            "sparse": np.zeros((1, 1, *size), np.float32),
-        }
+        if self.contract >= 2:
+            inset = [1 if n > 2 else 0 for n in size]
+            window = np.array([*inset, *(n - 2 * i for n, i in zip(size, inset, strict=True))],
+                              np.int64)
+            feeds = {
+                "ir": np.full((1, 1, *size), 100, np.uint8),
+                "depth": np.full((1, 1, *size), 2000, np.uint16),
+                "depth_scale": np.full((1, 1, 1, 1), 0.001, np.float32),
+                "sparse": np.zeros((1, 1, *size), np.float32),
+                "window": window,
+            }
+            answer = tuple(int(n) for n in window[2:])
+            asked = (f"a {size[1]}x{size[0]} input with window {window.tolist()} "
+                     "(top, left, height, width)")
+        else:
+            feeds = {
+                "ir": np.full((1, 1, *size), 100.0, np.float32),
+                "depth": np.full((1, 1, *size), 2.0, np.float32),
+                "sparse": np.zeros((1, 1, *size), np.float32),
+            }
+            answer, asked = size, None
         try:
             out = self._run(feeds)
         except RuntimeError as exc:
             raise ValueError(str(exc)) from exc.__cause__
-        check_output(self.model_path, out, size)
+        check_output(self.model_path, out, answer, asked)
+
+
+class _InputBuffers(dict):
+    """One thread's model-size input buffers for one caller size, by input name, each
+    made (zeroed) on first use with its contract's dtype."""
+
+    def __init__(self, size: tuple[int, int], dtypes: dict[str, type]) -> None:
+        super().__init__()
+        self._size, self._dtypes = size, dtypes
+
+    def __missing__(self, name: str) -> np.ndarray:
+        buffer = self[name] = np.zeros((1, 1, *self._size), self._dtypes[name])
+        return buffer

@@ -1,6 +1,7 @@
 """The onnxruntime side of ``AcdcRuntime``: which model file, which providers, the session
-options (threads, spinning), the graph contract check, and onnxruntime's errors turned
-into one-line Python errors that name the model.
+options (threads, spinning), the graph contract check (versions 1 and 2, documented in
+:mod:`acdc_edge.runtime`), and onnxruntime's errors turned into one-line Python errors
+that name the model.
 
 Thread spinning: onnxruntime's intra-op workers busy-wait for work between operators by
 default. On an idle machine that saves a few milliseconds a frame; when another process
@@ -27,8 +28,14 @@ from onnxruntime.capi import onnxruntime_pybind11_state as ort_errors
 
 log = logging.getLogger("acdc_edge.runtime")
 
-CONTRACT_VERSION = 1
-INPUT_NAMES = ("ir", "depth", "sparse")
+CONTRACT_VERSION = 2  # the contract this runtime's export writes; it also runs version 1
+# per contract version: the graph's inputs (name, onnxruntime type), in feed order
+CONTRACT_INPUTS = {
+    1: (("ir", "tensor(float)"), ("depth", "tensor(float)"), ("sparse", "tensor(float)")),
+    2: (("ir", "tensor(uint8)"), ("depth", "tensor(uint16)"), ("depth_scale", "tensor(float)"),
+        ("sparse", "tensor(float)"), ("window", "tensor(int64)")),
+}
+INPUT_NAMES = tuple(name for name, _ in CONTRACT_INPUTS[CONTRACT_VERSION])
 OUTPUT_NAME = "depth_out"
 CARD_PREFIX = "acdc."
 
@@ -189,39 +196,81 @@ def parse_card(meta: dict[str, str]) -> dict[str, Any]:
     return card
 
 
-def check_contract(session: ort.InferenceSession, path: Path) -> tuple[int, int] | None:
-    """The graph's fixed (H, W), or None for symbolic H, W; ValueError when its inputs or
-    output are not the contract's."""
+def check_contract(
+    session: ort.InferenceSession, path: Path, card: dict[str, Any] | None = None
+) -> tuple[int, tuple[int, int] | None]:
+    """(the graph's contract version, its fixed (H, W) or None for symbolic H, W);
+    ValueError when its inputs / output are no contract's or disagree with its card."""
     inputs = {i.name: i for i in session.get_inputs()}
     outputs = {o.name: o for o in session.get_outputs()}
-    got = sorted(inputs)
-    if sorted(INPUT_NAMES) != got or OUTPUT_NAME not in outputs:
+    declared = (card or {}).get("contract")
+    known = ", ".join(map(str, sorted(CONTRACT_INPUTS)))
+    if isinstance(declared, int) and declared > CONTRACT_VERSION:
         raise ValueError(
-            f"model {path} does not follow the acdc-edge graph contract: "
-            f"inputs {list(INPUT_NAMES)} -> output {OUTPUT_NAME!r} expected, got inputs "
-            f"{got} -> outputs {sorted(outputs)}"
+            f"model {path} follows graph contract {declared}, newer than this acdc-edge "
+            f"knows ({known}): upgrade acdc-edge"
         )
+    version = next((v for v, spec in CONTRACT_INPUTS.items()
+                    if sorted(inputs) == sorted(n for n, _ in spec)), None)
+    if version is None or OUTPUT_NAME not in outputs:
+        wanted = " or ".join(f"{[n for n, _ in spec]} (contract {v})"
+                             for v, spec in sorted(CONTRACT_INPUTS.items(), reverse=True))
+        raise ValueError(
+            f"model {path} does not follow the acdc-edge graph contract: inputs "
+            f"{wanted} -> output {OUTPUT_NAME!r} expected, got inputs {sorted(inputs)} -> "
+            f"outputs {sorted(outputs)}"
+        )
+    if isinstance(declared, int) and declared != version:
+        raise ValueError(
+            f"model {path}: its card says graph contract {declared} but its inputs are "
+            f"contract {version}'s ({sorted(inputs)}); re-export it"
+        )
+    images = ("ir", "sparse") if version == 2 else ("ir", "depth", "sparse")
     shapes = []
-    for name in INPUT_NAMES + (OUTPUT_NAME,):
-        arg = inputs.get(name) or outputs[name]
+    for name, kind in CONTRACT_INPUTS[version]:
+        arg = inputs[name]
         shape = list(arg.shape)
-        # N is 1 (or symbolic); C is 1, though shape inference may leave the output's
-        # symbolic
-        rank_ok = len(shape) == 4
-        n_ok = rank_ok and (shape[0] == 1 or not isinstance(shape[0], int))
-        c_ok = rank_ok and (
-            shape[1] == 1 or (name == OUTPUT_NAME and not isinstance(shape[1], int))
-        )
-        if arg.type != "tensor(float)" or not (n_ok and c_ok):
+        if name == "window":  # (4,) [top, left, height, width]
+            ok = shape in ([4], [None]) or (len(shape) == 1 and not isinstance(shape[0], int))
+            form = "(4,)"
+        else:
+            ok = _nchw_ok(shape, output=False)
+            form = "(1, 1, H, W)"
+        if arg.type != kind or not ok:
             raise ValueError(
-                f"model {path} does not follow the acdc-edge graph contract: "
-                f"{name!r} must be a float32 (1, 1, H, W) tensor, got {arg.type} {shape}"
+                f"model {path} does not follow the acdc-edge graph contract {version}: "
+                f"{name!r} must be a {_TYPE_WORDS[kind]} {form} tensor, got {arg.type} {shape}"
             )
-        shapes.append(tuple(shape[2:]))
-    if len(set(shapes[:3])) != 1:
-        raise ValueError(f"model {path}: inputs differ in size: {shapes[:3]}")
+        if name in images:
+            shapes.append(tuple(shape[2:]))
+    out = outputs[OUTPUT_NAME]
+    if out.type != "tensor(float)" or not _nchw_ok(list(out.shape), output=True):
+        raise ValueError(
+            f"model {path} does not follow the acdc-edge graph contract {version}: "
+            f"{OUTPUT_NAME!r} must be a float32 (1, 1, H, W) tensor, got {out.type} "
+            f"{list(out.shape)}"
+        )
+    if version == 1:
+        shapes.append(tuple(out.shape[2:]))
+    if len(set(shapes[: len(images)])) != 1:
+        raise ValueError(f"model {path}: inputs differ in size: {shapes[: len(images)]}")
     h, w = shapes[0]
-    return (h, w) if isinstance(h, int) and isinstance(w, int) else None
+    size = (h, w) if isinstance(h, int) and isinstance(w, int) else None
+    return version, size
+
+
+_TYPE_WORDS = {"tensor(float)": "float32", "tensor(uint8)": "uint8",
+               "tensor(uint16)": "uint16", "tensor(int64)": "int64"}
+
+
+def _nchw_ok(shape: list, output: bool) -> bool:
+    """Rank 4, N 1 (or symbolic), C 1 (shape inference may leave an output's C
+    symbolic)."""
+    if len(shape) != 4:
+        return False
+    n_ok = shape[0] == 1 or not isinstance(shape[0], int)
+    c_ok = shape[1] == 1 or (output and not isinstance(shape[1], int))
+    return n_ok and c_ok
 
 
 def check_fixed_size(path: Path, size: tuple[int, int], card: dict[str, Any],
@@ -241,12 +290,16 @@ def check_fixed_size(path: Path, size: tuple[int, int], card: dict[str, Any],
         )
 
 
-def check_output(path: Path, out: np.ndarray, size: tuple[int, int]) -> None:
-    """The warm-up answer: (1, 1, H, W) at the input size, finite and positive."""
+def check_output(path: Path, out: np.ndarray, size: tuple[int, int],
+                 asked: str | None = None) -> None:
+    """The warm-up answer: (1, 1, H, W) at ``size`` (the input's, or the window's for
+    contract 2; ``asked`` says which), finite."""
     if out.shape != (1, 1, *size):
+        asked = asked or f"a {size[1]}x{size[0]} input"
         raise ValueError(
-            f"model {path} answers a {size[1]}x{size[0]} input with shape {out.shape}; the "
-            f"contract is depth_out (1, 1, {size[0]}, {size[1]}), the input's size"
+            f"model {path} answers {asked} with shape {out.shape}; the contract is "
+            f"depth_out (1, 1, {size[0]}, {size[1]})"
+            + ("" if "window" in asked else ", the input's size")
         )
     if not np.isfinite(out).all():
         bad = int(np.count_nonzero(~np.isfinite(out)))

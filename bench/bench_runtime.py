@@ -6,16 +6,24 @@ shared machine hits them alike; medians over ``--calls`` (>= 100) calls after
 less than wall time when other processes share the cores).
 
 1. overhead: ``complete()`` against a bare ``session.run`` of the same session on the
-   same pre-converted inputs (300 landmark rows, uint16 depth), paired call by call:
-   832x480 on a 480x832 model (nothing to crop or pad) and 848x480 on the 480x864 model
-   (the shipped size: the whole D435 frame); on the lite model and on an add-only graph
-   (whose sub-ms run leaves the overhead visible on a busy machine). Goal: <= 1 ms.
+   same inputs, built once by ``AcdcRuntime.model_inputs`` (300 landmark rows, uint16
+   depth), paired call by call: 832x480 on a 480x832 model (nothing to crop or pad) and
+   848x480 on the 480x864 model (the shipped size: the whole D435 frame); on the lite
+   model and on an add-only graph (whose sub-ms run leaves the overhead visible on a
+   busy machine); and the same on contract-1 exports of the network (float32 inputs
+   converted in numpy: the runtime before graph contract 2). Goal: <= 1 ms. With
+   contract 2 the session's inputs are the raw uint8 / uint16 arrays and the bare run
+   includes their conversion and the crop, so 3. below also times ``complete()`` itself
+   through both contracts.
 2. graphs (bare ``session.run``, 832x480): the model shipped before issue 10
    (acdc_edge/models/acdc-lite.onnx), the same network as the new lite model
    (AcdcNet lite, push-pull prior, net_scale 0.5, residual gate "holes") through the
    reference graph (the training layout) and through the fast graph, fp32 and int8.
-3. spinning on and off, ``complete()`` on the 480x864 fast model, alone.
-4. what a robot sees: the same, while the native landmark tracker tracks simulator
+3. contracts: ``complete()`` through a contract-1 export (float32 inputs, converted in
+   numpy) and a contract-2 export (raw inputs, conversion and crop in the graph) of the
+   same network, alternately, at 832x480 (480x832 models) and 848x480 (480x864).
+4. spinning on and off, ``complete()`` on the 480x864 fast model, alone.
+5. what a robot sees: the same, while the native landmark tracker tracks simulator
    passive frames in a second thread, at the camera's rate (15 passive frames/s) and
    flat out; also one intra-op thread. Goals: lite ``complete()`` <= 20 ms alone and
    <= 30 ms beside the tracker.
@@ -24,6 +32,7 @@ The lite networks are untrained (``AcdcNet(conf)``, or ``--checkpoint``): weight
 change the latency. Prints a table and writes bench/results/runtime.json.
 
     .venv/bin/python bench/bench_runtime.py [--calls 100] [--checkpoint runs/x/best.pt]
+        [--only overhead,contracts]
 """
 
 from __future__ import annotations
@@ -42,13 +51,13 @@ from pathlib import Path
 import numpy as np
 import onnxruntime as ort
 
-from acdc_edge.landmarks import rasterise_landmarks
 from acdc_edge.runtime import AcdcRuntime
 
 HERE = Path(__file__).resolve().parent
 H, W = 480, 832
 LITE_CONF = {"backbone": "lite", "prior": "pushpull", "net_scale": 0.5, "residual_gate": "holes"}
 GOALS = {"overhead_ms": 1.0, "lite_complete_ms": 20.0, "lite_beside_tracker_ms": 30.0}
+PARTS = ("overhead", "graphs", "contracts", "spinning")
 
 
 def frame(width: int, seed: int = 0, landmarks: int = 300):
@@ -63,15 +72,14 @@ def frame(width: int, seed: int = 0, landmarks: int = 300):
 
 
 def bare_feeds(rt: AcdcRuntime, ir, depth, rows) -> dict[str, np.ndarray]:
-    """The model inputs complete() would build, built once (framing included)."""
+    """The session inputs complete() builds for this frame, built once (copies)."""
+    return rt.model_inputs(ir, depth, rows)
+
+
+def bare_answer(rt: AcdcRuntime, ir, out: np.ndarray) -> np.ndarray:
+    """A bare run's answer at the caller's size, as complete() brings it back."""
     plan = rt.framing(*ir.shape)
-    bufs = {n: np.zeros((1, 1, *plan.model_size), np.float32) for n in ("ir", "depth", "sparse")}
-    sparse = rasterise_landmarks(plan.resize_rows(rows), *plan.resized)[0]
-    return {
-        "ir": plan.to_model(plan.resize_ir(ir), bufs["ir"], replicate=True).copy(),
-        "depth": plan.to_model(plan.resize_depth(depth), bufs["depth"], scale=0.001).copy(),
-        "sparse": plan.to_model(sparse, bufs["sparse"]).copy(),
-    }
+    return plan.from_window(out[0, 0]) if rt.contract >= 2 else plan.to_caller(out[0, 0])
 
 
 def interleaved(fns: dict[str, Callable[[], object]], calls: int, warmup: int) -> dict:
@@ -103,9 +111,9 @@ def overhead(rt: AcdcRuntime, width: int, calls: int, warmup: int) -> dict:
     """complete() and bare session.run alternately, same session, same inputs."""
     ir, depth, rows = frame(width)
     feeds = bare_feeds(rt, ir, depth, rows)
-    ref = rt._session.run(["depth_out"], feeds)[0][0, 0]
+    ref = bare_answer(rt, ir, rt._session.run(["depth_out"], feeds)[0])
     plan = rt.framing(*ir.shape)
-    np.testing.assert_allclose(rt.complete(ir, depth, rows), plan.to_caller(ref), atol=1e-5)
+    np.testing.assert_allclose(rt.complete(ir, depth, rows), ref, atol=1e-5)
     res = interleaved(
         {"complete": lambda: rt.complete(ir, depth, rows),
          "bare": lambda: rt._session.run(["depth_out"], feeds)},
@@ -116,6 +124,7 @@ def overhead(rt: AcdcRuntime, width: int, calls: int, warmup: int) -> dict:
     return {
         "input": f"{width}x{H}",
         "model_input": "x".join(map(str, plan.model_size[::-1])),
+        "contract": rt.contract,
         "complete_ms": res["complete"]["median_ms"],
         "bare_session_run_ms": res["bare"]["median_ms"],
         "overhead_ms": float(np.median(full) - np.median(bare)),
@@ -127,22 +136,37 @@ def overhead(rt: AcdcRuntime, width: int, calls: int, warmup: int) -> dict:
 
 
 def trivial_graph(folder: Path, width: int) -> Path:
-    """A contract graph that only adds its inputs (depth + sparse + 1e-3 ir) at 480 x
-    ``width``: its session.run is a fraction of a ms and hardly contends for the cores,
-    so the runtime's own overhead shows above the noise of a shared machine."""
+    """A contract-2 graph that only adds its inputs (depth x scale + sparse + 1e-3 ir,
+    cut to the window) at 480 x ``width``: its session.run is a fraction of a ms and
+    hardly contends for the cores, so the runtime's own overhead shows above the noise of
+    a shared machine."""
     import onnx
     from onnx import TensorProto, helper, numpy_helper
 
     dims = [1, 1, H, width]
-    io = [helper.make_tensor_value_info(n, TensorProto.FLOAT, dims)
-          for n in ("ir", "depth", "sparse", "depth_out")]
+    info = helper.make_tensor_value_info
+    inputs = [info("ir", TensorProto.UINT8, dims),
+              info("depth", TensorProto.UINT16, [1, 1, "dh", "dw"]),
+              info("depth_scale", TensorProto.FLOAT, [1, 1, "sh", "sw"]),
+              info("sparse", TensorProto.FLOAT, dims),
+              info("window", TensorProto.INT64, [4])]
+    output = info("depth_out", TensorProto.FLOAT, [1, 1, "h", "w"])
     nodes = [
-        helper.make_node("Mul", ["ir", "k"], ["irk"]),
-        helper.make_node("Add", ["depth", "sparse"], ["ds"]),
-        helper.make_node("Add", ["ds", "irk"], ["depth_out"]),
+        helper.make_node("Cast", ["ir"], ["irf"], to=TensorProto.FLOAT),
+        helper.make_node("Mul", ["irf", "k"], ["irk"]),
+        helper.make_node("Cast", ["depth"], ["du"], to=TensorProto.FLOAT),
+        helper.make_node("Mul", ["du", "depth_scale"], ["dm"]),
+        helper.make_node("Add", ["dm", "sparse"], ["ds"]),
+        helper.make_node("Add", ["ds", "irk"], ["full"]),
+        helper.make_node("Slice", ["window", "c0", "c2"], ["start"]),
+        helper.make_node("Slice", ["window", "c2", "c4"], ["extent"]),
+        helper.make_node("Add", ["start", "extent"], ["end"]),
+        helper.make_node("Slice", ["full", "start", "end", "axes"], ["depth_out"]),
     ]
-    k = numpy_helper.from_array(np.array(1e-3, np.float32), "k")
-    model = helper.make_model(helper.make_graph(nodes, "trivial", io[:3], io[3:], [k]),
+    consts = [numpy_helper.from_array(np.array(1e-3, np.float32), "k")] + [
+        numpy_helper.from_array(np.array(v, np.int64), n)
+        for n, v in (("c0", [0]), ("c2", [2]), ("c4", [4]), ("axes", [2, 3]))]
+    model = helper.make_model(helper.make_graph(nodes, "trivial", inputs, [output], consts),
                               opset_imports=[helper.make_opsetid("", 17)])
     model.ir_version = 9
     path = folder / f"trivial_{width}.onnx"
@@ -165,11 +189,13 @@ def build_models(folder: Path, checkpoint: str | None) -> dict[str, Path]:
         torch.manual_seed(0)
         model = AcdcNet(LITE_CONF).eval()
     paths = {}
-    for name, graph, size in (("reference_832", "reference", (H, W)),
-                              ("fast_832", "fast", (H, W)),
-                              ("fast_864", "fast", (H, 864))):
+    for name, graph, size, contract in (("reference_832", "reference", (H, W), 2),
+                                        ("fast_832", "fast", (H, W), 2),
+                                        ("fast_864", "fast", (H, 864), 2),
+                                        ("fast_832_contract1", "fast", (H, W), 1),
+                                        ("fast_864_contract1", "fast", (H, 864), 1)):
         paths[name] = folder / f"{name}.onnx"
-        export_onnx(model, paths[name], size=size, graph=graph,
+        export_onnx(model, paths[name], size=size, graph=graph, contract=contract,
                     frames=synthetic_frames(1, size), card_extra={"notes": "bench only"})
     paths["fast_832_int8"] = quantize_int8(paths["fast_832"], folder / "fast_832_int8.onnx",
                                            synthetic_frames(8, (H, W), seed=1))
@@ -177,22 +203,37 @@ def build_models(folder: Path, checkpoint: str | None) -> dict[str, Path]:
 
 
 def graphs(paths: dict[str, Path], calls: int, warmup: int) -> dict:
-    """Bare session.run of each graph at 832x480, two threads, spinning off."""
-    opts = ort.SessionOptions()
-    opts.intra_op_num_threads = 2
-    opts.inter_op_num_threads = 1
-    opts.add_session_config_entry("session.intra_op.allow_spinning", "0")
+    """Bare session.run of each graph at 832x480, two threads, spinning off, on the
+    inputs complete() would give it (a contract-2 graph's include the conversions)."""
     ir, depth, rows = frame(W)
-    feeds = {
-        "ir": ir.astype(np.float32)[None, None],
-        "depth": (depth * np.float32(0.001))[None, None],
-        "sparse": rasterise_landmarks(rows, H, W)[0][None, None],
-    }
     fns = {}
     for name, path in paths.items():
-        sess = ort.InferenceSession(str(path), opts, providers=["CPUExecutionProvider"])
-        fns[name] = lambda s=sess: s.run(["depth_out"], feeds)
+        rt = AcdcRuntime(path, providers="cpu", threads=2)
+        feeds = bare_feeds(rt, ir, depth, rows)
+        fns[name] = lambda s=rt._session, f=feeds: s.run(["depth_out"], f)
     return _public(interleaved(fns, calls, warmup))
+
+
+def contracts(paths: dict[str, Path], calls: int, warmup: int) -> dict:
+    """complete() through the contract-1 and the contract-2 export of the same network,
+    alternately: 832x480 on the 480x832 models, 848x480 on the 480x864 ones."""
+    out = {}
+    for width, size in ((W, 832), (848, 864)):
+        ir, depth, rows = frame(width)
+        rts = {c: AcdcRuntime(paths[f"fast_{size}" + ("" if c == 2 else "_contract1")],
+                              providers="cpu") for c in (2, 1)}
+        np.testing.assert_allclose(rts[2].complete(ir, depth, rows),
+                                   rts[1].complete(ir, depth, rows), atol=1e-5)
+        args = (ir, depth, rows)
+        res = interleaved({f"contract{c}": (lambda rt=rt, a=args: rt.complete(*a))
+                           for c, rt in rts.items()}, calls, warmup)
+        entry = _public(res)
+        entry["contract2_minus_contract1_paired_median_ms"] = float(
+            np.median(res["contract2"]["_samples"] - res["contract1"]["_samples"]))
+        for c, rt in rts.items():
+            entry[f"contract{c}"]["runtime_stages_p50_ms"] = rt.timings["p50"]
+        out[f"{width}x{H}_on_{size}x{H}"] = entry
+    return out
 
 
 class TrackerThread:
@@ -268,7 +309,13 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--before", help="an older 480x832 model to time beside (e.g. the one "
                     "shipped before issue 10, from git history)")
     ap.add_argument("--out", default=str(HERE / "results" / "runtime.json"))
+    ap.add_argument("--only", help="comma-separated parts to run (overhead, graphs, "
+                    "contracts, spinning); default all (a partial run prints, and writes "
+                    "only with an explicit --out)")
     args = ap.parse_args(argv)
+    parts = set(args.only.split(",")) if args.only else set(PARTS)
+    if parts - set(PARTS):
+        ap.error(f"--only: unknown parts {sorted(parts - set(PARTS))}; known: {PARTS}")
     if args.calls < 100:
         print("note: fewer than 100 calls is below the benchmark's protocol", file=sys.stderr)
 
@@ -287,24 +334,36 @@ def main(argv: list[str] | None = None) -> int:
         "lite_conf": LITE_CONF,
     }
     with tempfile.TemporaryDirectory() as tmp:
-        for width, frame_width in ((W, W), (864, 848)):
-            rt = AcdcRuntime(trivial_graph(Path(tmp), width), providers="cpu")
-            results[f"overhead_trivial_{frame_width}"] = overhead(
-                rt, frame_width, 5 * args.calls, args.warmup)
+        if "overhead" in parts:
+            for width, frame_width in ((W, W), (864, 848)):
+                rt = AcdcRuntime(trivial_graph(Path(tmp), width), providers="cpu")
+                results[f"overhead_trivial_{frame_width}"] = overhead(
+                    rt, frame_width, 5 * args.calls, args.warmup)
         paths = build_models(Path(tmp), args.checkpoint)
-        results["overhead_832"] = overhead(
-            AcdcRuntime(paths["fast_832"], providers="cpu"), W, args.calls, args.warmup)
-        results["overhead_848"] = overhead(
-            AcdcRuntime(paths["fast_864"], providers="cpu"), 848, args.calls, args.warmup)
-        # the model shipped before issue 10 (832x480, network at full resolution), when
-        # given: `git show 9c49dd8:acdc_edge/models/acdc-lite.onnx > before.onnx`
-        shipped = {"shipped_before": Path(args.before)} if args.before else {}
-        results["graphs_bare_832"] = graphs(
-            {**shipped, **{k: paths[k] for k in ("reference_832", "fast_832", "fast_832_int8")}},
-            args.calls, args.warmup)
-        results["spinning_848"] = spinning(paths["fast_864"], args.calls, args.warmup)
+        if "overhead" in parts:
+            for suffix in ("", "_contract1"):  # contract 1: the runtime before graph contract 2
+                results[f"overhead_832{suffix}"] = overhead(
+                    AcdcRuntime(paths[f"fast_832{suffix}"], providers="cpu"), W, args.calls,
+                    args.warmup)
+                results[f"overhead_848{suffix}"] = overhead(
+                    AcdcRuntime(paths[f"fast_864{suffix}"], providers="cpu"), 848, args.calls,
+                    args.warmup)
+        if "graphs" in parts:
+            # the model shipped before issue 10 (832x480, network at full resolution), when
+            # given: `git show 9c49dd8:acdc_edge/models/acdc-lite.onnx > before.onnx`
+            shipped = {"shipped_before": Path(args.before)} if args.before else {}
+            results["graphs_bare_832"] = graphs(
+                {**shipped,
+                 **{k: paths[k] for k in ("reference_832", "fast_832", "fast_832_int8")}},
+                args.calls, args.warmup)
+        if "contracts" in parts:
+            results["contracts"] = contracts(paths, args.calls, args.warmup)
+        if "spinning" in parts:
+            results["spinning_848"] = spinning(paths["fast_864"], args.calls, args.warmup)
     results["machine"]["load_average_at_end"] = os.getloadavg()
     _print(results, args.calls)
+    if args.only and args.out == ap.get_default("out"):
+        return 0  # a partial run does not replace the full results
     out = Path(args.out)
     out.parent.mkdir(parents=True, exist_ok=True)
     out.write_text(json.dumps(results, indent=1) + "\n")
@@ -318,19 +377,34 @@ def _print(r: dict, calls: int) -> None:
           f"{calls} calls; load average {m['load_average_at_start'][0]:.2f} at start, "
           f"{m['load_average_at_end'][0]:.2f} at end")
     print(f"{'':48s} {'median ms':>10s} {'CPU ms':>8s}")
-    for key in ("overhead_trivial_832", "overhead_trivial_848", "overhead_832", "overhead_848"):
+    for key in ("overhead_trivial_832", "overhead_trivial_848", "overhead_832", "overhead_848",
+                "overhead_832_contract1", "overhead_848_contract1"):
+        if key not in r:
+            continue
         o = r[key]
         what = "trivial (add-only) " if "trivial" in key else ""
-        print(f"{o['input']} on a {o['model_input']} {what}model")
+        print(f"{o['input']} on a {o['model_input']} {what}model (graph contract "
+              f"{o['contract']})")
         print(f"  {'bare session.run':46s} {o['bare_session_run_ms']:10.2f}")
         print(f"  {'complete()':46s} {o['complete_ms']:10.2f}")
         print(f"  {'overhead, paired median (goal <= 1 ms)':46s} "
               f"{o['overhead_paired_median_ms']:10.3f}")
-        print(f"  {'checks + rasterise + post, p50':46s} {o['overhead_stages_sum_p50_ms']:10.3f}")
-    print("bare session.run at 832x480, 2 threads, no spinning")
-    for name, g in r["graphs_bare_832"].items():
-        print(f"  {name:46s} {g['median_ms']:10.2f} {g['cpu_ms_per_call']:8.1f}")
-    for label, res in r["spinning_848"].items():
+        stages = ", ".join(f"{k} {v:.3f}" for k, v in o["runtime_stages_p50_ms"].items()
+                           if k != "total")
+        print(f"  {'checks + rasterise + post, p50':46s} {o['overhead_stages_sum_p50_ms']:10.3f}"
+              f"   ({stages})")
+    if "graphs_bare_832" in r:
+        print("bare session.run at 832x480, 2 threads, no spinning")
+        for name, g in r["graphs_bare_832"].items():
+            print(f"  {name:46s} {g['median_ms']:10.2f} {g['cpu_ms_per_call']:8.1f}")
+    for label, res in r.get("contracts", {}).items():
+        print(f"complete() {label.replace('_on_', ' on ')} models, graph contract 1 vs 2")
+        for name in ("contract1", "contract2"):
+            g = res[name]
+            print(f"  {name:46s} {g['median_ms']:10.2f} {g['cpu_ms_per_call']:8.1f}")
+        print(f"  {'contract 2 - contract 1, paired median':46s} "
+              f"{res['contract2_minus_contract1_paired_median_ms']:10.3f}")
+    for label, res in r.get("spinning_848", {}).items():
         extra = (f" (tracker {res['tracker_ms_per_frame_median']:.1f} ms/frame)"
                  if "tracker_ms_per_frame_median" in res else "")
         print(f"complete() 848x480 on the 864 fast model, {label}{extra}")

@@ -16,7 +16,9 @@
 # OUT_DIR     environment, default acdc_edge/models
 #
 # The fp32 model is the fast graph (acdc_export.fast_graph) at a fixed 864x480, which holds
-# every D435 mode whole once the runtime has resized it to height 480. The int8 model is
+# every D435 mode whole once the runtime has resized it to height 480, behind graph
+# contract 2 (acdc_export.graph_framing: raw uint8 IR and uint16 depth x depth_scale in,
+# the answer cut to the caller's window in the graph; acdc_edge.runtime). The int8 model is
 # written only if it runs faster than fp32 on the CPU provider (quantize --ship-if-faster);
 # otherwise an old acdc-lite-int8.onnx is removed and "lite-int8" is not shipped.
 set -euo pipefail

@@ -14,7 +14,8 @@ def numpy_reference(points: np.ndarray, h: int, w: int) -> np.ndarray:
     """Nearest pixel (floor(x + 0.5)), smallest z wins; first point on exact ties."""
     out = np.zeros((h, w), np.float32)
     for u, v, z in np.asarray(points, np.float64):
-        if not (np.isfinite(u) and np.isfinite(v) and np.isfinite(z)) or z <= 0:
+        # a z that rounds to 0 in float32 would write "no landmark": invalid (as native)
+        if not (np.isfinite(u) and np.isfinite(v) and np.isfinite(z)) or np.float32(z) <= 0:
             continue
         c, r = int(np.floor(u + 0.5)), int(np.floor(v + 0.5))
         if 0 <= c < w and 0 <= r < h:

@@ -3,7 +3,9 @@
 The fixture graph computes ``depth_out = depth + sparse + 0.001 * ir + P`` with a
 constant ``P[v, u] = 1e-3 u + 1e-5 v`` (model pixel coordinates), so every expected
 output below is written by hand from the inputs and the documented crop / pad rule.
-No torch here: the runtime never needs it.
+It is built for both graph contracts (2: uint8 IR, uint16 depth x depth_scale, the
+answer cut to ``window`` in the graph; 1: float32 inputs, the answer at the model's
+size), and the tests on it run on both. No torch here: the runtime never needs it.
 """
 
 from __future__ import annotations
@@ -30,25 +32,56 @@ def make_graph(
     out_name: str = "depth_out",
     dtype: int = TensorProto.FLOAT,
     card: dict[str, str] | None = None,
+    contract: int = 1,
 ) -> Path:
-    """The fixture graph (with the position term P only when ``size`` is fixed)."""
+    """The fixture graph (with the position term P only when ``size`` is fixed), with
+    contract 1's or contract 2's inputs (``names``, ``dtype`` and ``out_name`` only
+    change contract 1's, for the graphs that break it)."""
     dims = [1, 1, *size] if size else [1, 1, "H", "W"]
-    inputs = [helper.make_tensor_value_info(n, dtype, dims) for n in names]
-    output = helper.make_tensor_value_info(out_name, dtype, dims)
     np_dtype = np.float32 if dtype == TensorProto.FLOAT else np.float64
     inits = [numpy_helper.from_array(np.array(1e-3, np_dtype), "k")]
-    last = out_name if size is None else "s1"
-    nodes = [
-        helper.make_node("Mul", [names[0], "k"], ["irk"]),
-        helper.make_node("Add", [names[1], names[2]], ["ds"]),
-        helper.make_node("Add", ["ds", "irk"], [last]),
-    ]
+    last = out_name if size is None and contract == 1 else "s1"
+    if contract == 1:
+        inputs = [helper.make_tensor_value_info(n, dtype, dims) for n in names]
+        output = helper.make_tensor_value_info(out_name, dtype, dims)
+        nodes = [
+            helper.make_node("Mul", [names[0], "k"], ["irk"]),
+            helper.make_node("Add", [names[1], names[2]], ["ds"]),
+            helper.make_node("Add", ["ds", "irk"], [last]),
+        ]
+    else:
+        info = helper.make_tensor_value_info
+        inputs = [info("ir", TensorProto.UINT8, dims),
+                  info("depth", TensorProto.UINT16, [1, 1, "dh", "dw"]),
+                  info("depth_scale", TensorProto.FLOAT, [1, 1, "sh", "sw"]),
+                  info("sparse", TensorProto.FLOAT, dims),
+                  info("window", TensorProto.INT64, [4])]
+        output = info(out_name, TensorProto.FLOAT, [1, 1, "h", "w"])
+        nodes = [
+            helper.make_node("Cast", ["ir"], ["irf"], to=TensorProto.FLOAT),
+            helper.make_node("Mul", ["irf", "k"], ["irk"]),
+            helper.make_node("Cast", ["depth"], ["du"], to=TensorProto.FLOAT),
+            helper.make_node("Mul", ["du", "depth_scale"], ["dm"]),
+            helper.make_node("Add", ["dm", "sparse"], ["ds"]),
+            helper.make_node("Add", ["ds", "irk"], ["s1"]),
+        ]
     if size is not None:
         vv, uu = np.mgrid[0 : size[0], 0 : size[1]]
         inits.append(
             numpy_helper.from_array((1e-3 * uu + 1e-5 * vv).astype(np_dtype)[None, None], "P")
         )
-        nodes.append(helper.make_node("Add", ["s1", "P"], [out_name]))
+        nodes.append(helper.make_node("Add", ["s1", "P"],
+                                      [out_name if contract == 1 else "full"]))
+    if contract == 2:  # the answer on window = [top, left, height, width]
+        for name, value in (("c0", [0]), ("c2", [2]), ("c4", [4]), ("axes", [2, 3])):
+            inits.append(numpy_helper.from_array(np.array(value, np.int64), name))
+        nodes += [
+            helper.make_node("Slice", ["window", "c0", "c2"], ["start"]),
+            helper.make_node("Slice", ["window", "c2", "c4"], ["extent"]),
+            helper.make_node("Add", ["start", "extent"], ["end"]),
+            helper.make_node("Slice", ["full" if size else "s1", "start", "end", "axes"],
+                             [out_name]),
+        ]
     model = helper.make_model(
         helper.make_graph(nodes, "fixture", inputs, [output], inits),
         opset_imports=[helper.make_opsetid("", 17)],
@@ -96,13 +129,15 @@ def frame(h, w, seed=0):
     return ir, depth
 
 
-@pytest.fixture(scope="module")
-def graphs(tmp_path_factory):
+@pytest.fixture(scope="module", params=[2, 1], ids=["contract2", "contract1"])
+def graphs(tmp_path_factory, request):
     d = tmp_path_factory.mktemp("graphs")
+    c = request.param
     return {
-        "static": make_graph(d / "static.onnx"),
-        "dynamic": make_graph(d / "dynamic.onnx", size=None),
-        "small": make_graph(d / "small.onnx", size=(64, 96)),
+        "contract": c,
+        "static": make_graph(d / "static.onnx", contract=c),
+        "dynamic": make_graph(d / "dynamic.onnx", size=None, contract=c),
+        "small": make_graph(d / "small.onnx", size=(64, 96), contract=c),
         "wrong_names": make_graph(d / "wrong_names.onnx", names=("x", "y", "z")),
         "wrong_out": make_graph(d / "wrong_out.onnx", out_name="pred"),
         "wrong_dtype": make_graph(d / "wrong_dtype.onnx", dtype=TensorProto.DOUBLE),
@@ -186,6 +221,124 @@ def test_dynamic_model_pads_up_to_multiples_of_32_and_completes_the_whole_frame(
         # the dynamic fixture is depth + sparse + 1e-3 ir at every pixel: nothing cut
         ref = depth * 1e-3 + 1e-3 * ir.astype(np.float64)
         np.testing.assert_allclose(out, ref, atol=3e-6)
+
+
+# -- graph contract 2: raw inputs, the crop in the graph (issue 10) --------------------
+
+
+def _fed(rt, monkeypatch):
+    """The feeds of the next complete() calls, as the session gets them."""
+    seen = []
+    run = rt._run
+    monkeypatch.setattr(rt, "_run", lambda feeds: seen.append(dict(feeds)) or run(feeds))
+    return seen
+
+
+def test_the_fixture_runs_through_its_contract(graphs, static_rt):
+    assert static_rt.contract == graphs["contract"]
+
+
+def test_contract_2_takes_the_callers_arrays_without_a_copy(tmp_path, monkeypatch):
+    rt = AcdcRuntime(make_graph(tmp_path / "v2.onnx", contract=2), providers="cpu")
+    seen = _fed(rt, monkeypatch)
+    ir, depth = frame(H, W, seed=11)
+    rows = np.array([[10.0, 20.0, 1.5]])
+    out = rt.complete(ir, depth, rows, depth_scale=0.00025)
+    feeds = seen[0]
+    # 832x480 on a 480x832 model: the session reads the caller's own uint8 / uint16 memory
+    assert np.shares_memory(feeds["ir"], ir) and np.shares_memory(feeds["depth"], depth)
+    assert feeds["depth_scale"].shape == (1, 1, 1, 1) and feeds["depth_scale"] == np.float32(
+        0.00025)
+    np.testing.assert_array_equal(feeds["window"], [0, 0, H, W])
+    assert feeds["sparse"][0, 0, 20, 10] == np.float32(1.5)
+    ref = expected(ir, depth * 0.00025, rt.model_inputs(ir, depth, rows)["sparse"][0, 0],
+                   (H, W), (H, W))
+    np.testing.assert_allclose(out, ref, atol=3e-6)
+
+
+def test_contract_2_frames_848_in_an_864_model_with_same_dtype_copies(tmp_path):
+    rt = AcdcRuntime(make_graph(tmp_path / "v2.onnx", size=(H, 864), contract=2),
+                     providers="cpu")
+    ir, depth = frame(H, 848, seed=12)
+    feeds = rt.model_inputs(ir, depth)
+    assert feeds["ir"].dtype == np.uint8 and feeds["depth"].dtype == np.uint16
+    assert feeds["ir"].shape == feeds["depth"].shape == (1, 1, H, 864)
+    fed_ir, fed_depth = feeds["ir"][0, 0], feeds["depth"][0, 0]
+    np.testing.assert_array_equal(fed_ir[:, 8:856], ir)
+    np.testing.assert_array_equal(fed_ir[:, :8], np.repeat(ir[:, :1], 8, axis=1))  # edge
+    np.testing.assert_array_equal(fed_ir[:, 856:], np.repeat(ir[:, -1:], 8, axis=1))
+    np.testing.assert_array_equal(fed_depth[:, 8:856], depth)
+    assert not fed_depth[:, :8].any() and not fed_depth[:, 856:].any()  # 0: no depth
+    np.testing.assert_array_equal(feeds["window"], [0, 8, H, 848])  # the graph's crop
+    out = rt.complete(ir, depth)
+    assert out.shape == (H, 848) and out.flags.c_contiguous
+    np.testing.assert_allclose(
+        out, expected(ir, depth * 1e-3, np.zeros((H, 848)), (H, 864), (H, 848)), atol=3e-6)
+
+
+def test_contract_2_takes_float_metres_as_one_unit_times_the_metres(tmp_path):
+    rt = AcdcRuntime(make_graph(tmp_path / "v2.onnx", size=(H, 864), contract=2),
+                     providers="cpu")
+    ir, depth = frame(H, 848, seed=13)
+    metres = (depth * 1e-3).astype(np.float32)
+    feeds = rt.model_inputs(ir, metres)
+    assert feeds["depth"].shape == (1, 1, 1, 1) and feeds["depth"].dtype == np.uint16
+    assert feeds["depth"][0, 0, 0, 0] == 1
+    scale = feeds["depth_scale"][0, 0]
+    np.testing.assert_array_equal(scale[:, 8:856], metres)
+    assert not scale[:, :8].any() and not scale[:, 856:].any()
+    np.testing.assert_allclose(rt.complete(ir, metres), rt.complete(ir, depth), atol=1e-6)
+
+
+@pytest.mark.parametrize("caller", [(H, 848), (H, 640), (470, 850), (500, 640), (H, 832)])
+def test_both_contracts_give_the_same_answers(tmp_path, caller):
+    rts = [AcdcRuntime(make_graph(tmp_path / f"c{c}.onnx", contract=c), providers="cpu")
+           for c in (1, 2)]
+    ir, depth = frame(*caller, seed=14)
+    rows = np.array([[5.0, 5.0, 2.0], [caller[1] - 3.0, caller[0] - 2.0, 1.0]])
+    outs = [rt.complete(ir, depth, rows) for rt in rts]
+    np.testing.assert_array_equal(outs[0], outs[1])
+    assert rts[0].last_landmark_stats == rts[1].last_landmark_stats
+
+
+def _v2_graph(path: Path, nodes, inits=(), types=None, card=None) -> Path:
+    """A contract-2 interface around ``nodes`` (which make depth_out)."""
+    kinds = {"ir": TensorProto.UINT8, "depth": TensorProto.UINT16,
+             "depth_scale": TensorProto.FLOAT, "sparse": TensorProto.FLOAT, **(types or {})}
+    inputs = [helper.make_tensor_value_info(n, k, [1, 1, "H", "W"]) for n, k in kinds.items()]
+    inputs.append(helper.make_tensor_value_info("window", TensorProto.INT64, [4]))
+    output = helper.make_tensor_value_info("depth_out", TensorProto.FLOAT, [1, 1, "h", "w"])
+    model = helper.make_model(helper.make_graph(nodes, "v2", inputs, [output], list(inits)),
+                              opset_imports=[helper.make_opsetid("", 17)])
+    model.ir_version = 9
+    if card:
+        helper.set_model_props(model, card)
+    onnx.save(model, str(path))
+    return path
+
+
+def test_a_contract_2_graph_that_ignores_the_window_is_rejected_at_load(tmp_path):
+    nodes = [helper.make_node("Identity", ["sparse"], ["depth_out"])]
+    with pytest.raises(ValueError, match=r"answers a 832x480 input with window \[1, 1, 478, 830\]"
+                       r".* with shape \(1, 1, 480, 832\)"):
+        AcdcRuntime(_v2_graph(tmp_path / "nowin.onnx", nodes), providers="cpu")
+
+
+def test_contracts_newer_than_the_runtime_or_unlike_the_card_are_named(tmp_path, graphs):
+    nodes = [helper.make_node("Identity", ["sparse"], ["depth_out"])]
+    with pytest.raises(ValueError, match="follows graph contract 3, newer than this acdc-edge "
+                       "knows .*upgrade acdc-edge"):
+        AcdcRuntime(_v2_graph(tmp_path / "v3.onnx", nodes, card={"acdc.contract": "3"}))
+    v1 = make_graph(tmp_path / "v1.onnx", card={"acdc.contract": "2"})
+    with pytest.raises(ValueError, match="its card says graph contract 2 but its inputs are "
+                       "contract 1's"):
+        AcdcRuntime(v1)
+    with pytest.raises(ValueError, match="contract 2: 'ir' must be a uint8 .1, 1, H, W. tensor, "
+                       r"got tensor\(float\)"):
+        AcdcRuntime(_v2_graph(tmp_path / "f.onnx", nodes, types={"ir": TensorProto.FLOAT}))
+    with pytest.raises(ValueError, match=r"\['ir', 'depth', 'depth_scale', 'sparse', 'window'\] "
+                       r"\(contract 2\) or \['ir', 'depth', 'sparse'\] \(contract 1\)"):
+        AcdcRuntime(graphs["wrong_names"])
 
 
 # -- landmarks and depth units --------------------------------------------------------

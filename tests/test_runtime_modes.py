@@ -1,6 +1,7 @@
 """Every D435 camera mode through AcdcRuntime: the framing rule of acdc_edge.framing
 (resize to the training pixel scale, pad to the model, back to the caller's size), checked
-with hand-made ONNX graphs on inputs whose right answer is known in closed form."""
+with hand-made ONNX graphs (both graph contracts) on inputs whose right answer is known
+in closed form."""
 
 from __future__ import annotations
 
@@ -23,9 +24,13 @@ MODES = {
 CARD = {"acdc.frame_height": "480", "acdc.size_multiple": "32"}
 
 
-@pytest.fixture(scope="module")
-def dynamic_rt(tmp_path_factory):
-    path = make_graph(tmp_path_factory.mktemp("modes") / "dyn.onnx", size=None, card=CARD)
+CONTRACTS = pytest.mark.parametrize("contract", [2, 1])
+
+
+@pytest.fixture(scope="module", params=[2, 1], ids=["contract2", "contract1"])
+def dynamic_rt(tmp_path_factory, request):
+    path = make_graph(tmp_path_factory.mktemp("modes") / "dyn.onnx", size=None, card=CARD,
+                      contract=request.param)
     return AcdcRuntime(path, providers="cpu", threads=1)
 
 
@@ -65,9 +70,10 @@ def test_a_landmark_reaches_the_output_at_its_pixel_in_a_resized_mode(dynamic_rt
     np.testing.assert_array_equal(dynamic_rt.complete(ir, depth, sparse), out)
 
 
-def test_a_fixed_864_model_holds_848_whole(tmp_path):
-    rt = AcdcRuntime(make_graph(tmp_path / "f.onnx", size=(480, 864), card=CARD),
-                     providers="cpu")
+@CONTRACTS
+def test_a_fixed_864_model_holds_848_whole(tmp_path, contract):
+    rt = AcdcRuntime(make_graph(tmp_path / "f.onnx", size=(480, 864), card=CARD,
+                                contract=contract), providers="cpu")
     ir, depth, _ = ramp(480, 848)
     ir = np.random.default_rng(0).integers(0, 255, ir.shape).astype(np.uint8)
     out = rt.complete(ir, depth)
@@ -76,18 +82,25 @@ def test_a_fixed_864_model_holds_848_whole(tmp_path):
     assert not rt.framing(480, 848).cuts
 
 
-def test_a_fixed_model_that_cuts_the_frame_warns_once(tmp_path, caplog):
-    rt = AcdcRuntime(make_graph(tmp_path / "f.onnx", size=(480, 832)), providers="cpu")
+@CONTRACTS
+def test_a_fixed_model_that_cuts_the_frame_warns_once(tmp_path, caplog, contract):
+    rt = AcdcRuntime(make_graph(tmp_path / "f.onnx", size=(480, 832), contract=contract),
+                     providers="cpu")
     ir, depth, _ = ramp(480, 848)
     with caplog.at_level(logging.WARNING, logger="acdc_edge.runtime"):
         rt.complete(ir, depth)
         rt.complete(ir, depth)
     cut = [r for r in caplog.records if "cuts 16 columns" in r.getMessage()]
     assert len(cut) == 1
+    out = rt.complete(ir, depth)  # the cut border repeats the nearest predicted column
+    np.testing.assert_allclose(
+        out, expected(ir, depth * 1e-3, np.zeros(ir.shape), (480, 832), (480, 848)), atol=3e-6)
 
 
-def test_a_fixed_model_too_small_for_the_frame_is_an_error(tmp_path):
-    rt = AcdcRuntime(make_graph(tmp_path / "s.onnx", size=(256, 320)), providers="cpu")
+@CONTRACTS
+def test_a_fixed_model_too_small_for_the_frame_is_an_error(tmp_path, contract):
+    rt = AcdcRuntime(make_graph(tmp_path / "s.onnx", size=(256, 320), contract=contract),
+                     providers="cpu")
     ir, depth, _ = ramp(480, 848)
     with pytest.raises(ValueError, match=r"takes 320x256 frames; a 848x480 frame .* would lose"):
         rt.complete(ir, depth)
@@ -110,6 +123,8 @@ def test_rows_rasterised_into_the_model_buffer_equal_the_native_rasteriser(calle
                             rng.uniform(-1, 8, 400)])
     rows[:50, :2] = rows[50:100, :2]  # shared pixels: the nearest must win
     rows[100:105] = [[np.nan, 5, 1], [5, np.inf, 1], [5, 5, np.nan], [5, 5, 0], [5, 5, 1e-300]]
+    # far outside, both ways (the int64 cast of the pixel must not wrap into the frame)
+    rows[105:110] = [[1e30, 5, 1], [-1e30, 5, 1], [5, -1e19, 1], [5, 9.3e18, 1], [-0.6, 5, 1]]
     ref, stats = rasterise_landmarks(plan.resize_rows(rows), *plan.resized)
     buffer = np.full((1, 1, *plan.model_size), 7.0, np.float32)  # stale content
     counts, _ = plan.rasterise_rows(rows, buffer, None)

@@ -45,7 +45,8 @@ def test_the_default_model_is_package_data():
 def test_default_model_card(rt):
     card = rt.model_card
     assert rt.model_path == shipped_models()["lite"]
-    assert card["contract"] == 1 and card["backbone"] == "lite"
+    # graph contract 2: raw uint8 IR and uint16 depth in, the crop in the graph
+    assert card["contract"] == 2 and rt.contract == 2 and card["backbone"] == "lite"
     # 832x480 (the paper's crop; before issue 10) or 864x480 (every D435 mode whole)
     assert card["input_size"] in ([480, 832], [480, 864])
     assert rt.input_size == tuple(card["input_size"])

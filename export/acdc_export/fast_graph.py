@@ -16,10 +16,16 @@ AcdcNet's eval forward with:
   the 1 / std scale in the weights, which is exact at the image border too);
 - only the finest head, as a depthwise 3x3 over the three branches' features (each
   branch's softmax(alpha) weight folded in) plus a channel sum: the 1-channel conv that
-  ORT pads to 16 output channels, and the branch combination, in two cheap ops;
+  ORT pads to 16 output channels, and the branch combination, in two cheap ops; its
+  weights negated, so the tail's exp(-r) needs no full-size Neg (exact: negation
+  commutes with the conv's sums and the bilinear upsampling);
 - the push-pull prior and the residual gate as arithmetic (``networks/depth_prior.py``),
   and the tail (logit of the prior, + residual, sigmoid, disparity to depth) in closed
-  form with one Exp (:func:`prior_residual_depth`).
+  form with one Exp (:func:`prior_residual_depth`);
+- for a fixed export size, the head's bilinear upsampling to full size (x8 for the lite
+  model) as two MatMuls with the interpolation matrices (:func:`interpolation_matrix`,
+  the same weights as ``F.interpolate``): onnxruntime's Resize runs it on one thread at
+  about twice the time (issue 10).
 
 Parity against the torch model is checked on every export (``onnx_export.parity``).
 """
@@ -35,7 +41,17 @@ from torch import nn
 from acdc_export.graph_rewrites import exchange_rows
 from acdc_export.model import disp_to_depth, downscale_inputs, upsample
 
-__all__ = ["FastAcdcNet", "fold_bn"]
+__all__ = ["FastAcdcNet", "fold_bn", "interpolation_matrix"]
+
+
+def interpolation_matrix(n_in: int, n_out: int) -> torch.Tensor:
+    """(n_out, n_in) float32: bilinear resampling along one axis as a matrix, the weights
+    of ``F.interpolate(mode="bilinear", align_corners=False)`` (half-pixel centres, the
+    border clamped), read off its answer on the n_in one-hot signals."""
+    eye = torch.eye(n_in).view(n_in, 1, n_in)
+    with torch.no_grad():
+        out = F.interpolate(eye, size=n_out, mode="linear", align_corners=False)
+    return out[:, 0, :].T.contiguous()
 
 
 def fold_bn(conv: nn.Conv2d, bn: nn.BatchNorm2d, in_scale: torch.Tensor | None = None,
@@ -161,16 +177,44 @@ class FastAcdcNet(nn.Module):
         weights = torch.softmax(model.alpha.detach(), dim=0)
         channels = head.in_channels
         # sum_m w_m conv(x_m) = sum over the 3C channels of a depthwise conv, + b
-        dw = torch.cat([w * head.weight.detach()[0] for w in weights]).unsqueeze(1)
+        # negated: the head answers -logit (see the module docstring)
+        dw = torch.cat([-w * head.weight.detach()[0] for w in weights]).unsqueeze(1)
         self.head = nn.Conv2d(3 * channels, 3 * channels, head.kernel_size, 1, head.padding,
                               groups=3 * channels, bias=False)
         self.head.weight.data.copy_(dw)
-        self.register_buffer("head_bias", (head.bias.detach() * weights.sum()).view(1, 1, 1, 1))
+        self.register_buffer("head_bias",
+                             (-head.bias.detach() * weights.sum()).view(1, 1, 1, 1))
         self.prior = model.prior
         self.gate = conf["residual_gate"] == "holes"
         # no parameter asks for a gradient: the decoder's CRP then traces as MaxPool (its
         # training form, shifted maxima, is ~5x slower in onnxruntime)
         self.requires_grad_(False)
+        self.up_rows: torch.Tensor | None = None  # fix_size(): the upsampling matrices
+        self.up_cols_t: torch.Tensor | None = None
+
+    def fix_size(self, size: tuple[int, int]) -> FastAcdcNet:
+        """Upsample the head's answer to ``size`` (H, W) by matrices (the module
+        docstring): for an export at that fixed size. Returns self."""
+        h, w = size
+        with torch.no_grad():  # the head's size at this input size: one dry run
+            zeros = torch.zeros(1, 1, h, w)
+            net = downscale_inputs(zeros, zeros, zeros, self.conf["net_scale"])
+            lh, lw = self.features([net[1], net[0], net[2]])[0].shape[-2:]
+        self.up_rows = interpolation_matrix(lh, h)
+        self.up_cols_t = interpolation_matrix(lw, w).T.contiguous()
+        return self
+
+    def upsample(self, x: torch.Tensor, size: tuple[int, int]) -> torch.Tensor:
+        """``x`` (B, 1, h, w) bilinearly to ``size``: by the fix_size() matrices, else
+        F.interpolate (a symbolic export). ValueError for another size than fixed."""
+        rows, cols_t = self.up_rows, self.up_cols_t
+        if rows is None:
+            return upsample(x, size)
+        if not torch.jit.is_tracing():  # the traced sizes are the fixed ones
+            fixed = (rows.shape[0], cols_t.shape[1])
+            if tuple(int(n) for n in size) != fixed:
+                raise ValueError(f"FastAcdcNet.fix_size({fixed}) was called; got {tuple(size)}")
+        return torch.matmul(rows, torch.matmul(x, cols_t))
 
     def features(self, xs: list[torch.Tensor]) -> list[torch.Tensor]:
         """Per branch, the decoder's finest features (stride 4 of the network's input)."""
@@ -192,27 +236,28 @@ class FastAcdcNet(nn.Module):
         size = (ir.shape[-2], ir.shape[-1])
         net_ir, net_depth, net_sparse = downscale_inputs(ir, depth, sparse, self.conf["net_scale"])
         x = torch.cat(self.features([net_depth, net_ir, net_sparse]), dim=1)
-        logit = self.head(x).sum(dim=1, keepdim=True) + self.head_bias
+        neg_logit = self.head(x).sum(dim=1, keepdim=True) + self.head_bias
         lo, hi = self.conf["min_depth"], self.conf["max_depth"]
         if self.prior is None:
-            return disp_to_depth(upsample(torch.sigmoid(logit), size), lo, hi)
-        residual = upsample(logit, size)
+            return disp_to_depth(self.upsample(torch.sigmoid(-neg_logit), size), lo, hi)
+        neg_residual = self.upsample(neg_logit, size)
         if self.gate:
-            residual = residual * (1.0 - self.prior.in_range(depth))
+            neg_residual = neg_residual * (1.0 - self.prior.in_range(depth))
         return prior_residual_depth(self.prior, self.prior.inverse_depth(depth, sparse),
-                                    residual)
+                                    neg_residual, negated=True)
 
 
-def prior_residual_depth(prior: nn.Module, inv: torch.Tensor, residual: torch.Tensor
-                         ) -> torch.Tensor:
+def prior_residual_depth(prior: nn.Module, inv: torch.Tensor, residual: torch.Tensor,
+                         negated: bool = False) -> torch.Tensor:
     """AcdcNet's tail, 1 / (Dmin + (Dmax - Dmin) sigmoid(logit(p) + r)) with p the prior's
     clamped disparity, in closed form: with a = (Dmax - Dmin) p, b = (Dmax - Dmin) - a,
     E = exp(-r), sigmoid(logit(p) + r) = a / (a + b E), so depth = (a + b E) /
     (Dmin (a + b E) + (Dmax - Dmin) a). One Exp instead of a Log and a Sigmoid at full
     size; equal up to float rounding (r = 0 gives the prior's depth). r is clamped to
     +-40, where the sigmoid is saturated in float32 anyway (|logit(p)| <= 9.3), so that
-    exp cannot overflow."""
+    exp cannot overflow. ``negated``: ``residual`` holds -r (exp(-r) without a Neg)."""
     span = prior.dmax - prior.dmin
     a = (inv - prior.dmin).clamp(1e-4 * span, (1 - 1e-4) * span)
-    s = a + (span - a) * torch.exp(-residual.clamp(-40.0, 40.0))
+    clamped = residual.clamp(-40.0, 40.0)
+    s = a + (span - a) * torch.exp(clamped if negated else -clamped)
     return s / (prior.dmin * s + span * a)

@@ -11,14 +11,19 @@ from typing import Any
 import numpy as np
 import torch
 
-INPUT_NAMES = ("ir", "depth", "sparse")
+INPUT_NAMES = ("ir", "depth", "depth_scale", "sparse", "window")  # graph contract 2
+NETWORK_INPUTS = ("ir", "depth", "sparse")  # the network's own graph (contract 1)
 DEFAULT_SIZE = (480, 832)  # (H, W): the paper's evaluation crop of the D435i's 848x480
+_ONE_UNIT = np.ones((1, 1, 1, 1), np.uint16)
 
 
 @dataclass
 class Frame:
     """One active frame (HxW arrays): ir uint8, depth / sparse float32 metres, gt
-    float32 metres (0 = none) or None, landmarks (N, 3) u, v, z or None."""
+    float32 metres (0 = none) or None, landmarks (N, 3) u, v, z or None; where the depth
+    came from the sensor's z16 image, ``depth_units`` (uint16) and ``depth_scale``
+    (metres per unit, depth = units x scale); ``window`` (top, left, height, width): the
+    camera frame inside this one when :meth:`fitted` padded it (None: all of it)."""
 
     ir: np.ndarray
     depth: np.ndarray
@@ -26,6 +31,9 @@ class Frame:
     gt: np.ndarray | None = None
     source: str = ""
     landmarks: np.ndarray | None = None
+    depth_units: np.ndarray | None = None
+    depth_scale: float | None = None
+    window: tuple[int, int, int, int] | None = None
 
     def cropped(self, size: tuple[int, int]) -> Frame:
         """The centre ``size`` (H, W) crop (848x480 -> 832x480, the paper's evaluation)."""
@@ -37,35 +45,67 @@ class Frame:
         lm = None
         if self.landmarks is not None:
             lm = self.landmarks - np.array([x0, y0, 0.0])
-        gt = None if self.gt is None else self.gt[c]
-        return Frame(self.ir[c], self.depth[c], self.sparse[c], gt, self.source, lm)
+        crop = lambda a: None if a is None else a[c]  # noqa: E731
+        return Frame(self.ir[c], self.depth[c], self.sparse[c], crop(self.gt), self.source, lm,
+                     crop(self.depth_units), self.depth_scale)
 
     def fitted(self, size: tuple[int, int]) -> Frame:
         """The frame at the model ``size`` (H, W): centre-cropped where larger, centred
         and padded where smaller (IR by edge replication, depth / sparse / GT with 0, no
-        depth), as the runtime feeds it (acdc_edge.framing)."""
+        depth), as the runtime feeds it (acdc_edge.framing); ``window`` says where the
+        (cropped) frame is."""
         h, w = size
         fh, fw = self.ir.shape
         crop = self.cropped((min(h, fh), min(w, fw)))
-        top, left = (h - crop.ir.shape[0]) // 2, (w - crop.ir.shape[1]) // 2
-        if not top and not left and crop.ir.shape == tuple(size):
+        ch, cw = crop.ir.shape
+        top, left = (h - ch) // 2, (w - cw) // 2
+        if (ch, cw) == tuple(size):
             return crop
-        pad = ((top, h - crop.ir.shape[0] - top), (left, w - crop.ir.shape[1] - left))
+        pad = ((top, h - ch - top), (left, w - cw - left))
         zero = lambda a: None if a is None else np.pad(a, pad)  # noqa: E731
         lm = None if crop.landmarks is None else crop.landmarks + np.array([left, top, 0.0])
         return Frame(np.pad(crop.ir, pad, mode="edge"), zero(crop.depth), zero(crop.sparse),
-                     zero(crop.gt), self.source, lm)
+                     zero(crop.gt), self.source, lm, zero(crop.depth_units), self.depth_scale,
+                     (top, left, ch, cw))
 
     def tensors(self) -> tuple[torch.Tensor, ...]:
+        """(ir, depth, sparse) as (1, 1, H, W) float32 tensors: the torch model's inputs."""
         return tuple(
             torch.from_numpy(np.ascontiguousarray(a, dtype=np.float32))[None, None]
             for a in (self.ir, self.depth, self.sparse)
         )
 
+    def in_window(self, pred: np.ndarray) -> np.ndarray:
+        """``pred`` (..., H, W) at this frame's size cut to its ``window``."""
+        if self.window is None:
+            return pred
+        top, left, h, w = self.window
+        return pred[..., top : top + h, left : left + w]
+
     def feeds(self) -> dict[str, np.ndarray]:
+        """The exported graph's inputs (graph contract 2, acdc_edge.runtime): raw uint8
+        IR, depth as z16 units x scale (``depth_units``) or, without units, as one unit x
+        the metres, the sparse metres, and the window; the answer is the window."""
+        if self.depth_units is not None:
+            depth = np.ascontiguousarray(self.depth_units, dtype=np.uint16)[None, None]
+            scale = np.full((1, 1, 1, 1), self.depth_scale, np.float32)
+        else:
+            depth = _ONE_UNIT
+            scale = np.ascontiguousarray(self.depth, dtype=np.float32)[None, None]
+        h, w = self.ir.shape
+        return {
+            "ir": np.ascontiguousarray(self.ir, dtype=np.uint8)[None, None],
+            "depth": depth,
+            "depth_scale": scale,
+            "sparse": np.ascontiguousarray(self.sparse, dtype=np.float32)[None, None],
+            "window": np.array(self.window or (0, 0, h, w), np.int64),
+        }
+
+    def network_feeds(self) -> dict[str, np.ndarray]:
+        """The network graph's inputs (graph contract 1: float32 raw IR, metres, metres)."""
         return {
             n: np.ascontiguousarray(a, dtype=np.float32)[None, None]
-            for n, a in zip(INPUT_NAMES, (self.ir, self.depth, self.sparse), strict=True)
+            for n, a in zip(NETWORK_INPUTS, (self.ir, self.depth, self.sparse), strict=True)
         }
 
 
@@ -129,7 +169,8 @@ def dataset_frames(
                 offset -= 1
                 continue
             ir = seq.ir0(t)
-            depth = seq.depth0(t).astype(np.float32) * np.float32(scale)
+            units = seq.depth0(t)
+            depth = units.astype(np.float32) * np.float32(scale)
             gt = seq.gt_depth(t)
             lm = seq.landmarks(t)
             h, w = ir.shape
@@ -138,7 +179,8 @@ def dataset_frames(
             else:
                 lm = np.asarray(lm, dtype=np.float64).reshape(-1, 3)
                 sparse = rasterise_landmarks(lm, h, w)[0]
-            frames.append(Frame(ir, depth, sparse, gt, f"{path.name}:{int(t)}", lm))
+            frames.append(Frame(ir, depth, sparse, gt, f"{path.name}:{int(t)}", lm, units,
+                                float(scale)))
             if len(frames) >= n:
                 return frames
     return frames
@@ -153,8 +195,9 @@ def load_frames(
     split: str | None = None,
 ) -> list[Frame]:
     """Frames at the model ``size``: from a dataset (centre-cropped or padded,
-    :meth:`Frame.fitted`; ``split`` as in :func:`dataset_frames`) or, without ``data``,
-    synthetic ones."""
+    :meth:`Frame.fitted`, with their z16 depth and, when padded, their ``window``: 848x480
+    frames in an 864-wide model are fed and compared as the runtime does; ``split`` as in
+    :func:`dataset_frames`) or, without ``data``, synthetic ones."""
     if data:
         frames = [f.fitted(size) for f in dataset_frames(data, n, offset, split)]
         if not frames:

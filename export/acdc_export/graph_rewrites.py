@@ -20,13 +20,16 @@ from torch import nn
 GRAPHS = ("fast", "reference")
 
 
-def inference_module(model: nn.Module, graph: str = "fast") -> nn.Module:
+def inference_module(model: nn.Module, graph: str = "fast",
+                     size: tuple[int, int] | None = None) -> nn.Module:
     """The eval-mode module ``torch.onnx.export`` traces for ``graph`` (a new module;
-    ``model`` is untouched)."""
+    ``model`` is untouched); ``size``: the fixed export size, if any (the fast graph
+    then upsamples its head by matrices, :meth:`FastAcdcNet.fix_size`)."""
     if graph == "fast":
         from acdc_export.fast_graph import FastAcdcNet
 
-        return FastAcdcNet(model).eval()
+        fast = FastAcdcNet(model).eval()
+        return fast.fix_size(size) if size is not None else fast
     if graph == "reference":
         return freeze_for_export(model)
     raise ValueError(f"graph must be one of {GRAPHS}, got {graph!r}")

@@ -14,7 +14,7 @@ from torch import nn
 from acdc_export import __version__
 from acdc_export.graph_rewrites import exchanged_channels
 
-CONTRACT_VERSION = 1
+CONTRACT_VERSION = 2  # acdc_edge.runtime's graph contract (uint8 / uint16 inputs)
 SIZE_MULTIPLE = 32
 
 

@@ -1,8 +1,9 @@
 """``acdc-export onnx``: an AcdcNet checkpoint -> the ONNX graph the runtime loads.
 
-The graph follows the contract of :mod:`acdc_edge.runtime` (inputs ``ir``, ``depth``,
-``sparse`` (1, 1, H, W) float32 raw IR / metres; output ``depth_out`` metres; the model
-card in ``metadata_props`` as ``acdc.<field>`` JSON texts).
+The graph follows the contract of :mod:`acdc_edge.runtime` (version 2: inputs ``ir``
+uint8, ``depth`` uint16 x ``depth_scale``, ``sparse`` metres, ``window``; output
+``depth_out`` metres on the window; the model card in ``metadata_props`` as
+``acdc.<field>`` JSON texts).
 
 Steps (:func:`export_onnx`), one module per concern:
 
@@ -11,12 +12,15 @@ Steps (:func:`export_onnx`), one module per concern:
    plain chains, scaling in the stems, the cheap head; ``graph="reference"`` keeps the
    training layout).
 2. ``torch.onnx.export`` (TorchScript exporter, opset 17) at 480 x 832 by default,
-   optionally with symbolic H and W.
-3. onnxslim (constant folding, dead ends), the card (:mod:`acdc_export.model_card`),
-   ``onnx.checker``.
+   optionally with symbolic H and W: the network graph (float32 inputs, contract 1).
+3. onnxslim (constant folding, dead ends); the raw-input stage around the network
+   (:mod:`acdc_export.graph_framing`: uint8 / uint16 in, the crop to the window out);
+   the card (:mod:`acdc_export.model_card`), ``onnx.checker``.
 4. Parity: onnxruntime (CPU) against the ORIGINAL torch model on frames
-   (:mod:`acdc_export.frames`); the max |depth difference| must be at most 1e-3 m in
-   fp32, or the export fails and writes nothing.
+   (:mod:`acdc_export.frames`, fed as the runtime feeds them: 848x480 frames centred in
+   an 864-wide model, z16 depth where the data has it); the max |depth difference| on
+   the frame's window must be at most 1e-3 m in fp32, or the export fails and writes
+   nothing.
 5. Optional fp16 variant (weights and compute fp16, inputs/outputs float32) for GPU
    providers.
 
@@ -41,12 +45,14 @@ from torch import nn
 from acdc_export.frames import (  # noqa: F401 - re-exported: the export's public names
     DEFAULT_SIZE,
     INPUT_NAMES,
+    NETWORK_INPUTS,
     Frame,
     dataset_frames,
     load_frames,
     measure_metrics,
     synthetic_frames,
 )
+from acdc_export.graph_framing import raw_input_graph
 from acdc_export.graph_rewrites import (  # noqa: F401
     GRAPHS,
     StaticBranchNorm,
@@ -95,19 +101,24 @@ def to_onnx(
     size: tuple[int, int] = DEFAULT_SIZE,
     dynamic: bool = False,
     graph: str = "fast",
+    contract: int = CONTRACT_VERSION,
 ) -> onnx.ModelProto:
     """Rewrite (``graph``: "fast" or "reference", see :mod:`acdc_export.graph_rewrites`),
-    export (opset 17) and simplify; no card, no checks."""
+    export (opset 17), simplify and, for ``contract`` 2, add the raw-input stage
+    (:mod:`acdc_export.graph_framing`; 1: the network graph with float32 inputs, as
+    exported before issue 10); no card, no checks."""
+    if contract not in (1, 2):
+        raise ValueError(f"contract must be 1 or 2, got {contract!r}")
     import onnxslim
 
-    frozen = inference_module(model, effective_graph(model, graph))
+    frozen = inference_module(model, effective_graph(model, graph), None if dynamic else size)
     h, w = size
     args = (
         torch.full((1, 1, h, w), 100.0),
         torch.full((1, 1, h, w), 2.0),
         torch.zeros((1, 1, h, w)),
     )
-    axes = {n: {2: "H", 3: "W"} for n in (*INPUT_NAMES, OUTPUT_NAME)} if dynamic else None
+    axes = {n: {2: "H", 3: "W"} for n in (*NETWORK_INPUTS, OUTPUT_NAME)} if dynamic else None
     with tempfile.TemporaryDirectory() as tmp:
         raw = Path(tmp) / "raw.onnx"
         with torch.no_grad():
@@ -116,7 +127,7 @@ def to_onnx(
                 args,
                 str(raw),
                 opset_version=OPSET,
-                input_names=list(INPUT_NAMES),
+                input_names=list(NETWORK_INPUTS),
                 output_names=[OUTPUT_NAME],
                 dynamic_axes=axes,
                 do_constant_folding=True,
@@ -133,7 +144,7 @@ def to_onnx(
             d.dim_value = value
         else:
             d.dim_param = value
-    return proto
+    return raw_input_graph(proto) if contract == 2 else proto
 
 
 def ort_session(path_or_bytes: str | Path | bytes):
@@ -146,13 +157,20 @@ def ort_session(path_or_bytes: str | Path | bytes):
 
 
 def parity(model: nn.Module, session, frames: Iterable[Frame]) -> tuple[float, int]:
-    """(max |onnxruntime - torch| in metres over all pixels of all frames, frames)."""
+    """(max |onnxruntime - torch| in metres over all pixels of all frames' windows,
+    frames): torch on the model-size frame, onnxruntime fed as the runtime feeds it (a
+    contract-1 graph: the float32 network inputs)."""
     worst, count = 0.0, 0
     model = model.eval()
+    names = {i.name for i in session.get_inputs()}
     for frame in frames:
         with torch.no_grad():
             ref = model(*frame.tensors()).numpy()
-        got = session.run([OUTPUT_NAME], frame.feeds())[0]
+        if "window" in names:
+            ref = frame.in_window(ref)
+            got = session.run([OUTPUT_NAME], frame.feeds())[0]
+        else:
+            got = session.run([OUTPUT_NAME], frame.network_feeds())[0]
         worst = max(worst, float(np.max(np.abs(got - ref))))
         count += 1
     return worst, count
@@ -199,8 +217,10 @@ def export_onnx(
     card_extra: dict | None = None,
     tol: float = PARITY_TOL_M,
     graph: str = "fast",
+    contract: int = CONTRACT_VERSION,
 ) -> ExportReport:
-    """Export ``model`` to ``out`` following the runtime's graph contract.
+    """Export ``model`` to ``out`` following the runtime's graph contract (``contract``:
+    2, or 1 for the float32 inputs of models exported before issue 10, for comparison).
 
     Raises:
         RuntimeError: parity with torch worse than ``tol`` metres (nothing is written).
@@ -208,9 +228,9 @@ def export_onnx(
     out = Path(out)
     model = model.eval()
     graph = effective_graph(model, graph)
-    proto = to_onnx(model, size, dynamic, graph)
+    proto = to_onnx(model, size, dynamic, graph, contract)
     card = model_card(model, ckpt, None if dynamic else size,
-                      {"graph": graph, **(card_extra or {})})
+                      {"graph": graph, **(card_extra or {}), "contract": contract})
     set_card(proto, card)
     onnx.checker.check_model(proto, full_check=True)
     data = proto.SerializeToString()

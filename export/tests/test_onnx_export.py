@@ -4,6 +4,7 @@ exchange, the model card round trip, the runtime loading the result."""
 from __future__ import annotations
 
 import json
+from collections import Counter
 
 import numpy as np
 import onnx
@@ -184,7 +185,11 @@ def test_fp16_variant_keeps_float32_io(tmp_path):
     )
     assert report.fp16_path == tmp_path / "m-fp16.onnx"
     proto = onnx.load(str(report.fp16_path))
-    assert all(i.type.tensor_type.elem_type == onnx.TensorProto.FLOAT for i in proto.graph.input)
+    # the contract's input / output types are kept (uint8 IR, uint16 depth, float32 rest)
+    io = lambda p: [(i.name, i.type.tensor_type.elem_type)  # noqa: E731
+                    for i in (*p.graph.input, *p.graph.output)]
+    assert io(proto) == io(onnx.load(str(report.path)))
+    assert proto.graph.output[0].type.tensor_type.elem_type == onnx.TensorProto.FLOAT
     assert any(t.data_type == onnx.TensorProto.FLOAT16 for t in proto.graph.initializer)
     assert E.read_card(proto)["precision"] == "fp16"
     if report.fp16_max_abs_m is not None:  # the CPU provider could run it
@@ -285,7 +290,7 @@ def test_fast_graph_equals_the_model_in_torch_and_onnxruntime(gate, exchange_aft
 
 def test_fast_graph_structure():
     model = randomised({**LITE, "residual_gate": "holes"})
-    proto = E.to_onnx(model, SMALL, graph="fast")
+    proto = E.to_onnx(model, SMALL, graph="fast", contract=1)  # the network graph
     nodes = proto.graph.node
     ops = [n.op_type for n in nodes]
     assert "BatchNormalization" not in ops
@@ -303,6 +308,8 @@ def test_fast_graph_structure():
     # the input scaling is in the stems: no Sub / Div on a raw input
     raw = {"ir", "depth", "sparse"}
     assert not [n for n in nodes if n.op_type in ("Sub", "Div") and raw & set(n.input)]
+    # the head answers -logit: the tail's exp(-r) has no full-size Neg before it
+    assert "Neg" not in ops
 
 
 def test_fast_and_reference_graphs_agree_in_onnxruntime():
@@ -329,7 +336,8 @@ def test_export_card_names_the_graph_and_the_architecture(tmp_path):
 def test_a_frame_is_fitted_to_the_model_size_as_the_runtime_feeds_it():
     f = E.synthetic_frames(1, (6, 10))[0]
     big = f.fitted((8, 14))  # centred: 1 row and 2 columns of padding each side
-    assert big.ir.shape == (8, 14)
+    assert big.ir.shape == (8, 14) and big.window == (1, 2, 6, 10) and f.window is None
+    np.testing.assert_array_equal(big.feeds()["window"], [1, 2, 6, 10])
     np.testing.assert_array_equal(big.ir[1:7, 2:12], f.ir)
     assert (big.ir[0, 2:12] == f.ir[0]).all() and (big.ir[1:7, 0] == f.ir[:, 0]).all()
     assert not big.depth[0].any() and not big.sparse[:, :2].any() and not big.gt[7].any()
@@ -383,3 +391,107 @@ def test_fast_graph_with_the_relaxed_prior_holds_parity():
     assert (plain - ref).abs().max() > 1e-3  # the relaxation did change the holes
     proto = E.to_onnx(model, SMALL, graph="fast")
     assert ort_vs_torch(model, proto, frame) <= E.PARITY_TOL_M
+
+
+# -- graph contract 2: raw inputs and the window (issue 10) ------------------------------
+
+
+def _units_frame(size, seed, scale=0.00025):
+    """A synthetic frame whose depth is z16 units at ``scale`` (depth = units x scale)."""
+    f = inputs(size, seed)
+    units = np.round(f.depth / scale).astype(np.uint16)
+    return E.Frame(f.ir, (units * np.float32(scale)).astype(np.float32), f.sparse, f.gt,
+                   f.source, f.landmarks, units, scale)
+
+
+@pytest.mark.parametrize("units", [True, False], ids=["z16", "metres"])
+def test_the_raw_input_graph_equals_torch_and_the_network_on_a_framed_frame(units):
+    model = randomised({**LITE, "residual_gate": "holes"}, seed=6)
+    with torch.no_grad():
+        for head in model.decoder.heads:
+            head.weight.normal_(0, 0.2, generator=torch.Generator().manual_seed(3))
+    size = (64, 128)
+    frame = _units_frame((64, 112), 7) if units else inputs((64, 112), seed=7)
+    fitted = frame.fitted(size)  # 112 columns centred in 128, as the runtime feeds them
+    assert fitted.window == (0, 8, 64, 112)
+    feeds = fitted.feeds()
+    assert feeds["ir"].dtype == np.uint8
+    assert feeds["depth"].dtype == np.uint16 and feeds["depth"].shape[2:] == (
+        size if units else (1, 1))
+    raw = E.to_onnx(model, size)
+    sess = ort.InferenceSession(raw.SerializeToString(), providers=["CPUExecutionProvider"])
+    got = sess.run(["depth_out"], feeds)[0]
+    assert got.shape == (1, 1, 64, 112)
+    with torch.no_grad():
+        ref = model(*fitted.tensors()).numpy()[..., 8:120]
+    assert np.abs(got - ref).max() <= E.PARITY_TOL_M
+    # the same network graph fed the float32 frame (contract 1), cut by hand
+    net = E.to_onnx(model, size, contract=1)
+    plain = ort.InferenceSession(net.SerializeToString(), providers=["CPUExecutionProvider"])
+    np.testing.assert_allclose(got, plain.run(["depth_out"], fitted.network_feeds())[0]
+                               [..., 8:120], atol=1e-6)
+
+
+def test_the_raw_input_stage_is_casts_a_scale_and_one_crop():
+    model = randomised({**LITE, "residual_gate": "holes"})
+    count = lambda p: Counter(n.op_type for n in p.graph.node)  # noqa: E731
+    added = count(E.to_onnx(model, SMALL)) - count(E.to_onnx(model, SMALL, contract=1))
+    # 2 Cast (IR, depth), 1 Mul (the scale), a free Reshape (static shapes), the window:
+    # 2 Slice + 1 Add for its bounds, 1 Slice of the answer; nothing at full size else
+    assert added == Counter({"Cast": 2, "Mul": 1, "Reshape": 1, "Slice": 3, "Add": 1})
+    dyn = E.to_onnx(model, SMALL, dynamic=True)
+    assert "Reshape" not in count(dyn) - count(E.to_onnx(model, SMALL, dynamic=True,
+                                                         contract=1))
+    kinds = {i.name: i.type.tensor_type.elem_type for i in dyn.graph.input}
+    assert kinds == {"ir": onnx.TensorProto.UINT8, "depth": onnx.TensorProto.UINT16,
+                     "depth_scale": onnx.TensorProto.FLOAT, "sparse": onnx.TensorProto.FLOAT,
+                     "window": onnx.TensorProto.INT64}
+
+
+def test_export_parity_runs_z16_frames_in_their_window(tmp_path):
+    model = randomised({**LITE, "residual_gate": "holes"}, seed=8)
+    frames = [_units_frame((64, 112), s).fitted((64, 128)) for s in (1, 2)]
+    report = E.export_onnx(model, tmp_path / "m.onnx", size=(64, 128), frames=frames)
+    assert report.parity_max_abs_m <= 1e-3
+    card = E.read_card(report.path)
+    assert card["contract"] == 2 and card["input_size"] == [64, 128]
+    rt = AcdcRuntime(report.path, providers="cpu")
+    assert rt.contract == 2
+    f = _units_frame((64, 112), 1)
+    with torch.no_grad():
+        ref = model(*f.fitted((64, 128)).tensors()).numpy()[0, 0, :, 8:120]
+    out = rt.complete(f.ir, f.depth_units, f.sparse, depth_scale=f.depth_scale)
+    np.testing.assert_allclose(out, ref, atol=1e-3)
+    # a contract-1 export of the same network still runs, and agrees
+    old = E.export_onnx(model, tmp_path / "v1.onnx", size=(64, 128), frames=frames, contract=1)
+    rt1 = AcdcRuntime(old.path, providers="cpu")
+    assert rt1.contract == 1 and E.read_card(old.path)["contract"] == 1
+    np.testing.assert_allclose(rt1.complete(f.ir, f.depth_units, f.sparse,
+                                            depth_scale=f.depth_scale), out, atol=1e-6)
+
+
+def test_the_head_upsampling_by_matrices_equals_bilinear_interpolation():
+    from acdc_export.fast_graph import FastAcdcNet, interpolation_matrix
+
+    # by hand: 2 -> 4 samples, half-pixel centres, the border clamped
+    np.testing.assert_allclose(interpolation_matrix(2, 4).numpy(),
+                               [[1, 0], [0.75, 0.25], [0.25, 0.75], [0, 1]])
+    x = torch.randn(1, 1, 6, 9, generator=torch.Generator().manual_seed(0))
+    ref = F.interpolate(x, size=(48, 72), mode="bilinear", align_corners=False)
+    got = interpolation_matrix(6, 48) @ x @ interpolation_matrix(9, 72).T
+    torch.testing.assert_close(got, ref, atol=1e-6, rtol=1e-6)
+    # the fast graph at a fixed size: the same depth as the model, its tail without Resize
+    model = randomised({**LITE, "residual_gate": "holes"}, seed=9)
+    with torch.no_grad():
+        for head in model.decoder.heads:
+            head.weight.normal_(0, 0.2, generator=torch.Generator().manual_seed(4))
+    frame = inputs(seed=6)
+    with torch.no_grad():
+        ref = model(*frame.tensors())
+        got = FastAcdcNet(model).fix_size(SMALL)(*frame.tensors())
+    torch.testing.assert_close(got, ref, atol=1e-4, rtol=1e-5)
+    fixed, dyn = (Counter(n.op_type for n in E.to_onnx(model, SMALL, dynamic=d).graph.node)
+                  for d in (False, True))
+    assert fixed["MatMul"] == 2 and dyn["MatMul"] == 0
+    assert fixed["Resize"] == dyn["Resize"] - 1  # the prior's own resizes stay
+    assert ort_vs_torch(model, E.to_onnx(model, SMALL), frame) <= E.PARITY_TOL_M
