@@ -45,6 +45,7 @@ def model_card(
         if hasattr(model, "exchange_masks")
         else 0,
         "prior": conf.get("prior", "none"),
+        "prior_relax": conf.get("prior_relax"),  # [iterations, from, to] or None
         "net_scale": conf.get("net_scale", 1.0),
         "residual_gate": conf.get("residual_gate", "none"),
         "input_size": list(size) if size else None,
