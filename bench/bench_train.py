@@ -9,9 +9,9 @@ medians over ``--iters`` steps after one warm-up step. The cases:
   (``F.avg_pool2d`` SSIM, NCHW ``F.max_pool2d`` in the CRP blocks and DropBlock);
 - ``kernels``: the same model and loss with today's kernels (separable SSIM sums,
   channels-last max pools);
-- ``recipe``: the shipped lite recipe (export/configs/lite.json): 832x480 frames, the
-  network at 416x240 (net_scale 0.5) beside the full-resolution prior, photometric term at
-  the finest scale, the hold-out term;
+- ``recipe``: the shipped lite recipe (export/configs/lite_harmonic.json: lite.json with
+  the relaxed prior): 832x480 frames, the network at 416x240 (net_scale 0.5) beside the
+  full-resolution prior, photometric term at the finest scale, the hold-out term;
 - ``recipe-crop``: the same on the recipe's 512x256 random training crops, batch 4, as
   ``acdc-export train`` runs it;
 - ``r18``: the paper's ACDC-R18 formulation at 416x240.
@@ -43,7 +43,7 @@ from acdc_export.model import AcdcNet
 from acdc_export.networks import refinenet_decoder, resnet_encoder
 
 HERE = Path(__file__).resolve().parent
-RECIPE = HERE.parent / "export" / "configs" / "lite.json"
+RECIPE = HERE.parent / "export" / "configs" / "lite_harmonic.json"
 
 
 def synthetic_batch(batch: int, width: int, height: int) -> dict[str, torch.Tensor]:
