@@ -223,7 +223,8 @@ def train(conf: dict, data_dir, out_dir: str, resume: bool = True) -> dict:
                       for k, v in ref.items()})
     started = time.time()
     deadline = deadline_from(tc, started)
-    step = start_epoch * len(train_loader)
+    cap = tc["max_steps_per_epoch"]  # the logged step axis continues across a resume
+    step = start_epoch * (min(len(train_loader), cap) if cap else len(train_loader))
     for epoch in range(start_epoch, tc["epochs"]):
         seed_epoch(train_loader, tc["seed"], epoch, rank)
         if sampler is not None:
