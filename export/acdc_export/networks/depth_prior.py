@@ -41,11 +41,10 @@ def pushpull_fill(value: torch.Tensor, weight: torch.Tensor, levels: int,
     ``relax``: Jacobi iterations of the Laplace equation after the pull at each level
     from ``relax_from`` to ``relax_to`` (0 = the finest; default: to the coarsest): the
     empty cells take the mean of their four neighbours, the cells with samples keep
-    their blend. Plain push-pull is smooth but
-    does not reproduce an affine function across a hole; the harmonic fill does, and
-    the inverse depth of a plane is affine in the pixel coordinates. A few iterations per
-    coarse level make it a multigrid Laplace solver (cheap: level 1 has a quarter of the
-    pixels)."""
+    their blend. Plain push-pull is smooth but does not reproduce an affine function
+    across a hole; the harmonic fill does, and the inverse depth of a plane is affine in
+    the pixel coordinates. A few iterations per coarse level make it a multigrid Laplace
+    solver (cheap: level k has 4^-k of the pixels)."""
     if binary and saturation < 1.0:
         raise ValueError(f"binary weights need saturation >= 1, got {saturation}")
     values, weights = [value if binary else value * weight], [weight]
