@@ -171,6 +171,10 @@ def _interruptible() -> None:
     signal.signal(signal.SIGINT, signal.SIG_DFL)
 
 
+def _final_pngs(out):
+    return [p for p in (out / "depth").glob("*.png") if not p.name.endswith(".tmp.png")]
+
+
 def test_ctrl_c_stops_cleanly_and_flushes(tmp_path):
     import signal
 
@@ -192,7 +196,8 @@ def test_ctrl_c_stops_cleanly_and_flushes(tmp_path):
             if line.startswith("model "):
                 break
         deadline = time.monotonic() + 60
-        while not list((out / "depth").glob("*.png")) and time.monotonic() < deadline:
+        # a PNG under its final name (the sink writes <ts>.tmp.png, then renames it)
+        while not _final_pngs(out) and time.monotonic() < deadline:
             time.sleep(0.02)
         proc.send_signal(signal.SIGINT)
         rest, err = proc.communicate(timeout=60)
@@ -202,7 +207,7 @@ def test_ctrl_c_stops_cleanly_and_flushes(tmp_path):
     assert "stopped (Ctrl-C)" in rest
     summary = json.loads((out / "summary.json").read_text())
     assert summary["stopped"] == "ctrl-c" and summary["frames"] < 300
-    pngs = list((out / "depth").glob("*.png"))
+    pngs = _final_pngs(out)
     # the interrupt may land between a completion and its PNG, never inside a PNG
     assert len(pngs) == summary["depth_pngs"] >= 1
     assert summary["active"] - 1 <= len(pngs) <= summary["active"]
