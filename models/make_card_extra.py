@@ -30,9 +30,10 @@ def run_steps(ckpt: dict) -> int:
 def chain(ckpt: dict) -> list[dict]:
     """The runs whose weights this checkpoint started from (``train.init_from``), oldest
     first, each with its epoch and steps."""
-    out = []
+    out, seen = [], set()
     init = ckpt.get("train_conf", {}).get("train", {}).get("init_from")
-    while init and Path(init).is_file():
+    while init and Path(init).is_file() and Path(init).resolve() not in seen:
+        seen.add(Path(init).resolve())
         _, parent = load_checkpoint(init)
         out.insert(0, {"checkpoint": init, "epoch": parent.get("epoch"),
                        "optimiser_steps": run_steps(parent)})

@@ -51,6 +51,19 @@ def upsample(x: torch.Tensor, size: tuple[int, int]) -> torch.Tensor:
     return F.interpolate(x, size=size, mode="bilinear", align_corners=False)
 
 
+def check_prior_relax(value) -> tuple[int, int, int | None]:
+    """``model.prior_relax`` as (iterations, from level, to level); None is no relaxation.
+    ValueError naming the option for anything else."""
+    if value is None:
+        return 0, 1, None
+    ok = isinstance(value, (list, tuple)) and len(value) == 3 and all(
+        isinstance(v, int) and not isinstance(v, bool) for v in value)
+    if not ok or value[0] < 0 or not 0 <= value[1] <= value[2]:
+        raise ValueError(f"prior_relax must be [iterations >= 0, from level, to level] with "
+                         f"0 <= from <= to, got {value!r}")
+    return int(value[0]), int(value[1]), int(value[2])
+
+
 class AcdcNet(nn.Module):
     default_conf = default_conf["model"]
 
@@ -91,10 +104,7 @@ class AcdcNet(nn.Module):
         if conf["prior"] == "pushpull":
             # residual on a classical fill (not in the paper; see networks/depth_prior.py):
             # zero heads, so the untrained net answers the prior itself
-            relax = conf["prior_relax"] or (0, 1, None)
-            if len(relax) != 3:
-                raise ValueError(f"prior_relax must be [iterations, from level, to level], "
-                                 f"got {conf['prior_relax']!r}")
+            relax = check_prior_relax(conf["prior_relax"])
             self.prior = DepthPrior(conf["min_depth"], conf["max_depth"],
                                     saturation=conf["prior_saturation"], relax=int(relax[0]),
                                     relax_from=int(relax[1]),

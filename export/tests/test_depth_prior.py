@@ -117,5 +117,6 @@ def test_model_builds_the_relaxed_prior_from_its_config():
     assert (model.prior.relax, model.prior.relax_from, model.prior.relax_to) == (8, 3, 6)
     import pytest
 
-    with pytest.raises(ValueError, match="prior_relax"):
-        AcdcNet({"backbone": "lite", "prior": "pushpull", "prior_relax": [8, 3]})
+    for bad in ([8, 3], [8, 5, 3], [-1, 3, 6], 8, [8.5, 3, 6]):
+        with pytest.raises(ValueError, match="prior_relax"):
+            AcdcNet({"backbone": "lite", "prior": "pushpull", "prior_relax": bad})
