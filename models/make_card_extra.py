@@ -61,8 +61,11 @@ def main(argv: list[str]) -> int:
     parents = chain(ckpt)
     steps = run_steps(ckpt) + sum(p["optimiser_steps"] for p in parents)
     relax = conf.get("model", {}).get("prior_relax")
-    prior = ("an in-graph push-pull prior at full resolution" if not relax else
-             f"an in-graph push-pull prior at full resolution with a multigrid Laplace "
+    where = ("at full resolution" if conf.get("model", {}).get("prior_resolution", "full")
+             == "full" else "and the residual at the network's resolution, then the sensor's "
+             "in-range depth kept and every other pixel upsampled bilinearly in inverse depth")
+    prior = (f"an in-graph push-pull prior {where}" if not relax else
+             f"an in-graph push-pull prior {where}, with a multigrid Laplace "
              f"relaxation of its inverse depth ({relax[0]} Jacobi steps at pyramid levels "
              f"{relax[1]}-{relax[2]}: a harmonic fill, which reproduces a plane across a hole)")
     extra = {

@@ -20,11 +20,62 @@ def _wall_camera(distance: float, material: Material, ambient: float, **kw) -> S
     )
 
 
-def _matchable(cam: SimulatedD435i) -> np.ndarray:
-    """Columns SGBM can match at all: it leaves the first numDisparities columns empty
-    (the D435i has the same invalid band on the left)."""
-    cols = np.arange(cam.calibration.width) >= cam.depth_engine.num_disparities
-    return np.broadcast_to(cols[None, :], (cam.calibration.height, cam.calibration.width))
+def _matchable(cam: SimulatedD435i, distance: float) -> np.ndarray:
+    """Columns a wall at ``distance`` can be matched in: x >= fB / z plus the block's
+    half width (the D435's invalid band on the left is where x - d would leave the
+    right image)."""
+    c = cam.calibration
+    band = c.fx * c.baseline / distance + cam.depth_engine.config.block_size
+    cols = np.arange(c.width) >= band
+    return np.broadcast_to(cols[None, :], (c.height, c.width))
+
+
+@pytest.mark.parametrize("distance", [0.5, 1.0, 2.0])
+def test_left_band_is_where_the_match_leaves_the_right_image(distance):
+    """The band without depth is fB / z wide, as on the D435, not SGBM's fixed
+    numDisparities (80 px at 848 wide)."""
+    cam = _wall_camera(distance, TEXTURED, ambient=0.4)
+    valid = cam.frame(0).depth > 0
+    c = cam.calibration
+    band = c.fx * c.baseline / distance
+    assert band < cam.depth_engine.num_disparities - 20
+    # Inside the band no match lies in the right image: at most a stray pixel or two.
+    assert valid[:, : int(band) - 1].mean() < 0.02
+    # Past the band and a block the wall is matched.
+    assert valid[:, _matchable(cam, distance)[0]].mean() > 0.95
+    # The band ends within 6 px of the closed form (the block's half width and
+    # the left-right check widen it a little).
+    first = int(np.argmax(valid.mean(axis=0) > 0.5))
+    assert band <= first <= band + 6, (band, first)
+
+
+def test_left_band_matches_the_real_d435_frame(shared_data):
+    """On the real D435 pair (1280x720, fx about 645 px, 50 mm), the simulated engine's
+    band has the same per-column profile as the camera's own depth: the first column
+    with 25 % and with 50 % of its pixels valid agree within 4 px, and the depths agree
+    where both have one."""
+    import cv2
+
+    from acdc_edge.calibration import StereoCalibration
+
+    d435 = shared_data / "d435"
+    left = cv2.imread(str(d435 / "ir_on_left.png"), cv2.IMREAD_GRAYSCALE)
+    right = cv2.imread(str(d435 / "ir_on_right.png"), cv2.IMREAD_GRAYSCALE)
+    real = cv2.imread(str(d435 / "depth_on.png"), cv2.IMREAD_UNCHANGED)
+    calib = StereoCalibration(width=1280, height=720, fx=645.0, fy=645.0, cx=640.0,
+                              cy=360.0, baseline=0.05)
+    engine = SensorDepth(calib)
+    ours = engine.compute(left, right)
+    cols_real, cols_ours = (real > 0).mean(axis=0), (ours > 0).mean(axis=0)
+    for share in (0.25, 0.5):
+        first_real = int(np.argmax(cols_real > share))
+        first_ours = int(np.argmax(cols_ours > share))
+        assert abs(first_real - first_ours) <= 4, (share, first_real, first_ours)
+        # SGBM alone would have left the whole search range empty.
+        assert first_ours < engine.num_disparities - 50
+    both = (real > 0) & (ours > 0)
+    rel = np.abs(ours[both].astype(np.float64) - real[both]) / real[both]
+    assert np.median(rel) < 0.02
 
 
 @pytest.mark.parametrize("index", [0, 1], ids=["emitter_on", "emitter_off"])
@@ -40,7 +91,7 @@ def test_textured_plane_at_1m_median_depth_within_1_percent(index):
 def test_textureless_wall_off_coverage_below_20_and_on_above_80_percent():
     cam = _wall_camera(1.5, Material("matte wall", 0.7), ambient=0.3)
     on, off = cam.frame(0), cam.frame(1)
-    wall = _matchable(cam) & (np.abs(on.gt_depth - 1.5) < 1e-3)
+    wall = _matchable(cam, 1.5) & (np.abs(on.gt_depth - 1.5) < 1e-3)
     assert wall.mean() > 0.8
     cover_on = float(np.mean(on.depth[wall] > 0))
     cover_off = float(np.mean(off.depth[wall] > 0))

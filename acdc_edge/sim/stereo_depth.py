@@ -106,8 +106,22 @@ class SensorDepth:
         )
 
     def disparity(self, left: np.ndarray, right: np.ndarray) -> np.ndarray:
-        """SGBM disparity (H, W) float32 in pixels; <= 0 where SGBM found none."""
-        return self._matcher.compute(left, right).astype(np.float32) / 16.0
+        """SGBM disparity (H, W) float32 in pixels; <= 0 where SGBM found none.
+
+        OpenCV's SGBM leaves the first ``numDisparities`` columns empty whatever the
+        scene, a band of fB / min_depth (80 px at 848 wide). The D435's band is only
+        where the match would fall outside the right image, x < d(x): fB / z wide (the
+        real frame in ../shared/data/d435 keeps depth from about 15 px at 1280 wide,
+        0.88 m). So both images are padded on the left with their first column repeated
+        (no horizontal texture: nothing matches there, and no edge at the border that
+        would match itself), and any disparity that points into the padding is dropped."""
+        n = self.num_disparities
+        pad = ((0, 0), (n, 0))
+        padded = [np.pad(im, pad, mode="edge") for im in (left, right)]
+        disp = self._matcher.compute(*padded)[:, n:]
+        disp = disp.astype(np.float32) / 16.0
+        cols = np.arange(disp.shape[1], dtype=np.float32)[None, :]
+        return np.where(cols - disp >= 0, disp, np.float32(-1.0))
 
     def refine(self, left: np.ndarray, right: np.ndarray, disp: np.ndarray) -> np.ndarray:
         """One Lucas-Kanade step on the disparity (H, W) float32 px: with the right image

@@ -25,7 +25,12 @@ AcdcNet's eval forward with:
 - for a fixed export size, the head's bilinear upsampling to full size (x8 for the lite
   model) as two MatMuls with the interpolation matrices (:func:`interpolation_matrix`,
   the same weights as ``F.interpolate``): onnxruntime's Resize runs it on one thread at
-  about twice the time (issue 10).
+  about twice the time (issue 10);
+- with ``prior_resolution = "net"`` the prior, the residual and the tail all run at the
+  network's size (the head upsampled x4 by matrices), and the full-size part is the
+  in-range mask, the k x k pooling, one Resize of the inverse depth, a Reciprocal and
+  the blend with the sensor's depth: 9 full-size nodes instead of about 50 (a
+  Conv + DepthToSpace upsampling measured slower than ORT's Resize at x2).
 
 Parity against the torch model is checked on every export (``onnx_export.parity``).
 """
@@ -39,7 +44,7 @@ import torch.nn.functional as F
 from torch import nn
 
 from acdc_export.graph_rewrites import exchange_rows
-from acdc_export.model import disp_to_depth, downscale_inputs, upsample
+from acdc_export.model import disp_to_depth, downscale_inputs, net_factor, upsample
 
 __all__ = ["FastAcdcNet", "fold_bn", "interpolation_matrix"]
 
@@ -186,6 +191,7 @@ class FastAcdcNet(nn.Module):
                              (-head.bias.detach() * weights.sum()).view(1, 1, 1, 1))
         self.prior = model.prior
         self.gate = conf["residual_gate"] == "holes"
+        self.net_prior = conf.get("prior_resolution", "full") == "net"
         # no parameter asks for a gradient: the decoder's CRP then traces as MaxPool (its
         # training form, shifted maxima, is ~5x slower in onnxruntime)
         self.requires_grad_(False)
@@ -200,6 +206,8 @@ class FastAcdcNet(nn.Module):
             zeros = torch.zeros(1, 1, h, w)
             net = downscale_inputs(zeros, zeros, zeros, self.conf["net_scale"])
             lh, lw = self.features([net[1], net[0], net[2]])[0].shape[-2:]
+        if self.net_prior:  # the residual is applied at the network's size
+            h, w = net[0].shape[-2:]
         self.up_rows = interpolation_matrix(lh, h)
         self.up_cols_t = interpolation_matrix(lw, w).T.contiguous()
         return self
@@ -234,6 +242,8 @@ class FastAcdcNet(nn.Module):
 
     def forward(self, ir: torch.Tensor, depth: torch.Tensor, sparse: torch.Tensor) -> torch.Tensor:
         size = (ir.shape[-2], ir.shape[-1])
+        if self.net_prior:
+            return self._forward_net_prior(ir, depth, sparse, size)
         net_ir, net_depth, net_sparse = downscale_inputs(ir, depth, sparse, self.conf["net_scale"])
         x = torch.cat(self.features([net_depth, net_ir, net_sparse]), dim=1)
         neg_logit = self.head(x).sum(dim=1, keepdim=True) + self.head_bias
@@ -247,17 +257,35 @@ class FastAcdcNet(nn.Module):
                                     neg_residual, negated=True)
 
 
+    def _forward_net_prior(self, ir, depth, sparse, size):
+        """AcdcNet._forward_net_prior: at full size only the pooling in, one bilinear
+        Resize of the answer and the blend with the sensor's depth (Sub, Mul, Add)."""
+        k = net_factor(self.conf["net_scale"])
+        inv, net_depth, ok, clamped = self.prior.at_net_resolution(depth, sparse, k)
+        net_ir = ir if k == 1 else F.avg_pool2d(ir, k)
+        net_sparse = sparse if k == 1 else F.max_pool2d(sparse, k)
+        x = torch.cat(self.features([net_depth, net_ir, net_sparse]), dim=1)
+        neg_logit = self.head(x).sum(dim=1, keepdim=True) + self.head_bias
+        neg_residual = self.upsample(neg_logit, tuple(net_ir.shape[-2:]))
+        net = prior_residual_depth(self.prior, inv, neg_residual, negated=True, inverse=True)
+        up = 1.0 / (net if k == 1 else upsample(net, size))
+        return up + ok * (clamped - up)
+
+
 def prior_residual_depth(prior: nn.Module, inv: torch.Tensor, residual: torch.Tensor,
-                         negated: bool = False) -> torch.Tensor:
+                         negated: bool = False, inverse: bool = False) -> torch.Tensor:
     """AcdcNet's tail, 1 / (Dmin + (Dmax - Dmin) sigmoid(logit(p) + r)) with p the prior's
     clamped disparity, in closed form: with a = (Dmax - Dmin) p, b = (Dmax - Dmin) - a,
     E = exp(-r), sigmoid(logit(p) + r) = a / (a + b E), so depth = (a + b E) /
     (Dmin (a + b E) + (Dmax - Dmin) a). One Exp instead of a Log and a Sigmoid at full
     size; equal up to float rounding (r = 0 gives the prior's depth). r is clamped to
     +-40, where the sigmoid is saturated in float32 anyway (|logit(p)| <= 9.3), so that
-    exp cannot overflow. ``negated``: ``residual`` holds -r (exp(-r) without a Neg)."""
+    exp cannot overflow. ``negated``: ``residual`` holds -r (exp(-r) without a Neg).
+    ``inverse``: the inverse depth instead, Dmin + (Dmax - Dmin) a / (a + b E)."""
     span = prior.dmax - prior.dmin
     a = (inv - prior.dmin).clamp(1e-4 * span, (1 - 1e-4) * span)
     clamped = residual.clamp(-40.0, 40.0)
     s = a + (span - a) * torch.exp(clamped if negated else -clamped)
+    if inverse:
+        return prior.dmin + span * a / s
     return s / (prior.dmin * s + span * a)

@@ -95,6 +95,13 @@ class AcdcNet(nn.Module):
             raise ValueError("residual_gate='holes' needs prior='pushpull' (it gates the "
                              "residual on the prior)")
         net_factor(conf["net_scale"])  # validates it
+        if conf["prior_resolution"] not in ("full", "net"):
+            raise ValueError(f"prior_resolution must be 'full' or 'net', got "
+                             f"{conf['prior_resolution']!r}")
+        if conf["prior_resolution"] == "net" and (conf["prior"] != "pushpull"
+                                                  or conf["prior_input"]):
+            raise ValueError("prior_resolution='net' needs prior='pushpull' without "
+                             "prior_input")
         if conf["prior_input"] and (conf["prior"] != "pushpull" or conf["fusion"] != "concat"):
             raise ValueError("prior_input needs prior='pushpull' and fusion='concat' (the "
                              "prior's depth is a fourth input channel)")
@@ -160,6 +167,8 @@ class AcdcNet(nn.Module):
         if not (torch.jit.is_tracing() or torch.onnx.is_in_onnx_export()):
             check_inputs(ir, depth, sparse, self.conf["net_scale"])
         size = (ir.shape[-2], ir.shape[-1])
+        if self.prior is not None and self.conf["prior_resolution"] == "net":
+            return self._forward_net_prior(ir, depth, sparse, size)
         net_ir, net_depth, net_sparse = downscale_inputs(ir, depth, sparse,
                                                          self.conf["net_scale"])
         lo, hi = self.conf["min_depth"], self.conf["max_depth"]
@@ -192,6 +201,31 @@ class AcdcNet(nn.Module):
         if not self.training:
             return disp_to_depth(upsample(disps[0], size), lo, hi)
         return {"disp": disps, "depth": [disp_to_depth(upsample(d, size), lo, hi) for d in disps]}
+
+    def _forward_net_prior(self, ir, depth, sparse, size):
+        """``prior_resolution = "net"``: the prior (DepthPrior.at_net_resolution) and the
+        residual at the network's size, sigmoid(logit(p) + r) there; at full size the
+        sensor's in-range depth is kept and every other pixel takes the answer upsampled
+        bilinearly in inverse depth (no gate needed: the blend is the gate)."""
+        k = net_factor(self.conf["net_scale"])
+        lo, hi = self.conf["min_depth"], self.conf["max_depth"]
+        inv, net_depth, ok, clamped = self.prior.at_net_resolution(depth, sparse, k)
+        net_ir = ir if k == 1 else F.avg_pool2d(ir, k)
+        net_sparse = sparse if k == 1 else F.max_pool2d(sparse, k)
+        net_size = (net_ir.shape[-2], net_ir.shape[-1])
+        logits = self.decoder(self.encoder(self.normalise(net_ir, net_depth, net_sparse)))
+        prior = self.prior.logit(inv)
+        scales = logits[:1] if not self.training else logits
+        dmin, dmax = 1.0 / hi, 1.0 / lo
+        depths = []
+        for x in scales:
+            disp = torch.sigmoid(prior + upsample(self.combine(x), net_size))
+            # upsampled as inverse depth (affine in the disparity), like the prior's pull
+            up = 1.0 / (dmin + (dmax - dmin) * (disp if k == 1 else upsample(disp, size)))
+            depths.append(up + ok * (clamped - up))
+        if not self.training:
+            return depths[0]
+        return {"disp": [(1.0 / d - dmin) / (dmax - dmin) for d in depths], "depth": depths}
 
     def bn_layers(self) -> dict[str, BranchBatchNorm2d]:
         return {n: m for n, m in self.named_modules() if isinstance(m, BranchBatchNorm2d)}

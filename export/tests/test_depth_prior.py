@@ -120,3 +120,25 @@ def test_model_builds_the_relaxed_prior_from_its_config():
     for bad in ([8, 3], [8, 5, 3], [-1, 3, 6], 8, [8.5, 3, 6]):
         with pytest.raises(ValueError, match="prior_relax"):
             AcdcNet({"backbone": "lite", "prior": "pushpull", "prior_relax": bad})
+
+
+def test_the_prior_at_the_network_resolution_by_hand():
+    """at_net_resolution(k=2) on a 4x4 frame: each 2x2 cell's network depth is the
+    harmonic mean of its in-range samples (0 without any), a landmark's cell takes the
+    landmark's depth, and with every cell holding a sample the fill is those values."""
+    prior = DepthPrior(0.3, 20.0)
+    depth = torch.tensor([[1.0, 2.0, 0.0, 0.0],
+                          [0.0, 0.0, 0.0, 0.0],
+                          [4.0, 4.0, 25.0, 3.0],
+                          [4.0, 4.0, 0.1, 3.0]]).view(1, 1, 4, 4)
+    sparse = torch.zeros_like(depth)
+    sparse[0, 0, 0, 3] = 5.0  # a landmark in the top-right cell, which has no depth
+    inv, net_depth, ok, clamped = prior.at_net_resolution(depth, sparse, 2)
+    # in range: 0.3 .. 20 m (25 m and 0.1 m are out, like the holes)
+    assert ok.sum() == 8 and ok[0, 0, 2, 2] == 0 and ok[0, 0, 3, 2] == 0
+    expected_net = torch.tensor([[2.0 / (1.0 + 0.5), 0.0], [4.0, 3.0]])
+    torch.testing.assert_close(net_depth[0, 0], expected_net)
+    # the fill: the mean inverse depth of each cell, the landmark's where it has one
+    expected_inv = torch.tensor([[(1.0 + 0.5) / 2, 1 / 5.0], [1 / 4.0, 1 / 3.0]])
+    torch.testing.assert_close(inv[0, 0], expected_inv)
+    torch.testing.assert_close(clamped, depth.clamp(0.3, 20.0))

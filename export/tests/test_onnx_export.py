@@ -495,3 +495,59 @@ def test_the_head_upsampling_by_matrices_equals_bilinear_interpolation():
     assert fixed["MatMul"] == 2 and dyn["MatMul"] == 0
     assert fixed["Resize"] == dyn["Resize"] - 1  # the prior's own resizes stay
     assert ort_vs_torch(model, E.to_onnx(model, SMALL), frame) <= E.PARITY_TOL_M
+
+
+# -- the prior and the residual at the network's size (prior_resolution 'net') -----------
+
+
+def _full_size_nodes(proto, size) -> list[str]:
+    """The op types of the nodes whose output is a full-size (H x W) image."""
+    inferred = onnx.shape_inference.infer_shapes(proto)
+    shapes = {v.name: [d.dim_value for d in v.type.tensor_type.shape.dim]
+              for v in list(inferred.graph.value_info) + list(inferred.graph.output)}
+    return [n.op_type for n in inferred.graph.node
+            if any(shapes.get(o, [])[-2:] == list(size) for o in n.output)]
+
+
+def test_the_net_resolution_graph_holds_parity_with_few_full_size_nodes():
+    """prior_resolution='net': torch, the fast graph in torch and in onnxruntime agree;
+    at full size the graph keeps only the mask and the pooling in, one Resize and the
+    blend out."""
+    from acdc_export.fast_graph import FastAcdcNet
+
+    conf = {**LITE, "residual_gate": "holes", "prior_relax": [6, 1, 3]}
+    model = randomised({**conf, "prior_resolution": "net"})
+    frame = inputs(seed=5)
+    with torch.no_grad():
+        ref = model(*frame.tensors())
+        got = FastAcdcNet(model)(*frame.tensors())
+    torch.testing.assert_close(got, ref, atol=1e-4, rtol=1e-5)
+    assert ort_vs_torch(model, E.to_onnx(model, SMALL, graph="fast"), frame) <= E.PARITY_TOL_M
+    net_ops = _full_size_nodes(E.to_onnx(model, SMALL, graph="fast", contract=1), SMALL)
+    full_ops = _full_size_nodes(E.to_onnx(randomised(conf), SMALL, graph="fast", contract=1),
+                                SMALL)
+    assert net_ops.count("Resize") == 1 and "MatMul" not in net_ops
+    # Clip, Equal, Cast (the in-range mask), Div (1 / depth), Resize, Reciprocal, the blend
+    assert len(net_ops) <= 9 < len(full_ops) // 3, (net_ops, full_ops)
+    # where the sensor has depth in range the answer is the sensor's, exactly
+    d = frame.tensors()[1]
+    ok = (d >= 0.3) & (d <= 20.0)
+    assert torch.equal(ref[ok], d[ok])
+
+
+def test_the_net_resolution_model_answers_the_full_prior_in_the_holes_untrained():
+    """Zero heads and no landmarks: the holes get what the full-size prior gives them
+    (its finest pull is the bilinear upsampling of the same coarser level)."""
+    conf = {**LITE, "residual_gate": "holes", "prior_relax": [6, 1, 3], "head_init_std": 0.0}
+    full, net = AcdcNet({"backbone": "lite", **conf}).eval(), AcdcNet(
+        {"backbone": "lite", **conf, "prior_resolution": "net"}).eval()
+    net.load_state_dict(full.state_dict())
+    ir, depth, sparse = inputs(seed=7).tensors()
+    sparse = torch.zeros_like(sparse)
+    with torch.no_grad():
+        a, b = full(ir, depth, sparse), net(ir, depth, sparse)
+    torch.testing.assert_close(b, a, atol=1e-5, rtol=1e-5)
+    with pytest.raises(ValueError, match="prior_resolution"):
+        AcdcNet({"backbone": "lite", **LITE, "prior_resolution": "half"})
+    with pytest.raises(ValueError, match="prior_resolution"):
+        AcdcNet({"backbone": "lite", "prior_resolution": "net"})  # no prior to move

@@ -23,7 +23,8 @@ from torch import nn
 def pushpull_fill(value: torch.Tensor, weight: torch.Tensor, levels: int,
                   saturation: float = 100.0, binary: bool = False,
                   empty_value: float | None = None, relax: int = 0,
-                  relax_from: int = 1, relax_to: int | None = None) -> torch.Tensor:
+                  relax_from: int = 1, relax_to: int | None = None,
+                  premultiplied: bool = False) -> torch.Tensor:
     """Fill (B, 1, H, W) ``value`` where ``weight`` (0..1) is 0, from coarser levels.
 
     Push: value and weight averaged 2x2 down ``levels`` times (ceil-mode, any size).
@@ -36,7 +37,8 @@ def pushpull_fill(value: torch.Tensor, weight: torch.Tensor, levels: int,
     saturation >= 1): the finest level then needs no weighting or division, the same
     values in fewer full-size operations. ``empty_value``: the answer everywhere for an
     image with no sample at all (set at the coarsest level, 1 or 2 pixels, and pulled up
-    from there, instead of a full-size blend at the end).
+    from there, instead of a full-size blend at the end). ``premultiplied=True``: ``value``
+    already holds value x weight (a pooled sum, as the push makes it).
 
     ``relax``: Jacobi iterations of the Laplace equation after the pull at each level
     from ``relax_from`` to ``relax_to`` (0 = the finest; default: to the coarsest): the
@@ -47,7 +49,7 @@ def pushpull_fill(value: torch.Tensor, weight: torch.Tensor, levels: int,
     solver (cheap: level k has 4^-k of the pixels)."""
     if binary and saturation < 1.0:
         raise ValueError(f"binary weights need saturation >= 1, got {saturation}")
-    values, weights = [value if binary else value * weight], [weight]
+    values, weights = [value if binary or premultiplied else value * weight], [weight]
     for _ in range(levels):
         weights.append(F.avg_pool2d(weights[-1], 2, ceil_mode=True))
         values.append(F.avg_pool2d(values[-1], 2, ceil_mode=True))
@@ -100,7 +102,11 @@ class DepthPrior(nn.Module):
         self.levels = levels
 
     def forward(self, depth: torch.Tensor, sparse: torch.Tensor) -> torch.Tensor:
-        disp = ((self.inverse_depth(depth, sparse) - self.dmin) / (self.dmax - self.dmin))
+        return self.logit(self.inverse_depth(depth, sparse))
+
+    def logit(self, inv: torch.Tensor) -> torch.Tensor:
+        """Inverse depth (1 / m) -> the model's disparity logit (clamped to +-9.2)."""
+        disp = (inv - self.dmin) / (self.dmax - self.dmin)
         return torch.logit(disp.clamp(1e-4, 1 - 1e-4))
 
     def inverse_depth(self, depth: torch.Tensor, sparse: torch.Tensor) -> torch.Tensor:
@@ -120,6 +126,40 @@ class DepthPrior(nn.Module):
                              empty_value=(self.dmin * self.dmax) ** 0.5,
                              relax=self.relax, relax_from=self.relax_from,
                              relax_to=self.relax_to)
+
+    def at_net_resolution(self, depth: torch.Tensor, sparse: torch.Tensor, k: int):
+        """The prior computed from the network's resolution (1/k of the caller's) down:
+        what ``model.prior_resolution = "net"`` runs (issue 10: the full-size part of
+        the graph shrinks to the pooling in and one blend out).
+
+        At full size only the sensor's in-range mask ``ok``, its clamped depth ``c`` and
+        the k x k means of ``ok`` and ``ok / c`` are computed: the same first push level
+        as :meth:`inverse_depth`. The landmarks join at the network's resolution (the
+        cell's largest, as the network sees them) instead of at their pixel: a cell
+        with a landmark takes its depth with full weight. From there the push-pull and
+        the relaxation run as in :meth:`inverse_depth` (levels counted from full size).
+
+        Returns (inverse depth at 1/k, (B, 1, H/k, W/k); the network's depth input, the
+        harmonic mean of the cell's in-range samples, 0 where none; ``ok`` and ``c`` at
+        full size, for the final blend)."""
+        c = depth.clamp(self.min_depth, self.max_depth)
+        ok = (c == depth).to(depth.dtype)
+        shift = k.bit_length() - 1
+        if k != 1 << shift:
+            raise ValueError(f"k must be a power of two, got {k}")
+        inv = ok / c
+        weight, value = (ok, inv) if k == 1 else (F.avg_pool2d(ok, k), F.avg_pool2d(inv, k))
+        net_depth = weight / value.clamp_min(1e-6)  # 0 where the cell has no sample
+        s = sparse if k == 1 else F.max_pool2d(sparse, k)
+        s_ok = self.in_range(s)
+        value = s_ok / s.clamp_min(self.min_depth) + (1.0 - s_ok) * value
+        weight = s_ok + (1.0 - s_ok) * weight
+        relax_to = None if self.relax_to is None else max(self.relax_to - shift, 0)
+        filled = pushpull_fill(value, weight, self.levels - shift, self.saturation,
+                               empty_value=(self.dmin * self.dmax) ** 0.5, relax=self.relax,
+                               relax_from=max(self.relax_from - shift, 0), relax_to=relax_to,
+                               premultiplied=True)
+        return filled, net_depth, ok, c
 
     def in_range(self, d: torch.Tensor) -> torch.Tensor:
         """1.0 where ``d`` is inside [min_depth, max_depth], else 0.0 (same dtype): as
