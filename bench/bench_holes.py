@@ -29,16 +29,26 @@ from acdc_edge.eval.evaluate import split_sequences
 HERE = Path(__file__).resolve().parent
 
 
-def pushpull_prior(depth: np.ndarray, sparse: np.ndarray, prior=None) -> np.ndarray:
+def pushpull_prior(depth: np.ndarray, sparse: np.ndarray, prior=None,
+                   net_factor: int | None = None) -> np.ndarray:
     """An in-graph prior alone (torch, the export side's module): ``prior`` (a
-    DepthPrior, e.g. a checkpoint's), by default the plain push-pull one."""
+    DepthPrior, e.g. a checkpoint's), by default the plain push-pull one. ``net_factor``
+    k: the prior as a ``prior_resolution = "net"`` model runs it, at 1/k of the size,
+    upsampled in inverse depth and blended with the sensor's in-range depth. The frame
+    must then be a multiple of k (the centre crop the metrics use)."""
     import torch
+    import torch.nn.functional as F
 
     from acdc_export.networks.depth_prior import DepthPrior
 
     prior = prior or DepthPrior(0.3, 20.0)
     with torch.no_grad():
         t = lambda a: torch.from_numpy(np.ascontiguousarray(a, np.float32))[None, None]  # noqa: E731
+        if net_factor:
+            inv, _, ok, clamped = prior.at_net_resolution(t(depth), t(sparse), net_factor)
+            up = 1.0 / F.interpolate(inv, size=depth.shape, mode="bilinear",
+                                     align_corners=False)
+            return (up + ok * (clamped - up))[0, 0].numpy()
         logit = prior(t(depth), t(sparse))
         return (1.0 / (0.05 + (1 / 0.3 - 0.05) * torch.sigmoid(logit)))[0, 0].numpy()
 
@@ -53,11 +63,14 @@ def main() -> int:
     p.add_argument("--checkpoint", default=None,
                    help="also the in-graph prior of this checkpoint's model, alone")
     args = p.parse_args()
-    ckpt_prior = None
+    ckpt_prior, ckpt_k = None, None
     if args.checkpoint:
-        from acdc_export.model import load_checkpoint
+        from acdc_export.model import load_checkpoint, net_factor
 
-        ckpt_prior = load_checkpoint(args.checkpoint)[0].prior
+        ckpt_model = load_checkpoint(args.checkpoint)[0]
+        ckpt_prior = ckpt_model.prior
+        if ckpt_model.conf.get("prior_resolution", "full") == "net":
+            ckpt_k = net_factor(ckpt_model.conf["net_scale"])
     from acdc_edge.landmarks import rasterise_landmarks
 
     rt = None
@@ -85,7 +98,11 @@ def main() -> int:
                    "morphological": morphological_fill(depth),
                    "pushpull prior": pushpull_prior(depth, sparse)}
         if ckpt_prior is not None:
-            methods["checkpoint prior"] = pushpull_prior(depth, sparse, ckpt_prior)
+            x0 = (w - w // 32 * 32) // 2  # the centre crop the metrics use (k divides it)
+            crop = slice(x0, x0 + w // 32 * 32)
+            filled = depth.copy()
+            filled[:, crop] = pushpull_prior(depth[:, crop], sparse[:, crop], ckpt_prior, ckpt_k)
+            methods["checkpoint prior"] = filled
         if rt is not None:
             methods["model"] = rt.complete(seq.ir0(t), raw, None if pts is None
                                            else np.asarray(pts)[:, :3])
