@@ -45,10 +45,10 @@ def pushpull_prior(depth: np.ndarray, sparse: np.ndarray, prior=None,
     with torch.no_grad():
         t = lambda a: torch.from_numpy(np.ascontiguousarray(a, np.float32))[None, None]  # noqa: E731
         if net_factor:
-            inv, _, ok, clamped = prior.at_net_resolution(t(depth), t(sparse), net_factor)
+            inv, _, keep, clamped = prior.at_net_resolution(t(depth), t(sparse), net_factor)
             up = 1.0 / F.interpolate(inv, size=depth.shape, mode="bilinear",
                                      align_corners=False)
-            return (up + ok * (clamped - up))[0, 0].numpy()
+            return torch.where(keep, clamped, up)[0, 0].numpy()
         logit = prior(t(depth), t(sparse))
         return (1.0 / (0.05 + (1 / 0.3 - 0.05) * torch.sigmoid(logit)))[0, 0].numpy()
 

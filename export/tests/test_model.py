@@ -41,6 +41,25 @@ def test_eval_returns_metric_depth_at_full_size(fusion):
     assert all(d.shape == (2, 1, 64, 96) for d in res["depth"])
 
 
+def test_net_resolution_prior_trains_in_the_holes_only():
+    """prior_resolution='net', train mode: four full-size scales, each the sensor's depth
+    exactly where it has depth in range (no gradient there), the disparity in [0, 1],
+    and a loss in the holes reaches the heads and the encoder."""
+    conf = {"backbone": "lite", "prior": "pushpull", "net_scale": 0.5,
+            "residual_gate": "holes", "prior_resolution": "net", "head_init_std": 0.01}
+    model = AcdcNet(conf).train()
+    ir, depth, sparse = inputs(2, 64, 96)
+    res = model(ir, depth, sparse)
+    assert len(res["depth"]) == 4 and all(d.shape == (2, 1, 64, 96) for d in res["depth"])
+    valid = depth > 0
+    for d, disp in zip(res["depth"], res["disp"], strict=True):
+        assert torch.equal(d[valid], depth[valid])
+        assert float(disp.min()) >= 0.0 and float(disp.max()) <= 1.0 + 1e-6
+    res["depth"][0][~valid].mean().backward()
+    assert float(model.decoder.heads[0].weight.grad.abs().sum()) > 0
+    assert float(model.encoder.conv1.weight.grad.abs().sum()) > 0
+
+
 def test_bad_inputs_name_the_argument():
     model = AcdcNet({"backbone": "lite"}).eval()
     ir, depth, sparse = inputs()

@@ -140,10 +140,12 @@ class DepthPrior(nn.Module):
         the relaxation run as in :meth:`inverse_depth` (levels counted from full size).
 
         Returns (inverse depth at 1/k, (B, 1, H/k, W/k); the network's depth input, the
-        harmonic mean of the cell's in-range samples, 0 where none; ``ok`` and ``c`` at
-        full size, for the final blend)."""
+        harmonic mean of the cell's in-range samples, 0 where none; at full size the
+        bool in-range mask and the clamped depth, for the final blend
+        ``torch.where(keep, clamped, answer)``, which keeps the sensor's depth exactly)."""
         c = depth.clamp(self.min_depth, self.max_depth)
-        ok = (c == depth).to(depth.dtype)
+        keep = c == depth
+        ok = keep.to(depth.dtype)
         shift = k.bit_length() - 1
         if k != 1 << shift:
             raise ValueError(f"k must be a power of two, got {k}")
@@ -159,7 +161,7 @@ class DepthPrior(nn.Module):
                                empty_value=(self.dmin * self.dmax) ** 0.5, relax=self.relax,
                                relax_from=max(self.relax_from - shift, 0), relax_to=relax_to,
                                premultiplied=True)
-        return filled, net_depth, ok, c
+        return filled, net_depth, keep, c
 
     def in_range(self, d: torch.Tensor) -> torch.Tensor:
         """1.0 where ``d`` is inside [min_depth, max_depth], else 0.0 (same dtype): as
