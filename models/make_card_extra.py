@@ -4,7 +4,7 @@ training saw (poses and landmarks from the native tracker, self-supervised losse
 their weights, the recipe), the classical references on its validation frames, and notes.
 
     .venv/bin/python models/make_card_extra.py runs/lite_v3/best.pt OUT.json \
-        [export/configs/lite_harmonic.json]
+        [export/configs/lite_harmonic.json] [--note "what else the card must say"]
     CARD_JSON=OUT.json models/build_shipped.sh runs/lite_v3/best.pt out/sim-calib out/sim-test-999
 
 A run that started from another run's weights (``train.init_from``) counts that run's
@@ -42,6 +42,14 @@ def chain(ckpt: dict) -> list[dict]:
 
 
 def main(argv: list[str]) -> int:
+    argv, note = list(argv), None
+    if "--note" in argv:
+        at = argv.index("--note")
+        if at + 1 >= len(argv):
+            print("--note needs a text", file=sys.stderr)
+            return 2
+        note = argv.pop(at + 1)
+        argv.pop(at)
     if len(argv) not in (2, 3):
         print(__doc__, file=sys.stderr)
         return 2
@@ -91,7 +99,8 @@ def main(argv: list[str]) -> int:
             "as the target); poses and landmarks from the native tracker, no ground truth "
             "in the loss. Still early in training (see optimiser_steps): what the learned "
             "residual adds to its prior is measured in docs/TRAINING.md and "
-            "docs/RESULTS.md (bench/bench_inputs.py, 'prior alone')."),
+            "docs/RESULTS.md (bench/bench_inputs.py, 'prior alone')."
+            + (f" {note}" if note else "")),
     }
     out.write_text(json.dumps(extra, indent=1))
     print(f"wrote {out}: {extra['exchange_report']['exchanged']} of "
