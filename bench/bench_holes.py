@@ -39,16 +39,16 @@ def pushpull_prior(depth: np.ndarray, sparse: np.ndarray, prior=None,
     import torch
     import torch.nn.functional as F
 
-    from acdc_export.networks.depth_prior import DepthPrior
+    from acdc_export.networks.depth_prior import DepthPrior, keep_sensor
 
     prior = prior or DepthPrior(0.3, 20.0)
     with torch.no_grad():
         t = lambda a: torch.from_numpy(np.ascontiguousarray(a, np.float32))[None, None]  # noqa: E731
         if net_factor:
-            inv, _, keep, clamped = prior.at_net_resolution(t(depth), t(sparse), net_factor)
+            inv, _, ok, clamped = prior.at_net_resolution(t(depth), t(sparse), net_factor)
             up = 1.0 / F.interpolate(inv, size=depth.shape, mode="bilinear",
                                      align_corners=False)
-            return torch.where(keep, clamped, up)[0, 0].numpy()
+            return keep_sensor(ok, clamped, up)[0, 0].numpy()
         logit = prior(t(depth), t(sparse))
         return (1.0 / (0.05 + (1 / 0.3 - 0.05) * torch.sigmoid(logit)))[0, 0].numpy()
 

@@ -29,8 +29,9 @@ AcdcNet's eval forward with:
 - with ``prior_resolution = "net"`` the prior, the residual and the tail all run at the
   network's size (the head upsampled x4 by matrices), and the full-size part is the
   in-range mask, the k x k pooling, one Resize of the inverse depth, a Reciprocal and
-  one Where with the sensor's depth: 7 full-size nodes instead of 36 or more (a
-  Conv + DepthToSpace upsampling measured slower than ORT's Resize at x2).
+  the blend with the sensor's depth (four arithmetic nodes; ORT's Where is several
+  times slower): 10 full-size nodes instead of 36 or more (a Conv + DepthToSpace
+  upsampling measured slower than ORT's Resize at x2).
 
 Parity against the torch model is checked on every export (``onnx_export.parity``).
 """
@@ -45,6 +46,7 @@ from torch import nn
 
 from acdc_export.graph_rewrites import exchange_rows
 from acdc_export.model import disp_to_depth, downscale_inputs, net_factor, upsample
+from acdc_export.networks.depth_prior import keep_sensor
 
 __all__ = ["FastAcdcNet", "fold_bn", "interpolation_matrix"]
 
@@ -259,10 +261,10 @@ class FastAcdcNet(nn.Module):
 
     def _forward_net_prior(self, ir, depth, sparse, size):
         """AcdcNet._forward_net_prior: at full size only the pooling in, one bilinear
-        Resize of the answer and the blend with the sensor's depth (one Where: the
+        Resize of the answer and the blend with the sensor's depth (keep_sensor: the
         sensor's depth kept bit for bit)."""
         k = net_factor(self.conf["net_scale"])
-        inv, net_depth, keep, clamped = self.prior.at_net_resolution(depth, sparse, k)
+        inv, net_depth, ok, clamped = self.prior.at_net_resolution(depth, sparse, k)
         net_ir = ir if k == 1 else F.avg_pool2d(ir, k)
         net_sparse = sparse if k == 1 else F.max_pool2d(sparse, k)
         x = torch.cat(self.features([net_depth, net_ir, net_sparse]), dim=1)
@@ -270,7 +272,7 @@ class FastAcdcNet(nn.Module):
         neg_residual = self.upsample(neg_logit, tuple(net_ir.shape[-2:]))
         net = prior_residual_depth(self.prior, inv, neg_residual, negated=True, inverse=True)
         up = 1.0 / (net if k == 1 else upsample(net, size))
-        return torch.where(keep, clamped, up)
+        return keep_sensor(ok, clamped, up)
 
 
 def prior_residual_depth(prior: nn.Module, inv: torch.Tensor, residual: torch.Tensor,

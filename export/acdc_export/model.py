@@ -26,7 +26,7 @@ import torch.nn.functional as F
 from torch import nn
 
 from acdc_export.config import default_conf
-from acdc_export.networks.depth_prior import DepthPrior
+from acdc_export.networks.depth_prior import DepthPrior, keep_sensor
 from acdc_export.networks.exchange import BranchBatchNorm2d
 from acdc_export.networks.refinenet_decoder import RefineNetDecoder
 from acdc_export.networks.resnet_encoder import ResNetEncoder, load_imagenet_weights
@@ -209,7 +209,7 @@ class AcdcNet(nn.Module):
         bilinearly in inverse depth (no gate needed: the blend is the gate)."""
         k = net_factor(self.conf["net_scale"])
         lo, hi = self.conf["min_depth"], self.conf["max_depth"]
-        inv, net_depth, keep, clamped = self.prior.at_net_resolution(depth, sparse, k)
+        inv, net_depth, ok, clamped = self.prior.at_net_resolution(depth, sparse, k)
         net_ir = ir if k == 1 else F.avg_pool2d(ir, k)
         net_sparse = sparse if k == 1 else F.max_pool2d(sparse, k)
         net_size = (net_ir.shape[-2], net_ir.shape[-1])
@@ -222,7 +222,7 @@ class AcdcNet(nn.Module):
             disp = torch.sigmoid(prior + upsample(self.combine(x), net_size))
             # upsampled as inverse depth (affine in the disparity), like the prior's pull
             up = 1.0 / (dmin + (dmax - dmin) * (disp if k == 1 else upsample(disp, size)))
-            depths.append(torch.where(keep, clamped, up))
+            depths.append(keep_sensor(ok, clamped, up))
         if not self.training:
             return depths[0]
         return {"disp": [(1.0 / d - dmin) / (dmax - dmin) for d in depths], "depth": depths}

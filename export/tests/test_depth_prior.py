@@ -133,9 +133,9 @@ def test_the_prior_at_the_network_resolution_by_hand():
                           [4.0, 4.0, 0.1, 3.0]]).view(1, 1, 4, 4)
     sparse = torch.zeros_like(depth)
     sparse[0, 0, 0, 3] = 5.0  # a landmark in the top-right cell, which has no depth
-    inv, net_depth, keep, clamped = prior.at_net_resolution(depth, sparse, 2)
+    inv, net_depth, ok, clamped = prior.at_net_resolution(depth, sparse, 2)
     # in range: 0.3 .. 20 m (25 m and 0.1 m are out, like the holes)
-    assert keep.sum() == 8 and not keep[0, 0, 2, 2] and not keep[0, 0, 3, 2]
+    assert ok.sum() == 8 and ok[0, 0, 2, 2] == 0 and ok[0, 0, 3, 2] == 0
     expected_net = torch.tensor([[2.0 / (1.0 + 0.5), 0.0], [4.0, 3.0]])
     torch.testing.assert_close(net_depth[0, 0], expected_net)
     # the fill: the mean inverse depth of each cell, the landmark's where it has one

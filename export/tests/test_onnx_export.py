@@ -527,8 +527,10 @@ def test_the_net_resolution_graph_holds_parity_with_few_full_size_nodes():
     full_ops = _full_size_nodes(E.to_onnx(randomised(conf), SMALL, graph="fast", contract=1),
                                 SMALL)
     assert net_ops.count("Resize") == 1 and "MatMul" not in net_ops
-    # Clip, Equal, Cast (the in-range mask), Div (1 / depth), Resize, Reciprocal, Where
-    assert len(net_ops) <= 7 < len(full_ops) // 4, (net_ops, full_ops)  # 7 against 36
+    # Clip, Equal, Cast (the in-range mask), Div (1 / depth), Resize, Reciprocal and
+    # the blend (Mul, Sub, Mul, Add; no Where, several times slower in onnxruntime)
+    assert "Where" not in net_ops
+    assert len(net_ops) <= 10 < len(full_ops) // 3, (net_ops, full_ops)  # 10 against 36
     # where the sensor has depth in range the answer is the sensor's, exactly
     d = frame.tensors()[1]
     ok = (d >= 0.3) & (d <= 20.0)

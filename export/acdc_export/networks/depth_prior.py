@@ -87,6 +87,14 @@ def _relax(x: torch.Tensor, kept: torch.Tensor, free: torch.Tensor, iterations: 
     return x
 
 
+def keep_sensor(ok: torch.Tensor, clamped: torch.Tensor, answer: torch.Tensor) -> torch.Tensor:
+    """The sensor's depth where ``ok`` (0/1) is 1, ``answer`` elsewhere, both bit for bit:
+    ok c + (1 - ok) answer adds an exact 0 on either side (up + ok (c - up) would round).
+    Arithmetic, not Where: onnxruntime's full-size Where measured 2.8 ms at 832x480,
+    these four operations about 0.7 ms."""
+    return ok * clamped + (1.0 - ok) * answer
+
+
 class DepthPrior(nn.Module):
     """(B, 1, H, W) sensor depth and sparse depth (metres, 0 = none) -> prior disparity
     logit (B, 1, H, W) in the model's sigmoid space, and the prior's depth."""
@@ -141,11 +149,10 @@ class DepthPrior(nn.Module):
 
         Returns (inverse depth at 1/k, (B, 1, H/k, W/k); the network's depth input, the
         harmonic mean of the cell's in-range samples, 0 where none; at full size the
-        bool in-range mask and the clamped depth, for the final blend
-        ``torch.where(keep, clamped, answer)``, which keeps the sensor's depth exactly)."""
+        0/1 in-range mask ``ok`` and the clamped depth ``c``, for the final blend
+        :func:`keep_sensor`)."""
         c = depth.clamp(self.min_depth, self.max_depth)
-        keep = c == depth
-        ok = keep.to(depth.dtype)
+        ok = (c == depth).to(depth.dtype)
         shift = k.bit_length() - 1
         if k != 1 << shift:
             raise ValueError(f"k must be a power of two, got {k}")
@@ -161,7 +168,7 @@ class DepthPrior(nn.Module):
                                empty_value=(self.dmin * self.dmax) ** 0.5, relax=self.relax,
                                relax_from=max(self.relax_from - shift, 0), relax_to=relax_to,
                                premultiplied=True)
-        return filled, net_depth, keep, c
+        return filled, net_depth, ok, c
 
     def in_range(self, d: torch.Tensor) -> torch.Tensor:
         """1.0 where ``d`` is inside [min_depth, max_depth], else 0.0 (same dtype): as
