@@ -117,7 +117,7 @@ CASES = {
 def bench_case(name: str, iters: int) -> dict:
     spec, width, height, batch, legacy = CASES[name]
     recipes = {"recipe": RECIPE, "r18_recipe": R18_RECIPE}
-    conf = make_conf(recipes[spec]) if spec in recipes else make_conf(overrides=spec)
+    conf = make_conf(recipes[spec]) if isinstance(spec, str) else make_conf(overrides=spec)
     ctx = legacy_kernels() if legacy else contextlib.nullcontext()
     with ctx:
         torch.manual_seed(0)
