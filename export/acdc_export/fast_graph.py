@@ -258,7 +258,6 @@ class FastAcdcNet(nn.Module):
         return prior_residual_depth(self.prior, self.prior.inverse_depth(depth, sparse),
                                     neg_residual, negated=True)
 
-
     def _forward_net_prior(self, ir, depth, sparse, size):
         """AcdcNet._forward_net_prior: at full size only the pooling in, one bilinear
         Resize of the answer and the blend with the sensor's depth (keep_sensor: the
