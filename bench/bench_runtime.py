@@ -139,38 +139,26 @@ def trivial_graph(folder: Path, width: int) -> Path:
     """A contract-2 graph that only adds its inputs (depth x scale + sparse + 1e-3 ir,
     cut to the window) at 480 x ``width``: its session.run is a fraction of a ms and
     hardly contends for the cores, so the runtime's own overhead shows above the noise of
-    a shared machine."""
+    a shared machine. The add-only network wrapped by the export's own raw-input stage
+    (``acdc_export.graph_framing.raw_input_graph``), as a shipped model is."""
     import onnx
     from onnx import TensorProto, helper, numpy_helper
 
+    from acdc_export.graph_framing import raw_input_graph
+
     dims = [1, 1, H, width]
     info = helper.make_tensor_value_info
-    inputs = [info("ir", TensorProto.UINT8, dims),
-              info("depth", TensorProto.UINT16, [1, 1, "dh", "dw"]),
-              info("depth_scale", TensorProto.FLOAT, [1, 1, "sh", "sw"]),
-              info("sparse", TensorProto.FLOAT, dims),
-              info("window", TensorProto.INT64, [4])]
-    output = info("depth_out", TensorProto.FLOAT, [1, 1, "h", "w"])
-    nodes = [
-        helper.make_node("Cast", ["ir"], ["irf"], to=TensorProto.FLOAT),
-        helper.make_node("Mul", ["irf", "k"], ["irk"]),
-        helper.make_node("Cast", ["depth"], ["du"], to=TensorProto.FLOAT),
-        helper.make_node("Mul", ["du", "depth_scale"], ["dm"]),
-        helper.make_node("Add", ["dm", "sparse"], ["ds"]),
-        helper.make_node("Add", ["ds", "irk"], ["full"]),
-        helper.make_node("Slice", ["window", "c0", "c2"], ["start"]),
-        helper.make_node("Slice", ["window", "c2", "c4"], ["extent"]),
-        helper.make_node("Add", ["start", "extent"], ["end"]),
-        helper.make_node("Slice", ["full", "start", "end", "axes"], ["depth_out"]),
-    ]
-    consts = [numpy_helper.from_array(np.array(1e-3, np.float32), "k")] + [
-        numpy_helper.from_array(np.array(v, np.int64), n)
-        for n, v in (("c0", [0]), ("c2", [2]), ("c4", [4]), ("axes", [2, 3]))]
-    model = helper.make_model(helper.make_graph(nodes, "trivial", inputs, [output], consts),
-                              opset_imports=[helper.make_opsetid("", 17)])
-    model.ir_version = 9
+    inputs = [info(n, TensorProto.FLOAT, dims) for n in ("ir", "depth", "sparse")]
+    nodes = [helper.make_node("Mul", ["ir", "k"], ["irk"]),
+             helper.make_node("Add", ["depth", "sparse"], ["ds"]),
+             helper.make_node("Add", ["ds", "irk"], ["depth_out"])]
+    k = numpy_helper.from_array(np.array(1e-3, np.float32), "k")
+    net = helper.make_model(helper.make_graph(nodes, "trivial", inputs,
+                                              [info("depth_out", TensorProto.FLOAT, dims)], [k]),
+                            opset_imports=[helper.make_opsetid("", 17)])
+    net.ir_version = 9
     path = folder / f"trivial_{width}.onnx"
-    onnx.save(model, str(path))
+    onnx.save(raw_input_graph(net), str(path))
     return path
 
 
