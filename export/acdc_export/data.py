@@ -290,14 +290,50 @@ class FrameCache:
         return np.array(maps["gt"][i]) if self._has_gt[i] else None
 
 
-def holdout_mask(height: int, width: int, conf: dict, g: torch.Generator) -> np.ndarray:
+def occlusion_holdout(depth: np.ndarray, conf: dict, g: torch.Generator) -> np.ndarray:
+    """(H, W) bool: the sensor's depth hidden where a stereo pair's occlusion hole would be.
+
+    In the left camera's depth, the pixels the right camera cannot see lie to the LEFT of
+    each near surface's left edge, and their true depth is the farther surface's. Where
+    the sensor does see across such an edge (its depth jumps from far on the left to near
+    on the right by more than ``jump``), hiding a run of ``width`` px to the left of the
+    edge (and ``fringe`` px of the near side, where a matcher fattens or erodes) gives the
+    hold-out loss a target shaped like the hardest holes, instead of the smooth surfaces
+    random blocks mostly fall on. ``depth``: metres, 0 = none.
+
+    ``conf``: {"prob": p, "width": [lo, hi] px, "fringe": [lo, hi] px, "jump": ratio}."""
+    h, w = depth.shape
+    if torch.rand((), generator=g) >= float(conf.get("prob", 1.0)):
+        return np.zeros((h, w), bool)
+    lo, hi = conf.get("width", [4, 32])
+    flo, fhi = conf.get("fringe", [0, 3])
+    run = int(torch.randint(int(lo), int(hi) + 1, (), generator=g))
+    fringe = int(torch.randint(int(flo), int(fhi) + 1, (), generator=g))
+    left, right = depth[:, :-1], depth[:, 1:]
+    edge = np.zeros((h, w), bool)  # the far pixel just left of a far -> near step
+    edge[:, :-1] = (right > 0) & (left > float(conf.get("jump", 1.1)) * right)
+    # hidden where an edge lies within [x - fringe, x + run - 1]: a sum over that window
+    c = np.zeros((h, w + run + fringe + 1), np.int32)
+    c[:, fringe + 1: fringe + 1 + w] = edge
+    c = np.cumsum(c, axis=1)
+    return (c[:, run + fringe:run + fringe + w] - c[:, :w]) > 0
+
+
+def holdout_mask(height: int, width: int, conf: dict, g: torch.Generator,
+                 depth: np.ndarray | None = None) -> np.ndarray:
     """(H, W) bool: random rectangles and ellipses to hide from the network's depth input,
-    and with ``band_prob`` a left-border band like the one a stereo sensor cannot match
-    (the left image's columns that the right camera does not see).
+    with ``band_prob`` a left-border band like the one a stereo sensor cannot match
+    (the left image's columns that the right camera does not see), and with
+    ``occlusion`` (needs the sensor ``depth``) runs left of depth edges, shaped like the
+    stereo pair's occlusion holes (:func:`occlusion_holdout`).
 
     ``conf``: {"blocks": [lo, hi], "size": [lo, hi] (px, each side), "prob": p,
-    "band": [lo, hi] (px), "band_prob": q}."""
+    "band": [lo, hi] (px), "band_prob": q, "occlusion": {...}}."""
     mask = np.zeros((height, width), np.uint8)
+    if conf.get("occlusion"):
+        if depth is None or depth.shape != (height, width):
+            raise ValueError("holdout.occlusion needs the sensor depth of the frame")
+        mask |= occlusion_holdout(depth, conf["occlusion"], g)
     if conf.get("band_prob", 0.0) and torch.rand((), generator=g) < float(conf["band_prob"]):
         lo, hi = conf.get("band", [16, 96])
         mask[:, : min(width, int(torch.randint(int(lo), int(hi) + 1, (), generator=g)))] = 1
@@ -407,7 +443,8 @@ class ActiveFrames(Dataset):
         })
         net_depth = out["depth_sd"]
         if self.augment and self.conf["holdout"]:
-            hidden = holdout_mask(fr.height, fr.width, self.conf["holdout"], self.generator)
+            hidden = holdout_mask(fr.height, fr.width, self.conf["holdout"], self.generator,
+                                  depth)
             hidden &= depth > 0
             out["holdout"] = image_tensor(hidden.astype(np.float32))
             net_depth = net_depth * (1.0 - out["holdout"])

@@ -12,7 +12,7 @@ import torch.nn.functional as F
 
 from acdc_export import losses
 from acdc_export.config import make_conf
-from acdc_export.data import ActiveFrames, FrameCache, holdout_mask
+from acdc_export.data import ActiveFrames, FrameCache, holdout_mask, occlusion_holdout
 from acdc_export.model import AcdcNet, downscale_inputs
 from acdc_export.networks.refinenet_decoder import max_pool5, max_pool_same
 
@@ -223,6 +223,31 @@ def test_curves_read_back_what_training_logged(tmp_path):
                        "--window", "0"]) == 1
     with pytest.raises(ValueError, match="no TensorBoard"):
         read_scalars(tmp_path / "missing")
+
+
+def test_occlusion_holdout_hides_the_run_left_of_a_near_edge():
+    # a wall at 2 m with a box at 1 m over columns 30..40 and a hole at 50..51: the
+    # right camera cannot see the wall just left of the box, so the hold-out hides
+    # ``width`` px of wall there (columns 29 - width + 1 .. 29) and ``fringe`` px of the
+    # box (30 .. 29 + fringe); nothing at the box's right edge (near -> far) or the hole
+    g = torch.Generator().manual_seed(0)
+    depth = np.full((6, 64), 2.0, np.float32)
+    depth[:, 30:41] = 1.0
+    depth[:, 50:52] = 0.0
+    for width, fringe in ((5, 0), (12, 2), (40, 3)):
+        conf = {"prob": 1.0, "width": [width, width], "fringe": [fringe, fringe], "jump": 1.1}
+        m = occlusion_holdout(depth, conf, g)
+        want = np.zeros(64, bool)
+        want[max(0, 30 - width):30 + fringe] = True
+        assert (m == want[None, :]).all(), (width, fringe, np.flatnonzero(m[0]))
+    # a step under the jump ratio is no edge
+    small = np.where(depth == 1.0, 1.9, depth).astype(np.float32)
+    assert not occlusion_holdout(small, {"prob": 1.0, "jump": 1.1}, g).any()
+    assert not occlusion_holdout(depth, {"prob": 0.0}, g).any()
+    conf = {"prob": 0.0, "occlusion": {"prob": 1.0, "width": [5, 5], "fringe": [0, 0]}}
+    assert holdout_mask(6, 64, conf, g, depth)[:, 25:30].all()
+    with pytest.raises(ValueError, match="occlusion needs the sensor depth"):
+        holdout_mask(6, 64, conf, g)
 
 
 def test_holdout_band_at_the_left_border():
