@@ -33,6 +33,9 @@ default_conf: dict[str, Any] = {
         "prior_saturation": 100.0,  # push-pull: keep cells with any sample (4: classic)
         "prior_relax": None,  # [iterations, from level, to level]: Jacobi steps of the
         # Laplace equation in the prior's pull (a multigrid harmonic fill; None: plain)
+        "prior_band": None,  # {"fit": px, "damp": d, "limit": l}: each row's leading empty
+        # pixels (the stereo band) take the row's inverse depth extrapolated by a line
+        # fitted over its first `fit` px (depth_prior.left_band_samples; None: off)
         "net_scale": 1.0,  # the network runs on inputs resized by this (0.5: 832x480 -> 416x240);
         # the prior and the output stay at the input size (ours: the 20 ms budget)
         "residual_gate": "none",  # 'none' | 'holes': the residual only where the sensor has

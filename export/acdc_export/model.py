@@ -51,6 +51,28 @@ def upsample(x: torch.Tensor, size: tuple[int, int]) -> torch.Tensor:
     return F.interpolate(x, size=size, mode="bilinear", align_corners=False)
 
 
+def check_prior_band(value) -> dict | None:
+    """``model.prior_band`` as {"fit": px >= 4, "damp": 0..1, "limit": >= 0, "width": px
+    >= 1 or None (any)}, or None (off). ValueError naming the option for anything else."""
+    if value is None:
+        return None
+    keys = {"fit", "damp", "limit", "width"}
+
+    def number(v) -> bool:
+        return isinstance(v, (int, float)) and not isinstance(v, bool)
+
+    ok = (isinstance(value, dict) and set(value) == keys
+          and all(number(value[k]) for k in ("fit", "damp", "limit"))
+          and (value["width"] is None or number(value["width"])))
+    if not ok or not (value["fit"] >= 4 and 0 <= value["damp"] <= 1 and value["limit"] >= 0
+                      and (value["width"] is None or value["width"] >= 1)):
+        raise ValueError(f"prior_band must be {{'fit': px >= 4, 'damp': 0..1, 'limit': >= 0, "
+                         f"'width': px >= 1 or null}} or null, got {value!r}")
+    return {"fit": int(value["fit"]), "damp": float(value["damp"]),
+            "limit": float(value["limit"]),
+            "width": None if value["width"] is None else int(value["width"])}
+
+
 def check_prior_relax(value) -> tuple[int, int, int | None]:
     """``model.prior_relax`` as (iterations, from level, to level); None is no relaxation.
     ValueError naming the option for anything else."""
@@ -115,7 +137,8 @@ class AcdcNet(nn.Module):
             self.prior = DepthPrior(conf["min_depth"], conf["max_depth"],
                                     saturation=conf["prior_saturation"], relax=int(relax[0]),
                                     relax_from=int(relax[1]),
-                                    relax_to=None if relax[2] is None else int(relax[2]))
+                                    relax_to=None if relax[2] is None else int(relax[2]),
+                                    band=check_prior_band(conf["prior_band"]))
             # heads: zero bias, and weights zero (the untrained net answers the prior
             # exactly) or, with head_init_std > 0, small random ones, so that the loss
             # reaches the decoder from the first step (zero heads pass it no gradient)

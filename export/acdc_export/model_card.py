@@ -46,6 +46,7 @@ def model_card(
         else 0,
         "prior": conf.get("prior", "none"),
         "prior_relax": conf.get("prior_relax"),  # [iterations, from, to] or None
+        "prior_band": conf.get("prior_band"),  # the left band's line fit, or None
         "prior_resolution": conf.get("prior_resolution", "full"),  # "full" | "net"
         "net_scale": conf.get("net_scale", 1.0),
         "residual_gate": conf.get("residual_gate", "none"),

@@ -2,10 +2,11 @@
 
 from __future__ import annotations
 
+import pytest
 import torch
 
 from acdc_export.model import AcdcNet
-from acdc_export.networks.depth_prior import DepthPrior, pushpull_fill
+from acdc_export.networks.depth_prior import DepthPrior, left_band_samples, pushpull_fill
 
 
 def test_full_weight_is_identity():
@@ -142,3 +143,82 @@ def test_the_prior_at_the_network_resolution_by_hand():
     expected_inv = torch.tensor([[(1.0 + 0.5) / 2, 1 / 5.0], [1 / 4.0, 1 / 3.0]])
     torch.testing.assert_close(inv[0, 0], expected_inv)
     torch.testing.assert_close(clamped, depth.clamp(0.3, 20.0))
+
+
+def _band_rows() -> tuple[torch.Tensor, torch.Tensor]:
+    """Four rows of 12 cells, inverse depth 0.5 + 0.01 x where a row has samples:
+    0: empty left of x = 3 (the band); 1: the same, but only 2 samples in its fit window;
+    2: a sample at x = 0 (no band); 3: no sample at all."""
+    x = torch.arange(12.0)
+    inv = (0.5 + 0.01 * x).expand(4, 12).clone()
+    w = torch.ones(4, 12)
+    w[0, :3] = 0
+    w[1, :3] = 0
+    w[1, 5:] = 0
+    w[3] = 0
+    return (inv * w).view(1, 1, 4, 12), w.view(1, 1, 4, 12)
+
+
+def test_left_band_extrapolates_each_rows_line_by_hand():
+    value, weight = _band_rows()
+    # damp 1, no limit: row 0's band takes the row's own line exactly
+    v, w = left_band_samples(value, weight, fit=4, damp=1.0, limit=10.0, lo=0.05, hi=3.4)
+    torch.testing.assert_close(v[0, 0, 0, :3], torch.tensor([0.50, 0.51, 0.52]))
+    assert torch.equal(w[0, 0, 0], torch.ones(12))
+    # the other rows are untouched: 2 of 4 fit cells is enough (half), so row 1 is filled
+    # too (its 2 samples lie on the line); row 2 has no band, row 3 no sample
+    torch.testing.assert_close(v[0, 0, 1, :3], torch.tensor([0.50, 0.51, 0.52]))
+    assert torch.equal(v[0, 0, 2:], value[0, 0, 2:]) and torch.equal(w[0, 0, 2:], weight[0, 0, 2:])
+    # damp 0: the constant at the first sample (0.53); damp 0.5: half the slope; limit
+    # 1 %: within 0.53 +- 0.0053, so all three at 0.5247
+    v, _ = left_band_samples(value, weight, fit=4, damp=0.0, limit=10.0, lo=0.05, hi=3.4)
+    torch.testing.assert_close(v[0, 0, 0, :3], torch.full((3,), 0.53))
+    v, _ = left_band_samples(value, weight, fit=4, damp=0.5, limit=10.0, lo=0.05, hi=3.4)
+    torch.testing.assert_close(v[0, 0, 0, :3], torch.tensor([0.515, 0.52, 0.525]))
+    v, _ = left_band_samples(value, weight, fit=4, damp=1.0, limit=0.01, lo=0.05, hi=3.4)
+    torch.testing.assert_close(v[0, 0, 0, :3], torch.full((3,), 0.53 * 0.99))
+    # a fit window of 6 wants 3 samples: row 1 (2) is left to push-pull
+    v, w = left_band_samples(value, weight, fit=6, damp=1.0, limit=10.0, lo=0.05, hi=3.4)
+    assert torch.equal(w[0, 0, 1], weight[0, 0, 1]) and w[0, 0, 0, :3].eq(1).all()
+    # a band wider than ``width`` cells is not the stereo band: untouched
+    v, w = left_band_samples(value, weight, fit=4, damp=1.0, limit=10.0, lo=0.05, hi=3.4,
+                             width=2)
+    assert torch.equal(v, value) and torch.equal(w, weight)
+
+
+def test_the_band_prior_reproduces_a_slanted_wall_that_push_pull_flattens():
+    # a wall slanted along x (inverse depth affine in the pixel column, the closed form of
+    # a plane), with the left 24 px empty as a stereo sensor leaves them
+    h, w = 32, 128
+    x = torch.arange(w, dtype=torch.float32)
+    inv = (0.25 + 0.004 * x).expand(h, w)
+    depth = (1.0 / inv).clone()
+    depth[:, :24] = 0
+    depth, sparse = depth.view(1, 1, h, w), torch.zeros(1, 1, h, w)
+    band = {"fit": 64, "damp": 1.0, "limit": 1.0, "width": 32}
+    plain = DepthPrior(0.3, 20.0, relax=8, relax_from=1, relax_to=6)
+    line = DepthPrior(0.3, 20.0, relax=8, relax_from=1, relax_to=6, band=band)
+    for k in (1, 2):
+        # at the network's resolution a cell holds the mean inverse depth of its k x k
+        # pixels: the line at the cell's centre, (k - 1) / 2 px right of its first pixel
+        cells = k * torch.arange(24 // k, dtype=torch.float32) + (k - 1) / 2
+        truth = 1.0 / (0.25 + 0.004 * cells)
+        with torch.no_grad():
+            if k == 1:
+                a, b = (1.0 / p.inverse_depth(depth, sparse) for p in (plain, line))
+            else:
+                a, b = (1.0 / p.at_net_resolution(depth, sparse, k)[0] for p in (plain, line))
+        err_plain = (a[0, 0, :, :24 // k] / truth - 1).abs().max()
+        err_line = (b[0, 0, :, :24 // k] / truth - 1).abs().max()
+        # the constant extrapolation is off by the slope times the band (up to 28 %)
+        assert err_plain > 0.2 and err_line < 1e-4, (k, err_plain, err_line)
+
+
+def test_prior_band_config_errors_name_the_option():
+    for bad in ({"fit": 2, "damp": 0.5, "limit": 0.2, "width": None},
+                {"fit": 64, "damp": 1.5, "limit": 0.2, "width": None},
+                {"fit": 64, "damp": 0.5, "limit": 0.2},
+                {"fit": 64, "damp": 0.5, "limit": 0.2, "width": 0},
+                [64, 0.5, 0.2]):
+        with pytest.raises(ValueError, match="prior_band"):
+            AcdcNet({"backbone": "lite", "prior": "pushpull", "prior_band": bad})

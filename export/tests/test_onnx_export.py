@@ -537,6 +537,35 @@ def test_the_net_resolution_graph_holds_parity_with_few_full_size_nodes():
     assert torch.equal(ref[ok], d[ok])
 
 
+def test_the_band_prior_holds_parity_in_torch_the_fast_graph_and_onnxruntime():
+    """prior_band (the rows' line into the left band) exports: torch, the fast graph in
+    torch and onnxruntime agree, and the band really moves the answer there."""
+    import dataclasses
+
+    from acdc_export.fast_graph import FastAcdcNet
+
+    band = {"fit": 16, "damp": 0.5, "limit": 0.3, "width": 24}
+    frame = inputs(seed=5)
+    depth = frame.depth.copy()
+    depth[:, :12] = 0  # the stereo band
+    frame = dataclasses.replace(frame, depth=depth)
+    for resolution in ("net", "full"):
+        conf = {**LITE, "residual_gate": "holes", "prior_relax": [6, 1, 3],
+                "prior_resolution": resolution}
+        model, plain = randomised({**conf, "prior_band": band}), randomised(conf)
+        with torch.no_grad():
+            ref, without = model(*frame.tensors()), plain(*frame.tensors())
+            got = FastAcdcNet(model)(*frame.tensors())
+        torch.testing.assert_close(got, ref, atol=1e-4, rtol=1e-5)
+        assert ort_vs_torch(model, E.to_onnx(model, SMALL, graph="fast"), frame) <= E.PARITY_TOL_M
+        moved = (ref - without).abs()[0, 0]
+        # most band rows move (a row with holes in its fit window is left alone), the far
+        # side of the frame far less (the unit tests in test_depth_prior.py pin the rest)
+        band_rows = moved[:, :10].amax(dim=1)
+        assert (band_rows > 1e-3).float().mean() > 0.5, (resolution, band_rows)
+        assert moved[:, 48:].mean() < 0.1 * moved[:, :10].mean(), resolution
+
+
 def test_the_net_resolution_model_answers_the_full_prior_in_the_holes_untrained():
     """Zero heads and no landmarks: the holes get what the full-size prior gives them
     (its finest pull is the bilinear upsampling of the same coarser level)."""

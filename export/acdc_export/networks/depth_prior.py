@@ -87,6 +87,51 @@ def _relax(x: torch.Tensor, kept: torch.Tensor, free: torch.Tensor, iterations: 
     return x
 
 
+def left_band_samples(value: torch.Tensor, weight: torch.Tensor, fit: int, damp: float,
+                      limit: float, lo: float, hi: float, width: int | None = None
+                      ) -> tuple[torch.Tensor, torch.Tensor]:
+    """Each row's leading empty cells given the row's own inverse depth, extrapolated.
+
+    A stereo sensor's left image has no depth in its first columns, x < f B / z (the
+    right camera does not see them), nor anywhere left of a row's first match. Push-pull
+    and the harmonic fill extrapolate a constant into such a band, and blend in the rows
+    above and below at the coarse levels. The inverse depth of a plane is affine along a
+    row, so here the row's first ``fit`` cells from its first sample on (when at least
+    half of them hold samples) are fitted with a line by least squares, and the empty
+    cells left of it take that line, its slope damped by ``damp`` (0 = constant), within
+    +-``limit`` of the line's value at the first sample and within [lo, hi]. Only rows
+    whose first sample lies within ``width`` cells of the border: a wider leading hole is
+    not the stereo band (a far or dark surface), and a row's line carried across it from
+    its rim can be far off, where push-pull's blend of the rows around is safer.
+
+    (B, 1, H, W) ``value`` (premultiplied: inverse depth x weight) and ``weight`` ->
+    the same with the band cells added as full-weight samples. Row reductions and
+    arithmetic only (ReduceMin / ReduceSum in ONNX), so it exports with static shapes."""
+    w = value.shape[-1]
+    x = torch.arange(w, dtype=value.dtype, device=value.device).view(1, 1, 1, w)
+    has = (weight > 0).to(value.dtype)
+    first = (x + w * (1.0 - has)).amin(dim=-1, keepdim=True)  # w where a row is empty
+    dx = x - first  # centred on the first sample: small sums, no cancellation
+    m = has * (dx >= 0).to(value.dtype) * (dx < fit).to(value.dtype)
+    inv = value / weight.clamp_min(1e-6)
+    def row_sum(a: torch.Tensor) -> torch.Tensor:
+        return a.sum(-1, keepdim=True)
+
+    s0, sx, sxx = row_sum(m), row_sum(m * dx), row_sum(m * dx * dx)
+    sy, sxy = row_sum(m * inv), row_sum(m * inv * dx)
+    den = s0 * sxx - sx * sx
+    ok = (s0 >= 0.5 * fit) & (first >= 1) & (den > 0)
+    if width is not None:
+        ok = ok & (first <= width)
+    ok = ok.to(value.dtype)
+    slope = ok * (s0 * sxy - sx * sy) / den.clamp_min(1e-6)
+    at_first = (sy - slope * sx) / s0.clamp_min(1.0)
+    line = at_first + damp * slope * dx
+    line = torch.minimum(torch.maximum(line, at_first * (1.0 - limit)), at_first * (1.0 + limit))
+    band = ok * (dx < 0).to(value.dtype)
+    return value + band * line.clamp(lo, hi), weight + band
+
+
 def keep_sensor(ok: torch.Tensor, clamped: torch.Tensor, answer: torch.Tensor) -> torch.Tensor:
     """The sensor's depth where ``ok`` (0/1) is 1, ``answer`` elsewhere, both bit for bit:
     ok c + (1 - ok) answer adds an exact 0 on either side (up + ok (c - up) would round).
@@ -101,8 +146,10 @@ class DepthPrior(nn.Module):
 
     def __init__(self, min_depth: float, max_depth: float, levels: int = 9,
                  saturation: float = 100.0, relax: int = 0, relax_from: int = 1,
-                 relax_to: int | None = None):
+                 relax_to: int | None = None, band: dict | None = None):
         super().__init__()
+        self.band = None if band is None else (int(band["fit"]), float(band["damp"]),
+                                               float(band["limit"]), band.get("width"))
         self.relax, self.relax_from, self.relax_to = int(relax), int(relax_from), relax_to
         self.saturation = float(saturation)
         self.dmin, self.dmax = 1.0 / max_depth, 1.0 / min_depth
@@ -128,9 +175,14 @@ class DepthPrior(nn.Module):
         merged = s_ok * sparse + (1.0 - s_ok) * (d_ok * depth)
         weight = (merged > 0).to(depth.dtype)
         inv = weight / merged.clamp_min(self.min_depth)  # 1 / depth, 0 where none
+        binary = self.saturation >= 1.0
+        if self.band is not None:
+            fit, damp, limit, width = self.band
+            inv, weight = left_band_samples(inv, weight, fit, damp, limit, self.dmin,
+                                            self.dmax, width)
         # an image with no depth at all: the far end of the range's geometric middle
         return pushpull_fill(inv, weight, self.levels, self.saturation,
-                             binary=self.saturation >= 1.0,
+                             binary=binary,
                              empty_value=(self.dmin * self.dmax) ** 0.5,
                              relax=self.relax, relax_from=self.relax_from,
                              relax_to=self.relax_to)
@@ -163,6 +215,11 @@ class DepthPrior(nn.Module):
         s_ok = self.in_range(s)
         value = s_ok / s.clamp_min(self.min_depth) + (1.0 - s_ok) * value
         weight = s_ok + (1.0 - s_ok) * weight
+        if self.band is not None:  # the fit's cells count from the network's resolution
+            fit, damp, limit, width = self.band
+            value, weight = left_band_samples(value, weight, max(fit // k, 2), damp, limit,
+                                              self.dmin, self.dmax,
+                                              None if width is None else width // k)
         relax_to = None if self.relax_to is None else max(self.relax_to - shift, 0)
         filled = pushpull_fill(value, weight, self.levels - shift, self.saturation,
                                empty_value=(self.dmin * self.dmax) ** 0.5, relax=self.relax,
