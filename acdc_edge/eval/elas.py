@@ -2,9 +2,10 @@
 IR pair: the paper's "ELAS (Robotics)" row, through the pyelas binding of libelas.
 
 pyelas is GPLv3 and optional (it is not a dependency of acdc-edge); its sdist misses the
-numpy include path, so it installs with::
+numpy include path, so it installs with (CPPFLAGS: its C++ source is compiled with
+the preprocessor flags, and CFLAGS alone did not reach g++ on a fresh venv)::
 
-    CFLAGS="-I$(python -c 'import numpy; print(numpy.get_include())')" \\
+    CPPFLAGS="-I$(python -c 'import numpy; print(numpy.get_include())')" \\
         pip install --no-build-isolation pyelas
 """
 
@@ -14,7 +15,7 @@ import numpy as np
 
 from acdc_edge.calibration import StereoCalibration
 
-INSTALL_HINT = ("CFLAGS=\"-I$(python -c 'import numpy; print(numpy.get_include())')\" "
+INSTALL_HINT = ("CPPFLAGS=\"-I$(python -c 'import numpy; print(numpy.get_include())')\" "
                 "pip install --no-build-isolation pyelas")
 
 
