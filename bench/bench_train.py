@@ -9,14 +9,15 @@ medians over ``--iters`` steps after one warm-up step. The cases:
   (``F.avg_pool2d`` SSIM, NCHW ``F.max_pool2d`` in the CRP blocks and DropBlock);
 - ``kernels``: the same model and loss with today's kernels (separable SSIM sums,
   channels-last max pools);
-- ``recipe``: the shipped lite recipe (export/configs/lite_net.json: lite.json with the
-  relaxed prior, the prior and the residual at the network's resolution): 832x480
+- ``recipe``: the shipped lite recipe (export/configs/lite_band.json: lite.json with the
+  relaxed prior and the stereo band, the prior and the residual at the network's
+  resolution): 832x480
   frames, the network at 416x240 (net_scale 0.5), photometric term at the finest scale,
   the hold-out term;
 - ``recipe-crop``: the same on the recipe's 512x256 random training crops, batch 4, as
   ``acdc-export train`` runs it;
 - ``r18``: the paper's ACDC-R18 formulation at 416x240;
-- ``r18-recipe-crop``: ACDC-R18 in the lite recipe (export/configs/r18_harmonic.json) on
+- ``r18-recipe-crop``: ACDC-R18 in the lite recipe (export/configs/r18_band.json) on
   the same crops, as the R18 run trains.
 
 With ``--data DIR`` it also times loading one training sample from disk, PNG decoding
@@ -46,8 +47,8 @@ from acdc_export.model import AcdcNet
 from acdc_export.networks import refinenet_decoder, resnet_encoder
 
 HERE = Path(__file__).resolve().parent
-RECIPE = HERE.parent / "export" / "configs" / "lite_net.json"
-R18_RECIPE = HERE.parent / "export" / "configs" / "r18_harmonic.json"
+RECIPE = HERE.parent / "export" / "configs" / "lite_band.json"
+R18_RECIPE = HERE.parent / "export" / "configs" / "r18_band.json"
 
 
 def synthetic_batch(batch: int, width: int, height: int) -> dict[str, torch.Tensor]:
