@@ -114,6 +114,7 @@ def left_band_samples(value: torch.Tensor, weight: torch.Tensor, fit: int, damp:
     dx = x - first  # centred on the first sample: small sums, no cancellation
     m = has * (dx >= 0).to(value.dtype) * (dx < fit).to(value.dtype)
     inv = value / weight.clamp_min(1e-6)
+
     def row_sum(a: torch.Tensor) -> torch.Tensor:
         return a.sum(-1, keepdim=True)
 
@@ -175,14 +176,13 @@ class DepthPrior(nn.Module):
         merged = s_ok * sparse + (1.0 - s_ok) * (d_ok * depth)
         weight = (merged > 0).to(depth.dtype)
         inv = weight / merged.clamp_min(self.min_depth)  # 1 / depth, 0 where none
-        binary = self.saturation >= 1.0
-        if self.band is not None:
+        if self.band is not None:  # band cells join as 0/1 samples: still binary
             fit, damp, limit, width = self.band
             inv, weight = left_band_samples(inv, weight, fit, damp, limit, self.dmin,
                                             self.dmax, width)
         # an image with no depth at all: the far end of the range's geometric middle
         return pushpull_fill(inv, weight, self.levels, self.saturation,
-                             binary=binary,
+                             binary=self.saturation >= 1.0,
                              empty_value=(self.dmin * self.dmax) ** 0.5,
                              relax=self.relax, relax_from=self.relax_from,
                              relax_to=self.relax_to)
