@@ -476,6 +476,16 @@ class ReplaySource(_SensorStreams):
             yield frame
 
     def close(self) -> None:
+        # pause the playback's reader thread before its sensors stop and the device goes:
+        # librealsense's playback sensors can race that thread at stop and at destruction
+        # (librealsense issues 9446 and 2187; a playback paused first did not crash), and
+        # a test process crashed here once in a CI run with both cores busy
+        playback = getattr(self, "_playback", None)
+        if playback is not None:
+            try:
+                playback.pause()
+            except RuntimeError:
+                pass
         super().close()
         self._playback = None
         self._device = None
