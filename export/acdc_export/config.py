@@ -33,9 +33,10 @@ default_conf: dict[str, Any] = {
         "prior_saturation": 100.0,  # push-pull: keep cells with any sample (4: classic)
         "prior_relax": None,  # [iterations, from level, to level]: Jacobi steps of the
         # Laplace equation in the prior's pull (a multigrid harmonic fill; None: plain)
-        "prior_band": None,  # {"fit": px, "damp": d, "limit": l}: each row's leading empty
-        # pixels (the stereo band) take the row's inverse depth extrapolated by a line
-        # fitted over its first `fit` px (depth_prior.left_band_samples; None: off)
+        "prior_band": None,  # {"fit": px, "damp": d, "limit": l, "width": px}: each row's
+        # leading empty pixels (the stereo band, when its first sample is within `width`
+        # px of the border) take the row's inverse depth extrapolated by a line fitted over
+        # its first `fit` px (depth_prior.left_band_samples; None: off)
         "net_scale": 1.0,  # the network runs on inputs resized by this (0.5: 832x480 -> 416x240);
         # the prior and the output stay at the input size (ours: the 20 ms budget)
         "residual_gate": "none",  # 'none' | 'holes': the residual only where the sensor has
@@ -76,7 +77,8 @@ default_conf: dict[str, Any] = {
         "val_sequences": 1,  # the last N sequences (sorted by name) validate
         "median_kernel": 9,  # L_smooth's edges from the 9x9-median-filtered IR (no dots)
         "crop": None,  # [W, H]: random crops of the framed frame (K shifted); None: whole
-        "holdout": None,  # ours: {"blocks": [lo, hi], "size": [lo, hi] px, "prob": p}:
+        "holdout": None,  # ours: {"blocks": [lo, hi], "size": [lo, hi] px, "prob": p, "band": ...,
+        # "band_prob": q, "occlusion": {...} (data.occlusion_holdout)}:
         # hide random blocks of the sensor depth from the network's input (L_holdout)
         "cache": True,  # decode each sequence once into an uncompressed .npy cache
         "augment": True,

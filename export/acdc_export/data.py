@@ -290,6 +290,17 @@ class FrameCache:
         return np.array(maps["gt"][i]) if self._has_gt[i] else None
 
 
+def _int_range(value, name: str, least: int) -> tuple[int, int]:
+    """A [lo, hi] option of holdout.occlusion as ints, least <= lo <= hi; ValueError naming
+    the option for anything else."""
+    ok = (isinstance(value, (list, tuple)) and len(value) == 2
+          and all(isinstance(v, int) and not isinstance(v, bool) for v in value))
+    if not ok or not least <= value[0] <= value[1]:
+        raise ValueError(f"holdout.occlusion.{name} must be [lo, hi] px with {least} <= lo <= hi, "
+                         f"got {value!r}")
+    return int(value[0]), int(value[1])
+
+
 def occlusion_holdout(depth: np.ndarray, conf: dict, g: torch.Generator) -> np.ndarray:
     """(H, W) bool: the sensor's depth hidden where a stereo pair's occlusion hole would be.
 
@@ -302,16 +313,19 @@ def occlusion_holdout(depth: np.ndarray, conf: dict, g: torch.Generator) -> np.n
     random blocks mostly fall on. ``depth``: metres, 0 = none.
 
     ``conf``: {"prob": p, "width": [lo, hi] px, "fringe": [lo, hi] px, "jump": ratio}."""
+    lo, hi = _int_range(conf.get("width", [4, 32]), "width", 1)
+    flo, fhi = _int_range(conf.get("fringe", [0, 3]), "fringe", 0)
+    jump = conf.get("jump", 1.1)
+    if not isinstance(jump, (int, float)) or isinstance(jump, bool) or not jump > 1.0:
+        raise ValueError(f"holdout.occlusion.jump must be a ratio > 1, got {jump!r}")
     h, w = depth.shape
     if torch.rand((), generator=g) >= float(conf.get("prob", 1.0)):
         return np.zeros((h, w), bool)
-    lo, hi = conf.get("width", [4, 32])
-    flo, fhi = conf.get("fringe", [0, 3])
     run = int(torch.randint(int(lo), int(hi) + 1, (), generator=g))
     fringe = int(torch.randint(int(flo), int(fhi) + 1, (), generator=g))
     left, right = depth[:, :-1], depth[:, 1:]
     edge = np.zeros((h, w), bool)  # the far pixel just left of a far -> near step
-    edge[:, :-1] = (right > 0) & (left > float(conf.get("jump", 1.1)) * right)
+    edge[:, :-1] = (right > 0) & (left > float(jump) * right)
     # hidden where an edge lies within [x - fringe, x + run - 1]: a sum over that window
     c = np.zeros((h, w + run + fringe + 1), np.int32)
     c[:, fringe + 1: fringe + 1 + w] = edge

@@ -248,6 +248,11 @@ def test_occlusion_holdout_hides_the_run_left_of_a_near_edge():
     assert holdout_mask(6, 64, conf, g, depth)[:, 25:30].all()
     with pytest.raises(ValueError, match="occlusion needs the sensor depth"):
         holdout_mask(6, 64, conf, g)
+    # a bad option is named, whatever the draw
+    for bad in ({"width": [8, 4]}, {"width": [0, 4]}, {"fringe": [-1, 2]}, {"width": 8},
+                {"jump": 1.0}, {"jump": "1.1"}):
+        with pytest.raises(ValueError, match="holdout.occlusion"):
+            occlusion_holdout(depth, {"prob": 0.0, **bad}, g)
 
 
 def test_holdout_band_at_the_left_border():
