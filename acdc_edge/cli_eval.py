@@ -92,9 +92,10 @@ def add_eval(p: argparse.ArgumentParser):
     from acdc_edge.eval.methods import METHODS
 
     p.add_argument("--data", required=True,
-                   help="dataset folder (acdc-edge synth, make-middlebury, the ACDC release), or "
-                   "replay:FILE, a recording without ground truth: scored on held-out blocks "
-                   "of its sensor depth")
+                   help="dataset folder (acdc-edge synth, make-middlebury, the ACDC release); "
+                   "replay:FILE, a recording without ground truth; or a folder of one real "
+                   "frame (ir_on_left.png, depth_on.png): the last two scored on held-out "
+                   "blocks of their sensor depth")
     p.add_argument("--split", default="test", help="split of splits.json, or 'all' (default test)")
     p.add_argument("--methods", default=None,
                    help=f"comma-separated, from {','.join(METHODS)}; acdc:MODEL for another "
@@ -113,6 +114,9 @@ def add_eval(p: argparse.ArgumentParser):
     p.add_argument("--ply", type=Path, default=None,
                    help="write coloured point clouds (sensor and each method) here")
     p.add_argument("--title", default=None, help="title line of the Markdown table")
+    p.add_argument("--draws", type=_positive_int("--draws", 1), default=20,
+                   help="for a folder of one real frame (ir_on_left.png, depth_on.png): "
+                   "draws of held-out blocks, half across depth edges (default 20)")
 
     def run(args: argparse.Namespace) -> int:
         import json
@@ -134,7 +138,13 @@ def add_eval(p: argparse.ArgumentParser):
             methods = [m.strip() for m in args.methods.split(",") if m.strip()]
         keep = args.figure_frames if (args.figure or args.ply) else 0
         model = None if args.model is None else str(args.model)
-        if replay:
+        from acdc_edge.eval.holdout import is_frame_folder
+
+        if not replay and is_frame_folder(data):
+            from acdc_edge.eval.holdout import run_frame_holdout
+
+            report = run_frame_holdout(data, methods, model, draws=args.draws, keep=keep)
+        elif replay:
             from acdc_edge.eval.holdout import run_replay_holdout
 
             with tqdm(total=args.max_frames, unit="frame", desc="eval replay") as bar:

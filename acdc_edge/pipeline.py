@@ -67,6 +67,7 @@ class CompletedFrame:
     landmarks: np.ndarray  # (N, 3) u, v, z fed to the model
     latency_ms: float  # complete() alone
     tracker_state: str
+    confidence: np.ndarray | None = None  # HxW float32 0..1, with Pipeline(confidence=True)
 
 
 def _percentile(values, q: float) -> float:
@@ -157,10 +158,17 @@ class Pipeline:
         tracker: a :class:`~acdc_edge.landmarks.LandmarkTracker`; None makes one.
         use_landmarks: False completes without landmarks (the paper's 0 % ablation).
         demux: a :class:`~acdc_edge.interleave.Demultiplexer`; None makes one.
+        confidence: also ask the runtime for its confidence (``return_confidence``):
+            ``CompletedFrame.confidence``. ValueError when the model has none.
     """
 
     def __init__(self, calibration: StereoCalibration, runtime, tracker=None,
-                 use_landmarks: bool = True, demux: Demultiplexer | None = None):
+                 use_landmarks: bool = True, demux: Demultiplexer | None = None,
+                 confidence: bool = False):
+        if confidence and not getattr(runtime, "has_confidence", False):
+            raise ValueError("confidence: the model has no confidence output; run without "
+                             "it or with a model exported with one")
+        self.confidence = bool(confidence)
         self.calibration = calibration
         self.runtime = runtime
         self.tracker = tracker if tracker is not None else LandmarkTracker(calibration)
@@ -231,15 +239,17 @@ class Pipeline:
             self._imu_t_last = imu_t_before
         self.stats.landmarks.append(len(landmarks))
         t2 = time.perf_counter()
+        extra = {"return_confidence": True} if self.confidence else {}
         dense = self.runtime.complete(frame.ir_left, frame.depth, landmarks,
-                                      depth_scale=self.calibration.depth_scale)
+                                      depth_scale=self.calibration.depth_scale, **extra)
+        dense, conf = dense if self.confidence else (dense, None)
         ms = (time.perf_counter() - t2) * 1e3
         self.stats.active += 1  # counted once completed (an interrupt may come before)
         self.stats.latency_ms.append(ms)
         self.stats.stage_ms["complete"].append(ms)
         if frame.arrival_s is not None:
             self.stats.stage_ms["to_depth"].append((time.perf_counter() - frame.arrival_s) * 1e3)
-        return CompletedFrame(frame, dense, landmarks, ms, last.state if last else "none")
+        return CompletedFrame(frame, dense, landmarks, ms, last.state if last else "none", conf)
 
     def run(self, frames: Iterable[StreamFrame],
             sinks: Iterable[Callable[[CompletedFrame], None]] = (),

@@ -78,6 +78,7 @@ from acdc_edge.frame_checks import check_depth, check_ir, check_landmarks
 from acdc_edge.framing import Framing
 from acdc_edge.landmarks import RasteriseStats
 from acdc_edge.session import (  # noqa: F401 - re-exported: the runtime's public names
+    CONFIDENCE_NAME,
     CONTRACT_INPUTS,
     CONTRACT_VERSION,
     DEFAULT_MODEL,
@@ -188,6 +189,8 @@ class AcdcRuntime:
         self._frame_height = self.model_card.get("frame_height") or (
             self.input_size[0] if self.input_size else None)
         self._use_io_binding = self.providers[0] in _IO_BINDING_PROVIDERS
+        names = {o.name for o in self._session.get_outputs()}
+        self._outputs = (OUTPUT_NAME,) + ((CONFIDENCE_NAME,) if CONFIDENCE_NAME in names else ())
         self._timings = StageTimings()
         self._state_lock = threading.Lock()
         self._last_landmark_stats: RasteriseStats | None = None
@@ -205,7 +208,8 @@ class AcdcRuntime:
         depth: np.ndarray,
         landmarks: np.ndarray | None = None,
         depth_scale: float | None = None,
-    ) -> np.ndarray:
+        return_confidence: bool = False,
+    ) -> np.ndarray | tuple[np.ndarray, np.ndarray]:
         """Dense depth for one active (emitter ON) frame.
 
         Args:
@@ -219,10 +223,16 @@ class AcdcRuntime:
                 sparse depth image in metres (0 = none).
             depth_scale: metres per depth unit for uint16 ``depth`` (default 0.001, the
                 D435i's); must not be given with float32 depth.
+            return_confidence: also return the model's per-pixel confidence (models
+                with a ``confidence_out`` output, ``has_confidence``).
 
         Returns:
             HxW float32 depth in metres, the caller's size (every D435 mode whole; see
-            :mod:`acdc_edge.framing` for how a frame is fed).
+            :mod:`acdc_edge.framing` for how a frame is fed); with
+            ``return_confidence``, ``(depth, confidence)``: the confidence HxW float32 in
+            [0, 1], 1 where the sensor's depth is kept, falling with the distance to the
+            measured evidence and where the evidence around disagrees (the model card's
+            ``confidence`` says how it is made).
 
         Raises:
             TypeError: an argument that is not a numpy array or has the wrong dtype.
@@ -230,14 +240,23 @@ class AcdcRuntime:
                 depth, a bad ``depth_scale``, or a frame the model cannot take whole.
             RuntimeError: onnxruntime failed while running the model.
         """
+        if not isinstance(return_confidence, bool):
+            raise TypeError(f"return_confidence must be True or False, got "
+                            f"{return_confidence!r}")
+        if return_confidence and not self.has_confidence:
+            raise ValueError(f"model {self.model_path.name} has no confidence output "
+                             f"({CONFIDENCE_NAME!r}); complete() without return_confidence, "
+                             f"or a model exported with it (acdc-export onnx)")
         t0 = time.perf_counter()
         plan, feeds, rows, sparse = self._frame_inputs(ir, depth, landmarks, depth_scale)
         t1 = time.perf_counter()
         feeds["sparse"], stats = self._sparse_input(plan, rows, sparse)
         t2 = time.perf_counter()
-        pred = self._run(feeds)[0, 0]
+        preds = self._run(feeds, self._outputs[: 1 + return_confidence])
         t3 = time.perf_counter()
-        out = plan.from_window(pred) if self.contract >= 2 else plan.to_caller(pred)
+        back = plan.from_window if self.contract >= 2 else plan.to_caller
+        out = back(preds[0][0, 0])
+        conf = back(preds[1][0, 0]) if return_confidence else None
         t4 = time.perf_counter()
         self._timings.record(
             (t1 - t0) * 1e3, (t2 - t1) * 1e3, (t3 - t2) * 1e3, (t4 - t3) * 1e3, (t4 - t0) * 1e3
@@ -245,7 +264,7 @@ class AcdcRuntime:
         if stats is not None:
             with self._state_lock:
                 self._last_landmark_stats = stats
-        return out
+        return out if conf is None else (out, conf)
 
     def model_inputs(
         self,
@@ -266,6 +285,12 @@ class AcdcRuntime:
         size, the model size, the cut or padded border. ValueError if the model cannot
         take such frames whole."""
         return self._framing(int(height), int(width))
+
+    @property
+    def has_confidence(self) -> bool:
+        """True when the model also returns a per-pixel confidence (``confidence_out``):
+        ``complete(..., return_confidence=True)``."""
+        return len(self._outputs) > 1
 
     @property
     def model_name(self) -> str:
@@ -295,16 +320,19 @@ class AcdcRuntime:
 
     # -- private ----------------------------------------------------------------------
 
-    def _run(self, feeds: dict[str, np.ndarray]) -> np.ndarray:
+    def _run(self, feeds: dict[str, np.ndarray],
+             outputs: Sequence[str] = (OUTPUT_NAME,)) -> list[np.ndarray]:
+        """The session's answers for ``outputs`` (names of the contract's outputs)."""
         try:
             if not self._use_io_binding:
-                return self._session.run([OUTPUT_NAME], feeds)[0]
+                return self._session.run(list(outputs), feeds)
             binding = self._session.io_binding()  # one per call: bindings are not thread safe
             for name, arr in feeds.items():
                 binding.bind_cpu_input(name, arr)
-            binding.bind_output(OUTPUT_NAME, "cpu")
+            for name in outputs:
+                binding.bind_output(name, "cpu")
             self._session.run_with_iobinding(binding)
-            return binding.copy_outputs_to_cpu()[0]
+            return binding.copy_outputs_to_cpu()
         except ORT_ERRORS as exc:
             h, w = feeds["ir"].shape[2:]
             raise RuntimeError(
@@ -436,10 +464,11 @@ class AcdcRuntime:
             }
             answer, asked = size, None
         try:
-            out = self._run(feeds)
+            outs = self._run(feeds, self._outputs)
         except RuntimeError as exc:
             raise ValueError(str(exc)) from exc.__cause__
-        check_output(self.model_path, out, answer, asked)
+        for name, out in zip(self._outputs, outs, strict=True):
+            check_output(self.model_path, out, answer, asked, name)
 
 
 class _InputBuffers(dict):

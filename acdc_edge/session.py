@@ -26,18 +26,17 @@ import numpy as np
 import onnxruntime as ort
 from onnxruntime.capi import onnxruntime_pybind11_state as ort_errors
 
+from acdc_edge.contract import (  # noqa: F401 - INPUT_NAMES: the runtime's public names
+    CARD_PREFIX,
+    CONFIDENCE_NAME,
+    CONTRACT_INPUTS,
+    CONTRACT_VERSION,
+    INPUT_NAMES,
+    OUTPUT_NAME,
+)
+
 log = logging.getLogger("acdc_edge.runtime")
 
-CONTRACT_VERSION = 2  # the contract this runtime's export writes; it also runs version 1
-# per contract version: the graph's inputs (name, onnxruntime type), in feed order
-CONTRACT_INPUTS = {
-    1: (("ir", "tensor(float)"), ("depth", "tensor(float)"), ("sparse", "tensor(float)")),
-    2: (("ir", "tensor(uint8)"), ("depth", "tensor(uint16)"), ("depth_scale", "tensor(float)"),
-        ("sparse", "tensor(float)"), ("window", "tensor(int64)")),
-}
-INPUT_NAMES = tuple(name for name, _ in CONTRACT_INPUTS[CONTRACT_VERSION])
-OUTPUT_NAME = "depth_out"
-CARD_PREFIX = "acdc."
 
 # the shipped models, in acdc_edge/models/ (installed with the wheel)
 SHIPPED_MODELS = {"lite": "acdc-lite.onnx", "lite-int8": "acdc-lite-int8.onnx"}
@@ -243,13 +242,16 @@ def check_contract(
             )
         if name in images:
             shapes.append(tuple(shape[2:]))
+    for name in (OUTPUT_NAME, CONFIDENCE_NAME):
+        out = outputs.get(name)
+        if out is not None and (out.type != "tensor(float)"
+                                or not _nchw_ok(list(out.shape), output=True)):
+            raise ValueError(
+                f"model {path} does not follow the acdc-edge graph contract {version}: "
+                f"{name!r} must be a float32 (1, 1, H, W) tensor, got {out.type} "
+                f"{list(out.shape)}"
+            )
     out = outputs[OUTPUT_NAME]
-    if out.type != "tensor(float)" or not _nchw_ok(list(out.shape), output=True):
-        raise ValueError(
-            f"model {path} does not follow the acdc-edge graph contract {version}: "
-            f"{OUTPUT_NAME!r} must be a float32 (1, 1, H, W) tensor, got {out.type} "
-            f"{list(out.shape)}"
-        )
     if version == 1:
         shapes.append(tuple(out.shape[2:]))
     if len(set(shapes[: len(images)])) != 1:
@@ -291,19 +293,23 @@ def check_fixed_size(path: Path, size: tuple[int, int], card: dict[str, Any],
 
 
 def check_output(path: Path, out: np.ndarray, size: tuple[int, int],
-                 asked: str | None = None) -> None:
-    """The warm-up answer: (1, 1, H, W) at ``size`` (the input's, or the window's for
-    contract 2; ``asked`` says which), finite."""
+                 asked: str | None = None, name: str = OUTPUT_NAME) -> None:
+    """The warm-up answer of output ``name``: (1, 1, H, W) at ``size`` (the input's, or
+    the window's for contract 2; ``asked`` says which), finite (and, for the
+    confidence, in [0, 1])."""
     if out.shape != (1, 1, *size):
         asked = asked or f"a {size[1]}x{size[0]} input"
         raise ValueError(
             f"model {path} answers {asked} with shape {out.shape}; the contract is "
-            f"depth_out (1, 1, {size[0]}, {size[1]})"
+            f"{name} (1, 1, {size[0]}, {size[1]})"
             + ("" if "window" in asked else ", the input's size")
         )
     if not np.isfinite(out).all():
         bad = int(np.count_nonzero(~np.isfinite(out)))
         raise ValueError(
             f"model {path} answers a plain frame (IR 100, depth 2 m) with {bad} NaN/inf "
-            "depths; the model is broken"
+            f"values in {name}; the model is broken"
         )
+    if name == CONFIDENCE_NAME and not (out.min() >= 0.0 and out.max() <= 1.0):
+        raise ValueError(f"model {path}: its {name} leaves [0, 1] "
+                         f"({out.min():.3g}..{out.max():.3g}); the model is broken")

@@ -64,6 +64,45 @@ class DepthPngSink:
             self._csv.close()
 
 
+class ConfidencePngSink:
+    """``<out>/confidence/<timestamp_ns>.png``: the model's confidence as an 8-bit PNG,
+    round(255 c) (255 where the sensor's depth is kept), listed in
+    ``<out>/confidence/data.csv`` like the depth PNGs; frames without a confidence (a
+    model without one) are counted in ``missing``."""
+
+    def __init__(self, out: Path):
+        self.folder = Path(out) / "confidence"
+        self.folder.mkdir(parents=True, exist_ok=True)
+        self._csv = open(self.folder / "data.csv", "w", encoding="utf-8")  # noqa: SIM115
+        self._csv.write("#timestamp [ns],filename\n")
+        self._csv.flush()
+        self.written = self.missing = 0
+
+    def __call__(self, done: CompletedFrame) -> None:
+        if done.confidence is None:
+            self.missing += 1
+            return
+        name = f"{int(done.frame.timestamp_ns)}.png"
+        path = self.folder / name
+        tmp = path.with_name(name + ".tmp.png")
+        grey = np.round(np.clip(done.confidence, 0.0, 1.0) * 255.0).astype(np.uint8)
+        try:
+            if not cv2.imwrite(str(tmp), grey):
+                raise OSError(f"could not write {path}")
+            os.replace(tmp, path)
+        finally:
+            if tmp.exists():
+                tmp.unlink()
+            elif path.exists():
+                self._csv.write(f"{int(done.frame.timestamp_ns)},{name}\n")
+                self._csv.flush()
+                self.written += 1
+
+    def close(self) -> None:
+        if not self._csv.closed:
+            self._csv.close()
+
+
 class PreviewSink:
     """``<out>/preview.png``: IR, sensor depth and completed depth side by side, from the
     last completed frame (rewritten every ``every`` frames and at close)."""
@@ -88,7 +127,7 @@ class PreviewSink:
         f = self._last.frame
         sensor = f.depth.astype(np.float32) * np.float32(self.depth_scale)
         sheet = completion_sheet(f.ir_left, sensor, self._last.dense, f.gt_depth,
-                                 self._last.landmarks, self.title)
+                                 self._last.landmarks, self.title, self._last.confidence)
         write_preview(self.path, sheet)
 
     def close(self) -> None:

@@ -14,8 +14,9 @@ Rows:
   image, the prior and the residual still run.
 - ``no sensor depth``: an empty depth map; only the landmarks reach the prior.
 - ``prior alone`` (with ``--checkpoint``): the same checkpoint exported with its
-  residual head zeroed, so the answer is the in-graph classical prior: what the learned
-  residual adds is the difference to ``full``.
+  learned part off (the residual head zeroed, the image guide off), so the answer is
+  the in-graph classical prior: what the learned part adds is the difference to
+  ``full``, printed as the ratio of their abs_rel in the holes.
 
     .venv/bin/python bench/bench_inputs.py --data out/sim-test-999 --frames 60 \\
         [--checkpoint models/checkpoints/lite_v3/best.pt] [--model acdc_edge/models/acdc-lite.onnx]
@@ -43,19 +44,15 @@ IR_MEAN = 85
 
 
 def prior_only_model(checkpoint: Path, folder: Path) -> Path:
-    """The checkpoint's network with its heads zeroed (answer = the prior), exported as the
+    """The checkpoint's network with its learned part off (AcdcNet.switch_off_learning:
+    the residual heads zeroed, the guide off; answer = the prior), exported as the
     runtime's fast graph at the shipped size."""
-    import torch
-
     from acdc_export.frames import synthetic_frames
     from acdc_export.model import load_checkpoint
     from acdc_export.onnx_export import export_onnx
 
     model, _ = load_checkpoint(checkpoint)
-    with torch.no_grad():
-        for head in model.decoder.heads:
-            head.weight.zero_()
-            head.bias.zero_()
+    model.switch_off_learning()
     out = folder / "prior_only.onnx"
     export_onnx(model, out, size=(480, 864), frames=synthetic_frames(1, (480, 864)))
     return out
@@ -134,12 +131,17 @@ def main() -> int:
         rows_out[name] = row
         print(f"{name:18s} {row['all']['abs_rel']:8.4f} {row['all']['rmse']:9.3f} "
               f"{row['holes']['abs_rel']:10.4f} {row['holes']['rmse']:11.3f}")
+    ratio = None
+    if "prior alone" in rows_out:
+        ratio = rows_out["full"]["holes"]["abs_rel"] / rows_out["prior alone"]["holes"]["abs_rel"]
+        print(f"learned part: abs_rel in the holes {ratio:.3f}x the prior alone's")
     out = args.out or HERE / "results" / f"inputs_{args.data.name}.json"
     out.parent.mkdir(parents=True, exist_ok=True)
     out.write_text(json.dumps({"bench": "inputs", "data": str(args.data), "split": args.split,
                                "frames": used, "model": runtimes["model"].model_name,
                                "checkpoint": None if args.checkpoint is None
-                               else str(args.checkpoint), "rows": rows_out}, indent=2))
+                               else str(args.checkpoint), "rows": rows_out,
+                               "learned_over_prior_holes": ratio}, indent=2))
     print(f"wrote {out}")
     return 0
 

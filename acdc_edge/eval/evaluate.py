@@ -27,6 +27,7 @@ from acdc_edge.data import Sequence as DataSequence
 from acdc_edge.data import list_sequences, read_splits
 from acdc_edge.eval.methods import DEFAULT_METHODS, METHODS, EvalFrame, build_method, check_names
 from acdc_edge.eval.metrics import DepthMetrics
+from acdc_edge.eval.quality import BandStreaks, ConfidenceSplit, band_width
 
 log = logging.getLogger(__name__)
 
@@ -78,11 +79,25 @@ class MethodResult:
 
     metrics: DepthMetrics
     ms: list[float] = field(default_factory=list)
+    band: BandStreaks = field(default_factory=BandStreaks)
+    confidence: ConfidenceSplit = field(default_factory=ConfidenceSplit)
+
+    def add(self, pred: np.ndarray, gt: np.ndarray, frame: EvalFrame,
+            confidence: np.ndarray | None = None) -> None:
+        """One frame's prediction: the metrics, the band's row agreement and, with the
+        method's confidence, the confidence split (acdc_edge.eval.quality)."""
+        self.metrics.add(pred, gt, sensor_depth=frame.depth)
+        c = frame.calibration
+        self.band.add(pred, frame.depth, band_width(c.fx, c.baseline))
+        if confidence is not None:
+            self.confidence.add(pred, confidence, gt, frame.depth)
 
     def summary(self) -> dict[str, Any]:
         ms = np.asarray(self.ms) if self.ms else np.array([np.nan])
         return {"metrics": self.metrics.mean(), "ms": float(np.median(ms)),
-                "ms_p90": float(np.percentile(ms, 90)), "frames": len(self.metrics.images)}
+                "ms_p90": float(np.percentile(ms, 90)), "frames": len(self.metrics.images),
+                "band_streaks": self.band.summary(),
+                "confidence_split": self.confidence.summary()}
 
 
 @dataclass
@@ -177,7 +192,7 @@ def run_evaluation(
                 t0 = time.perf_counter()
                 pred = method(frame)
                 results[name].ms.append((time.perf_counter() - t0) * 1e3)
-                results[name].metrics.add(pred, gt, sensor_depth=frame.depth)
+                results[name].add(pred, gt, frame, getattr(method, "last_confidence", None))
                 preds[name] = pred
             ids.append((seq.name, int(seq.timestamps[i])))
             if k in keep_at:

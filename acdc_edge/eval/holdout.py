@@ -47,35 +47,70 @@ class HoldoutConfig:
     share: float = 0.1
     min_valid: float = 0.95
     seed: int = 0
+    edge_share: float = 0.0
+    edge_jump: float = 1.25
 
     def __post_init__(self) -> None:
         if self.block < 2 or not 0 < self.share < 1 or not 0 < self.min_valid <= 1:
             raise ValueError("need block >= 2, 0 < share < 1, 0 < min_valid <= 1")
+        if not 0 <= self.edge_share <= 1 or not self.edge_jump > 1:
+            raise ValueError(f"need 0 <= edge_share <= 1 and edge_jump > 1, got "
+                             f"{self.edge_share}, {self.edge_jump}")
 
 
 def holdout_mask(valid: np.ndarray, config: HoldoutConfig, key: int) -> np.ndarray:
     """(H, W) bool: the held-out pixels (valid ones inside the chosen blocks) of a frame
     whose valid-depth mask is ``valid``; ``key`` (the timestamp) seeds the choice."""
+    return holdout_blocks(valid, None, config, key)[0]
+
+
+def holdout_blocks(valid: np.ndarray, depth: np.ndarray | None, config: HoldoutConfig,
+                   key: int) -> tuple[np.ndarray, np.ndarray]:
+    """(held-out pixels, the held-out pixels of blocks across a depth edge), both (H, W)
+    bool. Blocks are tiles of ``config.block`` px (at 848 wide) that are at least
+    ``min_valid`` valid. With ``edge_share`` > 0 and the frame's ``depth``, that share of
+    the held-out pixels comes first from tiles across a depth edge: tiles whose valid
+    depth spans more than ``edge_jump`` (ratio of the 95th to the 5th percentile), the
+    holes where a fill must place an edge; the rest from any tile."""
     h, w = valid.shape
     b = max(int(round(config.block * w / 848.0)), 2)
     rows, cols = h // b, w // b
+    mask, edges = np.zeros_like(valid), np.zeros_like(valid)
     if rows == 0 or cols == 0:
-        return np.zeros_like(valid)
+        return mask, edges
     tiles = valid[:rows * b, :cols * b].reshape(rows, b, cols, b).mean(axis=(1, 3))
     candidates = np.argwhere(tiles >= config.min_valid)
-    mask = np.zeros_like(valid)
     if len(candidates) == 0:
-        return mask
+        return mask, edges
     rng = np.random.default_rng([config.seed, int(key) & 0xFFFFFFFF, int(key) >> 32])
+    order = candidates[rng.permutation(len(candidates))]
+    crossing = np.zeros(len(order), bool)
+    if config.edge_share > 0 and depth is not None:
+        crossing = np.array([_crosses_edge(depth[r * b:(r + 1) * b, c * b:(c + 1) * b],
+                                           config.edge_jump) for r, c in order])
     target = config.share * valid.sum()
     held = 0
-    for r, c in candidates[rng.permutation(len(candidates))]:
-        if held >= target:
-            break
-        block = valid[r * b:(r + 1) * b, c * b:(c + 1) * b]
-        mask[r * b:(r + 1) * b, c * b:(c + 1) * b] = block
-        held += int(block.sum())
-    return mask
+    for is_edge, quota in ((True, config.edge_share * target), (False, target)):
+        for r, c in order[crossing == is_edge]:
+            if held >= quota:
+                break
+            tile = np.s_[r * b:(r + 1) * b, c * b:(c + 1) * b]
+            if mask[tile].any():
+                continue
+            mask[tile] = valid[tile]
+            if is_edge:
+                edges[tile] = valid[tile]
+            held += int(valid[tile].sum())
+    return mask, edges
+
+
+def _crosses_edge(depth: np.ndarray, jump: float) -> bool:
+    """A tile's valid depth spans more than ``jump`` (95th / 5th percentile)."""
+    d = depth[depth > 0]
+    if d.size < 8:
+        return False
+    lo, hi = np.percentile(d, [5, 95])
+    return bool(hi > jump * lo)
 
 
 class _NoCompletion:
@@ -160,3 +195,109 @@ def run_replay_holdout(
             "on surfaces the sensor sees, against its noisy depth, not accuracy")
     return EvalReport(f"replay:{path}", None, results, len(ids), 0, kept, ids,
                       note.replace("{no_blocks}", str(no_blocks)))
+
+
+# the files of one real frame (the layout of a capture saved by hand, as in the project's
+# real D435 sample): the left IR image with the dots, the camera's z16 depth, and
+# optionally the right IR image
+FRAME_FILES = ("ir_on_left.png", "depth_on.png")
+EDGE_SUFFIX = " (edge blocks)"
+
+
+def is_frame_folder(path: str | Path) -> bool:
+    """A folder holding one real frame (``FRAME_FILES``), not a dataset."""
+    path = Path(path)
+    return path.is_dir() and all((path / f).is_file() for f in FRAME_FILES)
+
+
+def read_frame_folder(path: Path, fx_at_1280: float = 645.0, baseline: float = 0.050):
+    """(IR left uint8, IR right uint8 or None, depth uint16, calibration) of a frame
+    folder. Without a saved calibration the D435's nominal one at that size: fx = fy =
+    ``fx_at_1280`` x W / 1280, the principal point at the centre, a 50 mm baseline, depth
+    in millimetres. ValueError naming the file for an unreadable or mismatched image."""
+    import cv2
+
+    from acdc_edge.calibration import StereoCalibration
+
+    def read(name: str, flags: int, dtype) -> np.ndarray:
+        img = cv2.imread(str(path / name), flags)
+        if img is None or img.ndim != 2 or img.dtype != dtype:
+            raise ValueError(f"{path / name}: not a single-channel {np.dtype(dtype).name} PNG")
+        return img
+
+    ir = read("ir_on_left.png", cv2.IMREAD_UNCHANGED, np.uint8)
+    depth = read("depth_on.png", cv2.IMREAD_UNCHANGED, np.uint16)
+    right = (read("ir_on_right.png", cv2.IMREAD_UNCHANGED, np.uint8)
+             if (path / "ir_on_right.png").is_file() else None)
+    for name, img in (("depth_on.png", depth), ("ir_on_right.png", right)):
+        if img is not None and img.shape != ir.shape:
+            raise ValueError(f"{path / name}: {img.shape[1]}x{img.shape[0]}, the left IR "
+                             f"image is {ir.shape[1]}x{ir.shape[0]}")
+    h, w = ir.shape
+    f = fx_at_1280 * w / 1280.0
+    calib = StereoCalibration(width=w, height=h, fx=f, fy=f, cx=(w - 1) / 2, cy=(h - 1) / 2,
+                              baseline=baseline, depth_scale=0.001)
+    return ir, right, depth, calib
+
+
+def run_frame_holdout(
+    path: str | Path,
+    methods: Sequence[str],
+    model: str | None = None,
+    draws: int = 20,
+    config: HoldoutConfig | None = None,
+    keep: int = 0,
+):
+    """:class:`~acdc_edge.eval.evaluate.EvalReport` of ``methods`` on one real frame (a
+    frame folder, :func:`read_frame_folder`), scored on held-out blocks of its sensor
+    depth: ``draws`` independent draws of blocks (seeds ``config.seed`` + i), by default
+    half of them across depth edges (``edge_share`` 0.5). Each method also gets a row
+    ``<name> (edge blocks)``: its scores on the blocks across edges only. No landmarks
+    (a single frame has no track)."""
+    from acdc_edge.eval.evaluate import EvalReport, KeptFrame, MethodResult
+    from acdc_edge.eval.metrics import DepthMetrics
+
+    cfg = config if config is not None else HoldoutConfig(edge_share=0.5)
+    names = check_names(methods)
+    path = Path(path)
+    ir, right, raw, calib = read_frame_folder(path)
+    runners = {n: build_method(n, calib, model) for n in names}
+    if any(m.needs_right for m in runners.values()) and right is None:
+        raise ValueError(f"{path}: a method needs the right IR image (ir_on_right.png)")
+    scale = np.float32(calib.depth_scale)
+    depth_m = raw.astype(np.float32) * scale
+    results = {f"{n}{part}": MethodResult(DepthMetrics()) for n in names
+               for part in ("", EDGE_SUFFIX)}
+    kept, ids = [], []
+    for i in range(int(draws)):
+        held, edges = holdout_blocks(raw > 0, depth_m, replace_seed(cfg, cfg.seed + i), 0)
+        if not held.any():
+            continue
+        masked = np.where(held, np.float32(0), depth_m)
+        truth = np.where(held, depth_m, np.float32(0))
+        ev = EvalFrame(ir, right, masked, None, calib)
+        preds = {}
+        for name, method in runners.items():
+            t0 = time.perf_counter()
+            pred = method(ev)
+            results[name].ms.append((time.perf_counter() - t0) * 1e3)
+            results[name].metrics.add(pred, truth, sensor_depth=masked)
+            results[name + EDGE_SUFFIX].metrics.add(pred, np.where(edges, truth, 0),
+                                                    sensor_depth=masked)
+            preds[name] = pred
+        ids.append((path.name, i))
+        if len(kept) < keep:
+            kept.append(KeptFrame(path.name, i, ev, truth, preds))
+    if not ids:
+        raise ValueError(f"{path}: no block of valid depth to hold out")
+    note = (f"NO ground truth: one real frame, {len(ids)} draws of held-out blocks "
+            f"({cfg.block} px, {100 * cfg.share:.0f}% of the valid depth, "
+            f"{100 * cfg.edge_share:.0f}% of it in blocks across depth edges) of the sensor's "
+            "own depth, scored against it; '(edge blocks)' rows score those blocks alone")
+    return EvalReport(str(path), None, results, len(ids), 0, kept, ids, note)
+
+
+def replace_seed(config: HoldoutConfig, seed: int) -> HoldoutConfig:
+    from dataclasses import replace
+
+    return replace(config, seed=int(seed))

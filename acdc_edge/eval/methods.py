@@ -99,6 +99,23 @@ class _Elas(Method):
         return self._elas(frame.ir_left, frame.ir_right)
 
 
+class _Acdc(Method):
+    """The model through AcdcRuntime; with a confidence output, the frame's confidence
+    is kept in ``last_confidence`` (the eval's confidence split reads it)."""
+
+    def __init__(self, name: str, runtime):
+        self.name = name
+        self.runtime = runtime
+        self.last_confidence: np.ndarray | None = None
+
+    def __call__(self, frame: EvalFrame) -> np.ndarray:
+        if not self.runtime.has_confidence:
+            return self.runtime.complete(frame.ir_left, frame.depth, frame.landmarks)
+        depth, self.last_confidence = self.runtime.complete(
+            frame.ir_left, frame.depth, frame.landmarks, return_confidence=True)
+        return depth
+
+
 def check_names(names: list[str] | tuple[str, ...]) -> list[str]:
     """The method names, checked: ValueError naming the unknown ones."""
     names = list(names)
@@ -128,6 +145,5 @@ def build_method(name: str, calibration: StereoCalibration,
     if base == "acdc":
         from acdc_edge.runtime import AcdcRuntime
 
-        runtime = AcdcRuntime(arg or model)
-        return Method(name, lambda f: runtime.complete(f.ir_left, f.depth, f.landmarks))
+        return _Acdc(name, AcdcRuntime(arg or model))
     raise ValueError(f"unknown method {name!r}; choose from {list(METHODS)}")

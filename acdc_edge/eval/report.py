@@ -70,7 +70,28 @@ def markdown_table(report: dict[str, Any], title: str | None = None) -> str:
               "with a prediction; w/ and w/o init = pixels with and without sensor depth."]
     if report.get("note"):
         lines += ["", f"**{report['note']}.**"]
+    lines += quality_lines(report["methods"])
     return "\n".join(lines) + "\n"
+
+
+def quality_lines(methods: dict[str, dict[str, Any]]) -> list[str]:
+    """The band's row agreement and the confidence split (acdc_edge.eval.quality), a
+    line per method that has them."""
+    band = [f"{name} {res['band_streaks']['ratio']:.2f}x" for name, res in methods.items()
+            if (res.get("band_streaks") or {}).get("ratio") is not None
+            and math.isfinite(res["band_streaks"]["ratio"])]
+    lines = []
+    if band:
+        lines += ["", "Band streaks (row-to-row log-depth steps of the fill in the stereo "
+                  "band over the sensor's own beside it; 1 = as smooth as measured depth): "
+                  + ", ".join(band) + "."]
+    for name, res in methods.items():
+        split = res.get("confidence_split")
+        if split:
+            lines += ["", f"Confidence of {name}: in the holes the more confident half has "
+                      f"abs_rel {split['high']:.4f}, the less confident half "
+                      f"{split['low']:.4f} ({split['ratio']:.2f}x)."]
+    return lines
 
 
 def write_csv_table(path: Path, report: dict[str, Any]) -> None:

@@ -97,9 +97,11 @@ def completion_sheet(
     gt_m: np.ndarray | None,
     landmarks: np.ndarray | None = None,
     title: str = "",
+    confidence: np.ndarray | None = None,
 ) -> np.ndarray:
     """A 2x3 BGR sheet: IR ON (+ landmarks) | sensor depth | completed depth /
-    GT | sensor error | completed error (relative, 0..20 %). Without GT, 1x3."""
+    GT | sensor error | completed error (relative, 0..20 %). Without GT, 1x3. With the
+    model's ``confidence`` (HxW 0..1), a fourth column shows it (white = 1)."""
     vmax = _colour_range(gt_m, dense_m)
     ir = cv2.cvtColor(ir_on, cv2.COLOR_GRAY2BGR)
     for u, v, _ in (landmarks if landmarks is not None else np.zeros((0, 3))):
@@ -111,6 +113,10 @@ def completion_sheet(
                    f"sensor {100 * np.mean(sensor_m > 0):.0f}% valid"),
         label_tile(colourise_depth(dense_m, vmax), f"acdc-edge {100 * np.mean(dense_m > 0):.0f}%"),
     ]
+    if confidence is not None:
+        grey = np.round(np.clip(confidence, 0, 1) * 255).astype(np.uint8)
+        top.append(label_tile(cv2.applyColorMap(grey, cv2.COLORMAP_BONE),
+                              "confidence (black 0, white 1)"))
     rows = [np.concatenate(top, axis=1)]
     if gt_m is not None:
         bottom = [
@@ -118,5 +124,7 @@ def completion_sheet(
             label_tile(error_map(sensor_m, gt_m), "sensor |error|/gt (0-20%)"),
             label_tile(error_map(dense_m, gt_m), "acdc-edge |error|/gt (0-20%)"),
         ]
+        if confidence is not None:
+            bottom.append(np.zeros_like(top[-1]))
         rows.append(np.concatenate(bottom, axis=1))
     return np.concatenate(rows, axis=0)

@@ -37,6 +37,9 @@ default_conf: dict[str, Any] = {
         # leading empty pixels (the stereo band, when its first sample is within `width`
         # px of the border) take the row's inverse depth extrapolated by a line fitted over
         # its first `fit` px (depth_prior.left_band_samples; None: off)
+        "guide": None,  # {"iterations": [n per level, finest first], "floor": f, "init": a}:
+        # the prior's finest levels at the network's resolution relax with learned
+        # IR-edge conductances (networks/guided_fill.py; None: the plain harmonic fill)
         "net_scale": 1.0,  # the network runs on inputs resized by this (0.5: 832x480 -> 416x240);
         # the prior and the output stay at the input size (ours: the 20 ms budget)
         "residual_gate": "none",  # 'none' | 'holes': the residual only where the sensor has

@@ -290,13 +290,13 @@ class FrameCache:
         return np.array(maps["gt"][i]) if self._has_gt[i] else None
 
 
-def _int_range(value, name: str, least: int) -> tuple[int, int]:
-    """A [lo, hi] option of holdout.occlusion as ints, least <= lo <= hi; ValueError naming
+def _int_range(value, name: str, least: int, kind: str = "occlusion") -> tuple[int, int]:
+    """A [lo, hi] option of holdout.<kind> as ints, least <= lo <= hi; ValueError naming
     the option for anything else."""
     ok = (isinstance(value, (list, tuple)) and len(value) == 2
           and all(isinstance(v, int) and not isinstance(v, bool) for v in value))
     if not ok or not least <= value[0] <= value[1]:
-        raise ValueError(f"holdout.occlusion.{name} must be [lo, hi] px with {least} <= lo <= hi, "
+        raise ValueError(f"holdout.{kind}.{name} must be [lo, hi] with {least} <= lo <= hi, "
                          f"got {value!r}")
     return int(value[0]), int(value[1])
 
@@ -333,6 +333,45 @@ def occlusion_holdout(depth: np.ndarray, conf: dict, g: torch.Generator) -> np.n
     return (c[:, run + fringe:run + fringe + w] - c[:, :w]) > 0
 
 
+def edge_holdout(depth: np.ndarray, conf: dict, g: torch.Generator) -> np.ndarray:
+    """(H, W) bool: squares of the sensor's depth hidden across depth edges it sees.
+
+    A square hole on a flat surface is what the harmonic prior fills well; a hole across
+    a depth edge is where it blends the two depths. Here ``count`` squares of side
+    ``size`` px are centred on random pixels where the sensor's depth jumps by more than
+    ``jump`` (ratio) to its right or lower neighbour, both sides valid: the sensor sees
+    both surfaces, so its own depth is the target on both sides of the edge.
+    ``depth``: metres, 0 = none.
+
+    ``conf``: {"prob": p, "count": [lo, hi], "size": [lo, hi] px, "jump": ratio}."""
+    clo, chi = _int_range(conf.get("count", [1, 4]), "count", 0, "edges")
+    slo, shi = _int_range(conf.get("size", [16, 64]), "size", 2, "edges")
+    jump = conf.get("jump", 1.15)
+    if not isinstance(jump, (int, float)) or isinstance(jump, bool) or not jump > 1.0:
+        raise ValueError(f"holdout.edges.jump must be a ratio > 1, got {jump!r}")
+    prob = conf.get("prob", 1.0)
+    if not isinstance(prob, (int, float)) or isinstance(prob, bool) or not 0 <= prob <= 1:
+        raise ValueError(f"holdout.edges.prob must be in [0, 1], got {prob!r}")
+    h, w = depth.shape
+    mask = np.zeros((h, w), np.uint8)
+    if torch.rand((), generator=g) >= float(prob):
+        return mask.astype(bool)
+    edge = np.zeros((h, w), bool)
+    a, b = depth[:, :-1], depth[:, 1:]
+    edge[:, :-1] |= (a > 0) & (b > 0) & (np.maximum(a, b) > float(jump) * np.minimum(a, b))
+    a, b = depth[:-1], depth[1:]
+    edge[:-1] |= (a > 0) & (b > 0) & (np.maximum(a, b) > float(jump) * np.minimum(a, b))
+    ys, xs = np.nonzero(edge)
+    n = int(torch.randint(clo, chi + 1, (), generator=g))
+    if len(ys) == 0 or n == 0:
+        return mask.astype(bool)
+    for i in torch.randint(0, len(ys), (n,), generator=g).tolist():
+        side = int(torch.randint(slo, shi + 1, (), generator=g))
+        x0, y0 = int(xs[i]) - side // 2, int(ys[i]) - side // 2
+        mask[max(y0, 0):max(y0 + side, 0), max(x0, 0):max(x0 + side, 0)] = 1
+    return mask.astype(bool)
+
+
 def holdout_mask(height: int, width: int, conf: dict, g: torch.Generator,
                  depth: np.ndarray | None = None) -> np.ndarray:
     """(H, W) bool: random rectangles and ellipses to hide from the network's depth input,
@@ -342,12 +381,15 @@ def holdout_mask(height: int, width: int, conf: dict, g: torch.Generator,
     stereo pair's occlusion holes (:func:`occlusion_holdout`).
 
     ``conf``: {"blocks": [lo, hi], "size": [lo, hi] (px, each side), "prob": p,
-    "band": [lo, hi] (px), "band_prob": q, "occlusion": {...}}."""
+    "band": [lo, hi] (px), "band_prob": q, "occlusion": {...}, "edges": {...}}: with
+    ``edges`` (needs ``depth``), squares across the depth edges the sensor sees
+    (:func:`edge_holdout`)."""
     mask = np.zeros((height, width), np.uint8)
-    if conf.get("occlusion"):
-        if depth is None or depth.shape != (height, width):
-            raise ValueError("holdout.occlusion needs the sensor depth of the frame")
-        mask |= occlusion_holdout(depth, conf["occlusion"], g)
+    for kind, make in (("occlusion", occlusion_holdout), ("edges", edge_holdout)):
+        if conf.get(kind):
+            if depth is None or depth.shape != (height, width):
+                raise ValueError(f"holdout.{kind} needs the sensor depth of the frame")
+            mask |= make(depth, conf[kind], g)
     if conf.get("band_prob", 0.0) and torch.rand((), generator=g) < float(conf["band_prob"]):
         lo, hi = conf.get("band", [16, 96])
         mask[:, : min(width, int(torch.randint(int(lo), int(hi) + 1, (), generator=g)))] = 1

@@ -45,8 +45,21 @@ import torch.nn.functional as F
 from torch import nn
 
 from acdc_export.graph_rewrites import exchange_rows
-from acdc_export.model import disp_to_depth, downscale_inputs, net_factor, upsample
+from acdc_export.model import (
+    disp_to_depth,
+    downscale_inputs,
+    guide_exponents,
+    net_factor,
+    upsample,
+)
 from acdc_export.networks.depth_prior import keep_sensor
+from acdc_export.networks.guided_fill import (
+    evidence_confidence,
+    evidence_spread,
+    exponent_pyramid,
+    full_resolution_relax,
+    sensitivities,
+)
 
 __all__ = ["FastAcdcNet", "fold_bn", "interpolation_matrix"]
 
@@ -191,6 +204,15 @@ class FastAcdcNet(nn.Module):
         self.head.weight.data.copy_(dw)
         self.register_buffer("head_bias",
                              (-head.bias.detach() * weights.sum()).view(1, 1, 1, 1))
+        self.guide = model.guide
+        self.guide_head = None
+        if model.guide_head is not None:  # sum_m w_m conv(x_m): one conv over the 3C
+            g = model.guide_head.conv
+            self.guide_head = nn.Conv2d(3 * channels, 2, g.kernel_size, 1, g.padding)
+            self.guide_head.weight.data.copy_(torch.cat([w * g.weight.detach()
+                                                         for w in weights], dim=1))
+            self.guide_head.bias.data.copy_(g.bias.detach() * weights.sum())
+        self.with_confidence = bool(getattr(model, "with_confidence", False))
         self.prior = model.prior
         self.gate = conf["residual_gate"] == "holes"
         self.net_prior = conf.get("prior_resolution", "full") == "net"
@@ -261,17 +283,37 @@ class FastAcdcNet(nn.Module):
     def _forward_net_prior(self, ir, depth, sparse, size):
         """AcdcNet._forward_net_prior: at full size only the pooling in, one bilinear
         Resize of the answer and the blend with the sensor's depth (keep_sensor: the
-        sensor's depth kept bit for bit)."""
+        sensor's depth kept bit for bit); with the guide, its head as one conv over the
+        three branches' features; with ``with_confidence``, (depth, confidence)."""
         k = net_factor(self.conf["net_scale"])
-        inv, net_depth, ok, clamped = self.prior.at_net_resolution(depth, sparse, k)
+        value, weight, net_depth, ok, clamped = self.prior.net_samples(depth, sparse, k)
         net_ir = ir if k == 1 else F.avg_pool2d(ir, k)
         net_sparse = sparse if k == 1 else F.max_pool2d(sparse, k)
+        net_size = tuple(net_ir.shape[-2:])
         x = torch.cat(self.features([net_depth, net_ir, net_sparse]), dim=1)
         neg_logit = self.head(x).sum(dim=1, keepdim=True) + self.head_bias
-        neg_residual = self.upsample(neg_logit, tuple(net_ir.shape[-2:]))
+        neg_residual = self.upsample(neg_logit, net_size)
+        a, exponents, guide = None, None, None
+        if self.guide_head is not None:
+            a = sensitivities(self.guide_head(x), net_size, self.upsample)
+            exponents = guide_exponents(a, net_ir)
+            levels = self.guide["iterations"]
+            guide = [(ex, ey, n) for (ex, ey), n in
+                     zip(exponent_pyramid(*exponents, len(levels)), levels, strict=True)]
+        densities = [] if self.with_confidence else None
+        inv = self.prior.fill_net(value, weight, k, guide, densities)
         net = prior_residual_depth(self.prior, inv, neg_residual, negated=True, inverse=True)
-        up = 1.0 / (net if k == 1 else upsample(net, size))
-        return keep_sensor(ok, clamped, up)
+        inv_up = net if k == 1 else upsample(net, size)
+        if self.guide is not None and self.guide["full"]:
+            inv_up = full_resolution_relax(inv_up, ok, clamped, ir, a, self.guide["floor"],
+                                           self.guide["full"])
+        out = keep_sensor(ok, clamped, 1.0 / inv_up)
+        if densities is None:
+            return out
+        spread = evidence_spread(value, weight, self.prior.levels - (k.bit_length() - 1))
+        conf = evidence_confidence(densities, spread, *(exponents or (None, None)))
+        return out, keep_sensor(ok, torch.ones_like(ok),
+                                conf if k == 1 else upsample(conf, size))
 
 
 def prior_residual_depth(prior: nn.Module, inv: torch.Tensor, residual: torch.Tensor,

@@ -11,8 +11,8 @@ from typing import Any
 import numpy as np
 import torch
 
-INPUT_NAMES = ("ir", "depth", "depth_scale", "sparse", "window")  # graph contract 2
-NETWORK_INPUTS = ("ir", "depth", "sparse")  # the network's own graph (contract 1)
+from acdc_edge.contract import INPUT_NAMES, NETWORK_INPUTS  # noqa: F401 - used by the export
+
 DEFAULT_SIZE = (480, 832)  # (H, W): the paper's evaluation crop of the D435i's 848x480
 _ONE_UNIT = np.ones((1, 1, 1, 1), np.uint16)
 

@@ -33,7 +33,8 @@ import numpy as np
 import onnx
 from onnx import TensorProto, helper, numpy_helper
 
-OUTPUT_NAME = "depth_out"
+from acdc_edge.contract import CONFIDENCE_NAME, OUTPUT_NAME
+
 _PREFIX = "net/"  # the wrapped network's own input / output names
 
 
@@ -45,12 +46,15 @@ def raw_input_graph(net: onnx.ModelProto) -> onnx.ModelProto:
     model.CopyFrom(net)
     graph = model.graph
     inputs = {i.name: i for i in graph.input}
-    if set(inputs) != {"ir", "depth", "sparse"} or graph.output[0].name != OUTPUT_NAME:
-        raise ValueError(f"not a contract-1 network graph: inputs {sorted(inputs)}")
+    outputs = [o.name for o in graph.output]
+    if set(inputs) != {"ir", "depth", "sparse"} or outputs not in ([OUTPUT_NAME],
+                                                                  [OUTPUT_NAME, CONFIDENCE_NAME]):
+        raise ValueError(f"not a contract-1 network graph: inputs {sorted(inputs)}, "
+                         f"outputs {outputs}")
     dims = [d.dim_value if d.HasField("dim_value") else d.dim_param
             for d in inputs["ir"].type.tensor_type.shape.dim]
     fixed = all(isinstance(d, int) and d > 0 for d in dims)
-    _rename(graph, {n: _PREFIX + n for n in ("ir", "depth", OUTPUT_NAME)})
+    _rename(graph, {n: _PREFIX + n for n in ("ir", "depth", *outputs)})
     del graph.input[:]
     del graph.output[:]
     graph.input.extend([
@@ -61,8 +65,9 @@ def raw_input_graph(net: onnx.ModelProto) -> onnx.ModelProto:
         helper.make_tensor_value_info("sparse", TensorProto.FLOAT, dims),
         helper.make_tensor_value_info("window", TensorProto.INT64, [4]),
     ])
-    graph.output.append(
-        helper.make_tensor_value_info(OUTPUT_NAME, TensorProto.FLOAT, [1, 1, "h", "w"])
+    graph.output.extend(
+        helper.make_tensor_value_info(name, TensorProto.FLOAT, [1, 1, "h", "w"])
+        for name in outputs
     )
     consts = {
         "raw/0": np.array([0], np.int64),
@@ -84,8 +89,8 @@ def raw_input_graph(net: onnx.ModelProto) -> onnx.ModelProto:
         n("Slice", ["window", "raw/0", "raw/2"], ["raw/start"]),
         n("Slice", ["window", "raw/2", "raw/4"], ["raw/size"]),
         n("Add", ["raw/start", "raw/size"], ["raw/end"]),
-        n("Slice", [_PREFIX + OUTPUT_NAME, "raw/start", "raw/end", "raw/axes"], [OUTPUT_NAME]),
-    ]
+    ] + [n("Slice", [_PREFIX + name, "raw/start", "raw/end", "raw/axes"], [name])
+         for name in outputs]
     graph.initializer.extend(numpy_helper.from_array(v, k) for k, v in consts.items())
     body = list(graph.node)
     del graph.node[:]

@@ -28,6 +28,16 @@ from torch import nn
 from acdc_export.config import default_conf
 from acdc_export.networks.depth_prior import DepthPrior, keep_sensor
 from acdc_export.networks.exchange import BranchBatchNorm2d
+from acdc_export.networks.guided_fill import (
+    GuideHead,
+    check_guide,
+    evidence_confidence,
+    evidence_spread,
+    exponent_pyramid,
+    full_resolution_relax,
+    ir_gradients,
+    sensitivities,
+)
 from acdc_export.networks.refinenet_decoder import RefineNetDecoder
 from acdc_export.networks.resnet_encoder import ResNetEncoder, load_imagenet_weights
 
@@ -129,6 +139,15 @@ class AcdcNet(nn.Module):
                              "prior's depth is a fourth input channel)")
         if conf["prior"] not in ("none", "pushpull"):
             raise ValueError(f"prior must be 'none' or 'pushpull', got {conf['prior']!r}")
+        self.guide = check_guide(conf["guide"])
+        if self.guide is not None and (conf["prior_resolution"] != "net"
+                                       or conf["fusion"] != "branches"):
+            raise ValueError("guide needs prior='pushpull', prior_resolution='net' and "
+                             "fusion='branches' (it guides the prior's relaxation at the "
+                             "network's resolution)")
+        self.guide_head = (None if self.guide is None
+                           else GuideHead(channels[0], self.guide["init"]))
+        self.with_confidence = False  # eval: (depth, confidence) instead of depth
         self.prior = None
         if conf["prior"] == "pushpull":
             # residual on a classical fill (not in the paper; see networks/depth_prior.py):
@@ -138,7 +157,8 @@ class AcdcNet(nn.Module):
                                     saturation=conf["prior_saturation"], relax=int(relax[0]),
                                     relax_from=int(relax[1]),
                                     relax_to=None if relax[2] is None else int(relax[2]),
-                                    band=check_prior_band(conf["prior_band"]))
+                                    band=check_prior_band(conf["prior_band"]),
+                                    guide_floor=(self.guide or {}).get("floor", 1e-3))
             # heads: zero bias, and weights zero (the untrained net answers the prior
             # exactly) or, with head_init_std > 0, small random ones, so that the loss
             # reaches the decoder from the first step (zero heads pass it no gradient)
@@ -226,29 +246,63 @@ class AcdcNet(nn.Module):
         return {"disp": disps, "depth": [disp_to_depth(upsample(d, size), lo, hi) for d in disps]}
 
     def _forward_net_prior(self, ir, depth, sparse, size):
-        """``prior_resolution = "net"``: the prior (DepthPrior.at_net_resolution) and the
-        residual at the network's size, sigmoid(logit(p) + r) there; at full size the
+        """``prior_resolution = "net"``: the prior (DepthPrior.net_samples, fill_net) and
+        the residual at the network's size, sigmoid(logit(p) + r) there; at full size the
         sensor's in-range depth is kept and every other pixel takes the answer upsampled
-        bilinearly in inverse depth (no gate needed: the blend is the gate)."""
+        bilinearly in inverse depth (no gate needed: the blend is the gate). With
+        ``guide``, the prior's finest levels relax with the learned conductances
+        (networks/guided_fill.py); with ``with_confidence`` (eval), the evidence
+        confidence comes back beside the depth."""
         k = net_factor(self.conf["net_scale"])
         lo, hi = self.conf["min_depth"], self.conf["max_depth"]
-        inv, net_depth, ok, clamped = self.prior.at_net_resolution(depth, sparse, k)
+        value, weight, net_depth, ok, clamped = self.prior.net_samples(depth, sparse, k)
         net_ir = ir if k == 1 else F.avg_pool2d(ir, k)
         net_sparse = sparse if k == 1 else F.max_pool2d(sparse, k)
         net_size = (net_ir.shape[-2], net_ir.shape[-1])
-        logits = self.decoder(self.encoder(self.normalise(net_ir, net_depth, net_sparse)))
+        logits, feats = self.decoder(self.encoder(self.normalise(net_ir, net_depth, net_sparse)),
+                                     return_features=True)
+        a = None if self.guide is None else sensitivities(
+            self.combine(self.guide_head(feats)), net_size)
+        exponents = None if a is None else guide_exponents(a, net_ir)
+        guide = None if exponents is None else [
+            (ex, ey, n) for (ex, ey), n in zip(exponent_pyramid(*exponents,
+                                                                len(self.guide["iterations"])),
+                                               self.guide["iterations"], strict=True)]
+        densities = [] if self.with_confidence and not self.training else None
+        inv = self.prior.fill_net(value, weight, k, guide, densities)
         prior = self.prior.logit(inv)
         scales = logits[:1] if not self.training else logits
         dmin, dmax = 1.0 / hi, 1.0 / lo
         depths = []
+        full = 0 if self.guide is None else self.guide["full"]
         for x in scales:
             disp = torch.sigmoid(prior + upsample(self.combine(x), net_size))
             # upsampled as inverse depth (affine in the disparity), like the prior's pull
-            up = 1.0 / (dmin + (dmax - dmin) * (disp if k == 1 else upsample(disp, size)))
-            depths.append(keep_sensor(ok, clamped, up))
+            inv_up = dmin + (dmax - dmin) * (disp if k == 1 else upsample(disp, size))
+            if full:
+                inv_up = full_resolution_relax(inv_up, ok, clamped, ir, a,
+                                               self.guide["floor"], full)
+            depths.append(keep_sensor(ok, clamped, 1.0 / inv_up))
         if not self.training:
-            return depths[0]
+            if densities is None:
+                return depths[0]
+            spread = evidence_spread(value, weight, self.prior.levels - (k.bit_length() - 1))
+            conf = evidence_confidence(densities, spread, *(exponents or (None, None)))
+            return depths[0], keep_sensor(ok, torch.ones_like(ok),
+                                          conf if k == 1 else upsample(conf, size))
         return {"disp": [(1.0 / d - dmin) / (dmax - dmin) for d in depths], "depth": depths}
+
+    def switch_off_learning(self) -> AcdcNet:
+        """The learned part off, in place: the residual heads zeroed and the guide (if any)
+        switched off, so the model answers its in-graph classical prior alone (what the
+        learned part adds is the difference). Returns self."""
+        with torch.no_grad():
+            for head in self.decoder.heads:
+                head.weight.zero_()
+                head.bias.zero_()
+        if self.guide_head is not None:
+            self.guide_head.switch_off()
+        return self
 
     def bn_layers(self) -> dict[str, BranchBatchNorm2d]:
         return {n: m for n, m in self.named_modules() if isinstance(m, BranchBatchNorm2d)}
@@ -281,6 +335,13 @@ class AcdcNet(nn.Module):
 
     def set_dropblock(self, prob: float) -> None:
         self.encoder.drop1.drop_prob = self.encoder.drop2.drop_prob = float(prob)
+
+
+def guide_exponents(a: torch.Tensor, net_ir: torch.Tensor):
+    """(ex, ey), each (B, 1, h, w) at the network's size: the learned sensitivities ``a``
+    (B, 2, h, w) times the blurred IR's differences to the right and below."""
+    gx, gy = ir_gradients(net_ir)
+    return a[:, :1] * gx, a[:, 1:] * gy
 
 
 def net_factor(net_scale: float) -> int:

@@ -11,11 +11,9 @@ from typing import Any
 import onnx
 from torch import nn
 
+from acdc_edge.contract import CARD_PREFIX, CONTRACT_VERSION, SIZE_MULTIPLE
 from acdc_export import __version__
 from acdc_export.graph_rewrites import exchanged_channels
-
-CONTRACT_VERSION = 2  # acdc_edge.runtime's graph contract (uint8 / uint16 inputs)
-SIZE_MULTIPLE = 32
 
 
 def model_card(
@@ -81,7 +79,7 @@ def model_card(
 
 def set_card(proto: onnx.ModelProto, card: dict[str, Any]) -> None:
     """Write ``card`` into metadata_props as ``acdc.<key>`` = JSON text (replacing)."""
-    keep = [p for p in proto.metadata_props if not p.key.startswith("acdc.")]
+    keep = [p for p in proto.metadata_props if not p.key.startswith(CARD_PREFIX)]
     del proto.metadata_props[:]
     proto.metadata_props.extend(keep)
     for key, value in card.items():
@@ -95,9 +93,9 @@ def read_card(proto_or_path: onnx.ModelProto | str | Path) -> dict[str, Any]:
     if not isinstance(proto, onnx.ModelProto):
         proto = onnx.load(str(proto_or_path), load_external_data=False)
     return {
-        p.key[len("acdc.") :]: json.loads(p.value)
+        p.key[len(CARD_PREFIX) :]: json.loads(p.value)
         for p in proto.metadata_props
-        if p.key.startswith("acdc.")
+        if p.key.startswith(CARD_PREFIX)
     }
 
 

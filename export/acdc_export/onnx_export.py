@@ -42,6 +42,7 @@ import onnx
 import torch
 from torch import nn
 
+from acdc_edge.contract import CONFIDENCE_NAME, OUTPUT_NAME
 from acdc_export.frames import (  # noqa: F401 - re-exported: the export's public names
     DEFAULT_SIZE,
     INPUT_NAMES,
@@ -73,7 +74,6 @@ from acdc_export.onnx_cli import add_cli  # noqa: F401 - `acdc-export onnx`
 
 log = logging.getLogger(__name__)
 
-OUTPUT_NAME = "depth_out"
 OPSET = 17
 PARITY_TOL_M = 1e-3  # fp32 onnxruntime vs torch, metres
 
@@ -112,13 +112,14 @@ def to_onnx(
     import onnxslim
 
     frozen = inference_module(model, effective_graph(model, graph), None if dynamic else size)
+    outputs = output_names(frozen)
     h, w = size
     args = (
         torch.full((1, 1, h, w), 100.0),
         torch.full((1, 1, h, w), 2.0),
         torch.zeros((1, 1, h, w)),
     )
-    axes = {n: {2: "H", 3: "W"} for n in (*NETWORK_INPUTS, OUTPUT_NAME)} if dynamic else None
+    axes = {n: {2: "H", 3: "W"} for n in (*NETWORK_INPUTS, *outputs)} if dynamic else None
     with tempfile.TemporaryDirectory() as tmp:
         raw = Path(tmp) / "raw.onnx"
         with torch.no_grad():
@@ -128,7 +129,7 @@ def to_onnx(
                 str(raw),
                 opset_version=OPSET,
                 input_names=list(NETWORK_INPUTS),
-                output_names=[OUTPUT_NAME],
+                output_names=list(outputs),
                 dynamic_axes=axes,
                 do_constant_folding=True,
                 dynamo=False,
@@ -136,15 +137,31 @@ def to_onnx(
         proto = onnx.load(str(raw))
     slim = onnxslim.slim(proto)
     proto = slim if isinstance(slim, onnx.ModelProto) else proto
-    # declare the output as the contract's (1, 1, H, W): shape inference through the
+    # declare the outputs as the contract's (1, 1, H, W): shape inference through the
     # branch reshape may leave N and C symbolic
-    dims = proto.graph.output[0].type.tensor_type.shape.dim
-    for d, value in zip(dims, (1, 1, *(("H", "W") if dynamic else size)), strict=True):
-        if isinstance(value, int):
-            d.dim_value = value
-        else:
-            d.dim_param = value
+    for output in proto.graph.output:
+        dims = output.type.tensor_type.shape.dim
+        for d, value in zip(dims, (1, 1, *(("H", "W") if dynamic else size)), strict=True):
+            if isinstance(value, int):
+                d.dim_value = value
+            else:
+                d.dim_param = value
     return raw_input_graph(proto) if contract == 2 else proto
+
+
+CONFIDENCE_CARD = (
+    "per-pixel confidence in [0, 1]: 1 where the sensor's depth is kept; elsewhere the "
+    "reach of the measured evidence (the push pyramid's sample densities: falls with the "
+    "distance to the nearest sample, 0 where none reaches) times its agreement "
+    "(exp(-spread / 0.05), the relative spread of the evidence's inverse depth around "
+    "the pixel) times exp(-edge exponent) on the guide's learned edges")
+
+
+def output_names(module: nn.Module) -> tuple[str, ...]:
+    """The graph's outputs for an inference module: ``depth_out``, and ``confidence_out``
+    when it answers (depth, confidence)."""
+    return (OUTPUT_NAME, CONFIDENCE_NAME) if getattr(module, "with_confidence", False) \
+        else (OUTPUT_NAME,)
 
 
 def ort_session(path_or_bytes: str | Path | bytes):
@@ -163,15 +180,20 @@ def parity(model: nn.Module, session, frames: Iterable[Frame]) -> tuple[float, i
     worst, count = 0.0, 0
     model = model.eval()
     names = {i.name for i in session.get_inputs()}
+    outputs = [o.name for o in session.get_outputs()]
     for frame in frames:
         with torch.no_grad():
-            ref = model(*frame.tensors()).numpy()
+            refs = model(*frame.tensors())
+        refs = [r.numpy() for r in (refs if isinstance(refs, tuple) else (refs,))]
         if "window" in names:
-            ref = frame.in_window(ref)
-            got = session.run([OUTPUT_NAME], frame.feeds())[0]
+            refs = [frame.in_window(r) for r in refs]
+            gots = session.run(outputs, frame.feeds())
         else:
-            got = session.run([OUTPUT_NAME], frame.network_feeds())[0]
-        worst = max(worst, float(np.max(np.abs(got - ref))))
+            gots = session.run(outputs, frame.network_feeds())
+        if len(gots) != len(refs):
+            raise RuntimeError(f"the graph has outputs {outputs}, torch answers {len(refs)}")
+        worst = max(worst, *(float(np.max(np.abs(g - r))) for g, r in zip(gots, refs,
+                                                                           strict=True)))
         count += 1
     return worst, count
 
@@ -218,19 +240,30 @@ def export_onnx(
     tol: float = PARITY_TOL_M,
     graph: str = "fast",
     contract: int = CONTRACT_VERSION,
+    confidence: bool | None = None,
 ) -> ExportReport:
     """Export ``model`` to ``out`` following the runtime's graph contract (``contract``:
     2, or 1 for the float32 inputs of models exported before issue 10, for comparison).
+
+    ``confidence``: also the ``confidence_out`` output (None: wherever the model can give
+    it, a model with the prior at the network's resolution).
 
     Raises:
         RuntimeError: parity with torch worse than ``tol`` metres (nothing is written).
     """
     out = Path(out)
-    model = model.eval()
+    model = copy.deepcopy(model).eval()
+    can = getattr(model, "prior", None) is not None and \
+        model.conf.get("prior_resolution", "full") == "net"
+    if confidence and not can:
+        raise ValueError("confidence needs a model with prior_resolution 'net'")
+    model.with_confidence = can if confidence is None else bool(confidence)
     graph = effective_graph(model, graph)
     proto = to_onnx(model, size, dynamic, graph, contract)
     card = model_card(model, ckpt, None if dynamic else size,
-                      {"graph": graph, **(card_extra or {}), "contract": contract})
+                      {"graph": graph, **(card_extra or {}), "contract": contract,
+                       "outputs": list(output_names(model)),
+                       **({"confidence": CONFIDENCE_CARD} if model.with_confidence else {})})
     set_card(proto, card)
     onnx.checker.check_model(proto, full_check=True)
     data = proto.SerializeToString()

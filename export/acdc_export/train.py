@@ -81,12 +81,13 @@ def validate(model, loader, device) -> tuple[dict, dict | None]:
 def reference_metrics(loader, model_conf: dict | None = None) -> dict:
     """What the network must beat, on the same validation frames: the classical fills of
     the sensor depth (nearest pixel, OpenCV Telea; ``acdc_edge.eval.baselines``) and, for
-    a prior model, its in-graph prior alone (the model with zero heads)."""
+    a prior model, its in-graph prior alone (the model with zero heads and, with a
+    guide, the guide switched off)."""
     from acdc_edge.eval.baselines import nearest_fill, telea_fill
 
     prior = None
     if model_conf and model_conf.get("prior") == "pushpull":
-        prior = AcdcNet({**model_conf, "head_init_std": 0.0, "pretrained": None}).eval()
+        prior = AcdcNet({**model_conf, "pretrained": None}).switch_off_learning().eval()
     metrics = {"nearest": DepthMetrics(), "telea": DepthMetrics()}
     if prior is not None:
         metrics["prior"] = DepthMetrics()
@@ -206,7 +207,7 @@ def train(conf: dict, data_dir, out_dir: str, resume: bool = True) -> dict:
         log.info("resumed from %s at epoch %d", out / "last.pt", start_epoch)
     elif tc["init_from"]:
         init = torch.load(tc["init_from"], map_location=device, weights_only=True)
-        model.load_state_dict(init["model"])
+        load_init_weights(model, init["model"], tc["init_from"])
         log.info("model weights from %s (epoch %s); optimiser and schedule fresh",
                  tc["init_from"], init.get("epoch"))
     net = DistributedDataParallel(model) if world > 1 else model
@@ -335,3 +336,19 @@ def add_cli(subparsers) -> None:
                    help="override one option, e.g. --set train.lr=1e-4 (repeatable)")
     p.add_argument("--no-resume", action="store_true", help="ignore OUT/last.pt")
     p.set_defaults(_run=run)
+
+
+def load_init_weights(model: torch.nn.Module, state: dict, source) -> None:
+    """``train.init_from``'s weights into ``model``. A part the source model does not have
+    (a head the new recipe adds, such as ``guide_head``) keeps its own initialisation;
+    any other mismatch is an error naming the keys."""
+    missing, unexpected = model.load_state_dict(state, strict=False)
+    new_parts = ("guide_head.",)
+    others = [k for k in missing if not k.startswith(new_parts)]
+    if others or unexpected:
+        raise ValueError(f"train.init_from {source}: the checkpoint does not fit the model "
+                         f"(missing {others[:4]}, unexpected {list(unexpected)[:4]})")
+    if missing:
+        log.info("init_from %s: %d new parameters keep their initialisation (%s)", source,
+                 len(missing), ", ".join(sorted({k.split(".")[0] for k in missing})))
+

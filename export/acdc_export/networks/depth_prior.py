@@ -19,12 +19,15 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
+from acdc_export.networks.guided_fill import guided_relax
+
 
 def pushpull_fill(value: torch.Tensor, weight: torch.Tensor, levels: int,
                   saturation: float = 100.0, binary: bool = False,
                   empty_value: float | None = None, relax: int = 0,
                   relax_from: int = 1, relax_to: int | None = None,
-                  premultiplied: bool = False) -> torch.Tensor:
+                  premultiplied: bool = False, guide: list | None = None,
+                  guide_floor: float = 1e-3, densities: list | None = None) -> torch.Tensor:
     """Fill (B, 1, H, W) ``value`` where ``weight`` (0..1) is 0, from coarser levels.
 
     Push: value and weight averaged 2x2 down ``levels`` times (ceil-mode, any size).
@@ -46,7 +49,13 @@ def pushpull_fill(value: torch.Tensor, weight: torch.Tensor, levels: int,
     their blend. Plain push-pull is smooth but does not reproduce an affine function
     across a hole; the harmonic fill does, and the inverse depth of a plane is affine in
     the pixel coordinates. A few iterations per coarse level make it a multigrid Laplace
-    solver (cheap: level k has 4^-k of the pixels)."""
+    solver (cheap: level k has 4^-k of the pixels).
+
+    ``guide``: per level from the finest, (ex, ey, iterations): at those levels the
+    relaxation is the guided one (``guided_fill.guided_relax``, conductance floor
+    ``guide_floor``) with the given edge exponents, in place of the plain one.
+    ``densities``: a list that receives each level's saturated sample density
+    min(1, saturation w), finest first (what ``guided_fill.evidence_confidence`` reads)."""
     if binary and saturation < 1.0:
         raise ValueError(f"binary weights need saturation >= 1, got {saturation}")
     values, weights = [value if binary or premultiplied else value * weight], [weight]
@@ -67,7 +76,13 @@ def pushpull_fill(value: torch.Tensor, weight: torch.Tensor, levels: int,
             own = vw / w.clamp_min(1e-6)
             alpha = (saturation * w).clamp(max=1.0)
             filled = alpha * own + (1.0 - alpha) * coarse
-        if relax and relax_from <= i <= (levels if relax_to is None else relax_to):
+        if densities is not None:
+            densities.insert(0, alpha)
+        if guide is not None and i < len(guide):
+            ex, ey, iterations = guide[i]
+            filled = guided_relax(filled, alpha * own, 1.0 - alpha, ex, ey, guide_floor,
+                                  iterations)
+        elif relax and relax_from <= i <= (levels if relax_to is None else relax_to):
             filled = _relax(filled, alpha * own, 1.0 - alpha, relax)
     return filled
 
@@ -147,8 +162,10 @@ class DepthPrior(nn.Module):
 
     def __init__(self, min_depth: float, max_depth: float, levels: int = 9,
                  saturation: float = 100.0, relax: int = 0, relax_from: int = 1,
-                 relax_to: int | None = None, band: dict | None = None):
+                 relax_to: int | None = None, band: dict | None = None,
+                 guide_floor: float = 1e-3):
         super().__init__()
+        self.guide_floor = float(guide_floor)
         self.band = None if band is None else (int(band["fit"]), float(band["damp"]),
                                                float(band["limit"]), band.get("width"))
         self.relax, self.relax_from, self.relax_to = int(relax), int(relax_from), relax_to
@@ -187,22 +204,31 @@ class DepthPrior(nn.Module):
                              relax=self.relax, relax_from=self.relax_from,
                              relax_to=self.relax_to)
 
-    def at_net_resolution(self, depth: torch.Tensor, sparse: torch.Tensor, k: int):
+    def at_net_resolution(self, depth: torch.Tensor, sparse: torch.Tensor, k: int,
+                          guide: list | None = None, densities: list | None = None):
         """The prior computed from the network's resolution (1/k of the caller's) down:
-        what ``model.prior_resolution = "net"`` runs (issue 10: the full-size part of
-        the graph shrinks to the pooling in and one blend out).
-
-        At full size only the sensor's in-range mask ``ok``, its clamped depth ``c`` and
-        the k x k means of ``ok`` and ``ok / c`` are computed: the same first push level
-        as :meth:`inverse_depth`. The landmarks join at the network's resolution (the
-        cell's largest, as the network sees them) instead of at their pixel: a cell
-        with a landmark takes its depth with full weight. From there the push-pull and
-        the relaxation run as in :meth:`inverse_depth` (levels counted from full size).
+        what ``model.prior_resolution = "net"`` runs (the full-size part of the graph
+        shrinks to the pooling in and one blend out): :meth:`net_samples`, then
+        :meth:`fill_net` (``guide`` and ``densities`` as in ``pushpull_fill``, levels
+        counted from the network's resolution).
 
         Returns (inverse depth at 1/k, (B, 1, H/k, W/k); the network's depth input, the
         harmonic mean of the cell's in-range samples, 0 where none; at full size the
         0/1 in-range mask ``ok`` and the clamped depth ``c``, for the final blend
         :func:`keep_sensor`)."""
+        value, weight, net_depth, ok, c = self.net_samples(depth, sparse, k)
+        return self.fill_net(value, weight, k, guide, densities), net_depth, ok, c
+
+    def net_samples(self, depth: torch.Tensor, sparse: torch.Tensor, k: int):
+        """The samples of the prior at the network's resolution: (premultiplied inverse
+        depth, weight, the network's depth input, ``ok``, ``c``).
+
+        At full size only the sensor's in-range mask ``ok``, its clamped depth ``c`` and
+        the k x k means of ``ok`` and ``ok / c`` are computed: the same first push level
+        as :meth:`inverse_depth`. The landmarks join at the network's resolution (the
+        cell's largest, as the network sees them) instead of at their pixel: a cell
+        with a landmark takes its depth with full weight. With ``band``, the stereo
+        band's cells join as samples (``left_band_samples``)."""
         c = depth.clamp(self.min_depth, self.max_depth)
         ok = (c == depth).to(depth.dtype)
         shift = k.bit_length() - 1
@@ -220,12 +246,19 @@ class DepthPrior(nn.Module):
             value, weight = left_band_samples(value, weight, max(fit // k, 2), damp, limit,
                                               self.dmin, self.dmax,
                                               None if width is None else width // k)
+        return value, weight, net_depth, ok, c
+
+    def fill_net(self, value: torch.Tensor, weight: torch.Tensor, k: int,
+                 guide: list | None = None, densities: list | None = None) -> torch.Tensor:
+        """Push-pull with the relaxation from the network's resolution down (levels
+        counted from full size in the options, so the same config serves both)."""
+        shift = k.bit_length() - 1
         relax_to = None if self.relax_to is None else max(self.relax_to - shift, 0)
-        filled = pushpull_fill(value, weight, self.levels - shift, self.saturation,
-                               empty_value=(self.dmin * self.dmax) ** 0.5, relax=self.relax,
-                               relax_from=max(self.relax_from - shift, 0), relax_to=relax_to,
-                               premultiplied=True)
-        return filled, net_depth, ok, c
+        return pushpull_fill(value, weight, self.levels - shift, self.saturation,
+                             empty_value=(self.dmin * self.dmax) ** 0.5, relax=self.relax,
+                             relax_from=max(self.relax_from - shift, 0), relax_to=relax_to,
+                             premultiplied=True, guide=guide, guide_floor=self.guide_floor,
+                             densities=densities)
 
     def in_range(self, d: torch.Tensor) -> torch.Tensor:
         """1.0 where ``d`` is inside [min_depth, max_depth], else 0.0 (same dtype): as

@@ -97,9 +97,11 @@ class RefineNetDecoder(nn.Module):
         )
         self.heads = nn.ModuleList(nn.Conv2d(c, 1, 3, 1, 1) for c in channels)
 
-    def forward(self, feats: list[torch.Tensor]) -> list[torch.Tensor]:
+    def forward(self, feats: list[torch.Tensor], return_features: bool = False):
+        """The four logit maps; with ``return_features``, (logits, the finest block's
+        features) for a second head on them."""
         x, logits = None, [None] * 4
         for i in (3, 2, 1, 0):
             x = self.blocks[i](feats[i], x)
             logits[i] = self.heads[i](x)
-        return logits
+        return (logits, x) if return_features else logits
