@@ -16,7 +16,7 @@ from acdc_export import __version__
 
 # subcommand modules, each defining add_cli(subparsers) that registers its parser
 # with set_defaults(_run=callable(args) -> int)
-COMMAND_MODULES = ("acdc_export.train", "acdc_export.onnx_export", "acdc_export.quantize",
+COMMAND_MODULES = ("acdc_export.train", "acdc_export.onnx_cli", "acdc_export.quantize",
                    "acdc_export.curves")
 
 

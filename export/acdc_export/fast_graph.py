@@ -44,7 +44,6 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
-from acdc_export.graph_rewrites import exchange_rows
 from acdc_export.model import (
     disp_to_depth,
     downscale_inputs,
@@ -52,10 +51,10 @@ from acdc_export.model import (
     net_factor,
     upsample,
 )
-from acdc_export.networks.depth_prior import keep_sensor
+from acdc_export.networks.depth_prior import evidence_spread, keep_sensor
+from acdc_export.networks.exchange import exchange_rows
 from acdc_export.networks.guided_fill import (
     evidence_confidence,
-    evidence_spread,
     exponent_pyramid,
     full_resolution_relax,
     sensitivities,
@@ -311,7 +310,7 @@ class FastAcdcNet(nn.Module):
         if densities is None:
             return out
         spread = evidence_spread(value, weight, self.prior.levels - (k.bit_length() - 1))
-        conf = evidence_confidence(densities, spread, *(exponents or (None, None)))
+        conf = evidence_confidence(densities, spread)
         return out, keep_sensor(ok, torch.ones_like(ok),
                                 conf if k == 1 else upsample(conf, size))
 

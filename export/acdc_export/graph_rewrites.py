@@ -17,6 +17,8 @@ import copy
 import torch
 from torch import nn
 
+from acdc_export.networks.exchange import exchange_rows
+
 GRAPHS = ("fast", "reference")
 
 
@@ -72,22 +74,6 @@ class StaticBranchNorm(nn.Module):
             return y.reshape(shape)
         ys = [y[m] for m in range(self.branches)]
         return torch.cat(exchange_rows(ys, self.rows, self.mode), dim=0)
-
-
-def exchange_rows(ys: list[torch.Tensor], rows, mode: str) -> list[torch.Tensor]:
-    """The channel exchange on per-branch tensors ``ys`` for the export graphs: branch m's
-    channels where its constant ``mask`` is set become the max (or mean) of the other
-    branches' values there. ``rows``: [(m, (1, C, 1, 1) bool mask)], exchanging rows only."""
-    out = list(ys)
-    for m, mask in rows:
-        others = [ys[j] for j in range(len(ys)) if j != m]
-        other = others[0]
-        for o in others[1:]:
-            other = torch.maximum(other, o) if mode == "max" else other + o
-        if mode == "mean":
-            other = other / len(others)
-        out[m] = torch.where(mask, other, ys[m])
-    return out
 
 
 def freeze_for_export(model: nn.Module) -> nn.Module:

@@ -26,13 +26,12 @@ import torch.nn.functional as F
 from torch import nn
 
 from acdc_export.config import default_conf
-from acdc_export.networks.depth_prior import DepthPrior, keep_sensor
+from acdc_export.networks.depth_prior import DepthPrior, evidence_spread, keep_sensor
 from acdc_export.networks.exchange import BranchBatchNorm2d
 from acdc_export.networks.guided_fill import (
     GuideHead,
     check_guide,
     evidence_confidence,
-    evidence_spread,
     exponent_pyramid,
     full_resolution_relax,
     ir_gradients,
@@ -287,7 +286,7 @@ class AcdcNet(nn.Module):
             if densities is None:
                 return depths[0]
             spread = evidence_spread(value, weight, self.prior.levels - (k.bit_length() - 1))
-            conf = evidence_confidence(densities, spread, *(exponents or (None, None)))
+            conf = evidence_confidence(densities, spread)
             return depths[0], keep_sensor(ok, torch.ones_like(ok),
                                           conf if k == 1 else upsample(conf, size))
         return {"disp": [(1.0 / d - dmin) / (dmax - dmin) for d in depths], "depth": depths}

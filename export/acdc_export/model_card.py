@@ -84,7 +84,7 @@ def set_card(proto: onnx.ModelProto, card: dict[str, Any]) -> None:
     proto.metadata_props.extend(keep)
     for key, value in card.items():
         entry = proto.metadata_props.add()
-        entry.key = f"acdc.{key}"
+        entry.key = f"{CARD_PREFIX}{key}"
         entry.value = json.dumps(value, sort_keys=True)
 
 

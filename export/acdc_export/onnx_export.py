@@ -70,7 +70,6 @@ from acdc_export.model_card import (  # noqa: F401
     set_card,
     write_card,
 )
-from acdc_export.onnx_cli import add_cli  # noqa: F401 - `acdc-export onnx`
 
 log = logging.getLogger(__name__)
 
@@ -154,7 +153,7 @@ CONFIDENCE_CARD = (
     "reach of the measured evidence (the push pyramid's sample densities: falls with the "
     "distance to the nearest sample, 0 where none reaches) times its agreement "
     "(exp(-spread / 0.05), the relative spread of the evidence's inverse depth around "
-    "the pixel) times exp(-edge exponent) on the guide's learned edges")
+    "the pixel)")
 
 
 def output_names(module: nn.Module) -> tuple[str, ...]:

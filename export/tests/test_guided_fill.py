@@ -11,12 +11,11 @@ import torch
 from acdc_export import onnx_export as E
 from acdc_export.data import edge_holdout, holdout_mask
 from acdc_export.model import AcdcNet
-from acdc_export.networks.depth_prior import _relax
+from acdc_export.networks.depth_prior import _relax, evidence_spread
 from acdc_export.networks.guided_fill import (
     check_guide,
     conductances,
     evidence_confidence,
-    evidence_spread,
     guided_relax,
     inverse_softplus,
     ir_gradients,

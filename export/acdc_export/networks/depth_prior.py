@@ -148,6 +148,22 @@ def left_band_samples(value: torch.Tensor, weight: torch.Tensor, fit: int, damp:
     return value + band * line.clamp(lo, hi), weight + band
 
 
+def evidence_spread(value: torch.Tensor, weight: torch.Tensor, levels: int) -> torch.Tensor:
+    """The relative spread of the evidence around each cell, about sqrt(P(v^2) / P(v)^2 - 1)
+    with P the plain push-pull fill and v the inverse depth (``value`` premultiplied by
+    ``weight``). Where a fill blends two depths a and b with shares s and 1 - s, it is
+    sqrt(s (1 - s)) |a - b| / P(v): large inside a hole between a near and a far surface,
+    about 0 on one surface."""
+    w = weight.clamp_min(1e-6)
+    mean = pushpull_fill(value, weight, levels, premultiplied=True, empty_value=0.0)
+    square = pushpull_fill(value * value / w, weight, levels, premultiplied=True,
+                           empty_value=0.0)
+    # sqrt(v + e^2) - e, e = 0.01: the same to 1e-2 where the spread matters, and a
+    # bounded slope at 0, where float rounding of the variance would otherwise dominate
+    rel_var = (square / (mean * mean).clamp_min(1e-12) - 1.0).clamp_min(0.0)
+    return (rel_var + 1e-4).sqrt() - 1e-2
+
+
 def keep_sensor(ok: torch.Tensor, clamped: torch.Tensor, answer: torch.Tensor) -> torch.Tensor:
     """The sensor's depth where ``ok`` (0/1) is 1, ``answer`` elsewhere, both bit for bit:
     ok c + (1 - ok) answer adds an exact 0 on either side (up + ok (c - up) would round).

@@ -28,15 +28,23 @@ def exchange_channels(ys: list[torch.Tensor], mask: torch.Tensor, mode: str) -> 
     """
     if mode == "none" or len(ys) < 2:
         return ys
-    out = []
-    for m, y in enumerate(ys):
+    return exchange_rows(ys, [(m, mask[m].view(1, -1, 1, 1)) for m in range(len(ys))], mode)
+
+
+def exchange_rows(ys: list[torch.Tensor], rows, mode: str) -> list[torch.Tensor]:
+    """The exchange for the listed branches only (what the export graphs keep: a branch
+    with no exchanged channel costs nothing): ``rows`` [(m, (1, C, 1, 1) bool mask)];
+    branch m's channels where its mask is set become the max (or mean) of the other
+    branches' values there."""
+    out = list(ys)
+    for m, mask in rows:
         others = [ys[j] for j in range(len(ys)) if j != m]
         other = others[0]
         for o in others[1:]:  # pairwise: cheaper than stack + reduce in an exported graph
             other = torch.maximum(other, o) if mode == "max" else other + o
         if mode == "mean":
             other = other / len(others)
-        out.append(torch.where(mask[m].view(1, -1, 1, 1), other, y))
+        out[m] = torch.where(mask, other, ys[m])
     return out
 
 

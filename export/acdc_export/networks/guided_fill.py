@@ -27,8 +27,8 @@ the edge (:func:`full_resolution_relax`).
 
 ``evidence_confidence`` is the confidence output: how much measured evidence reaches a
 pixel, from the push pyramid's sample densities (1 at a sample, falling with the
-distance to the nearest one, 0 where nothing measured reaches), lowered across the
-learned edges.
+distance to the nearest one, 0 where nothing measured reaches), lowered where the
+evidence around the pixel disagrees (a hole between a near and a far surface).
 
 Everything is convolution, pooling, slicing and arithmetic: it exports to ONNX with
 static shapes.
@@ -121,37 +121,17 @@ def exponent_pyramid(ex: torch.Tensor, ey: torch.Tensor, levels: int
     return out
 
 
-def evidence_spread(value: torch.Tensor, weight: torch.Tensor, levels: int) -> torch.Tensor:
-    """The relative spread of the evidence around each cell, about sqrt(P(v^2) / P(v)^2 - 1)
-    with P the plain push-pull fill and v the inverse depth (``value`` premultiplied by
-    ``weight``). Where a fill blends two depths a and b with shares s and 1 - s, it is
-    sqrt(s (1 - s)) |a - b| / P(v): large inside a hole between a near and a far surface,
-    about 0 on one surface."""
-    from acdc_export.networks.depth_prior import pushpull_fill  # the fill it measures
-
-    w = weight.clamp_min(1e-6)
-    mean = pushpull_fill(value, weight, levels, premultiplied=True, empty_value=0.0)
-    square = pushpull_fill(value * value / w, weight, levels, premultiplied=True,
-                           empty_value=0.0)
-    # sqrt(v + e^2) - e, e = 0.01: the same to 1e-2 where the spread matters, and a
-    # bounded slope at 0, where float rounding of the variance would otherwise dominate
-    rel_var = (square / (mean * mean).clamp_min(1e-12) - 1.0).clamp_min(0.0)
-    return (rel_var + 1e-4).sqrt() - 1e-2
-
-
 def evidence_confidence(densities: list[torch.Tensor], spread: torch.Tensor | None = None,
-                        ex: torch.Tensor | None = None, ey: torch.Tensor | None = None,
                         spread_scale: float = 0.05) -> torch.Tensor:
-    """Confidence in [0, 1] at the finest density's size, a product of three measured
+    """Confidence in [0, 1] at the finest density's size, a product of two measured
     factors:
 
     - reach: the mean over the levels of the upsampled saturated sample density
       min(1, 100 w_l) of the push pyramid (``densities``, finest first): 1 at a sample,
       about 1 - log2(d) / L at a distance d from the nearest one, 0 where no sample
       reaches;
-    - agreement: exp(-spread / spread_scale) (:func:`evidence_spread`): low where the
-      evidence around disagrees, as across a depth edge;
-    - edges: exp(-max(ex, ey)) with the guide's exponents: low on a learned edge."""
+    - agreement: exp(-spread / spread_scale) (``depth_prior.evidence_spread``): low where the
+      evidence around disagrees, as across a depth edge."""
     conf, n = densities[-1], 1
     for d in reversed(densities[:-1]):
         up = F.interpolate(conf, size=d.shape[-2:], mode="bilinear", align_corners=False)
@@ -159,8 +139,6 @@ def evidence_confidence(densities: list[torch.Tensor], spread: torch.Tensor | No
         n += 1
     if spread is not None:
         conf = conf * torch.exp(spread * (-1.0 / spread_scale))
-    if ex is not None:
-        conf = conf * torch.exp(-torch.maximum(ex, ey))
     return conf.clamp(0.0, 1.0)
 
 
