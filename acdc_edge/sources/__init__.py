@@ -6,7 +6,9 @@ device or the file, never typed in).
 
 - ``sim``: the simulated interleaved D435i (:mod:`acdc_edge.sources.sim`);
 - ``realsense`` / ``realsense:SERIAL``: a live RealSense through pyrealsense2;
-- ``replay:FILE``: a librealsense recording (.db3, legacy .bag);
+- ``replay:PATH``: a librealsense recording (.db3, legacy .bag), or a ROS bag recorded
+  from realsense-ros (a rosbag2 folder, .mcap, rosbag2 .db3, ROS 1 .bag; told apart by
+  their topics, :mod:`acdc_edge.sources.rosbag`);
 - ``oak`` / ``oak:MXID``: an OAK-D Pro through depthai 3.x;
 - ``dataset:DIR``: a sequence of our dataset layout or the released ACDC data.
 """
@@ -29,7 +31,7 @@ def parse_device(spec: str) -> tuple[str, str | None]:
     kind = kind.strip().lower()
     if kind not in KINDS:
         raise ValueError(f"--device {spec!r}: expected sim, realsense[:SERIAL], "
-                         f"replay:FILE, oak[:MXID] or dataset:DIR")
+                         f"replay:PATH, oak[:MXID] or dataset:DIR")
     if kind in ("replay", "dataset") and not arg:
         raise ValueError(f"--device {kind}: needs a path ({kind}:PATH)")
     if kind == "sim" and arg:
@@ -39,18 +41,27 @@ def parse_device(spec: str) -> tuple[str, str | None]:
 
 def open_source(spec: str, *, frames: int | None = None, realtime: bool = False,
                 seed: int = 0, width: int | None = None, height: int | None = None,
-                fps: int | None = None, imu: bool = True) -> FrameSource:
+                fps: int | None = None, imu: bool = True,
+                topics: str | None = None) -> FrameSource:
     """The source named by ``spec`` (see the module docstring), opened and streaming.
 
     ``frames`` bounds the simulator (it has no endless mode; default 40); ``realtime``
     paces a recording or a dataset by its timestamps; ``width``/``height``/``fps`` pick a
-    live camera's mode (RealSense default 848x480 at 30, OAK 640x400 at 30)."""
+    live camera's mode (RealSense default 848x480 at 30, OAK 640x400 at 30); ``topics``
+    overrides the topics found in a ROS bag (``ir1=/a,ir2=/b,depth=/c``)."""
     kind, arg = parse_device(spec)
     if kind == "sim":
         from acdc_edge.sources.sim import SimSource
 
         return SimSource(frames or 40, seed=seed)
     if kind == "replay":
+        from acdc_edge.sources.rosbag import RosbagSource, is_librealsense_recording
+
+        if not is_librealsense_recording(Path(arg)):
+            return RosbagSource(Path(arg), realtime=realtime, imu=imu, topics=topics)
+        if topics:
+            raise ValueError(f"--topics: {arg} is a librealsense recording (it has no ROS "
+                             "topics of realsense-ros)")
         from acdc_edge.sources.realsense import ReplaySource
 
         return ReplaySource(Path(arg), realtime=realtime, imu=imu)

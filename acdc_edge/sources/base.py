@@ -4,7 +4,8 @@ with the calibration it was captured with, and one error type for what can go wr
 from __future__ import annotations
 
 import logging
-from collections.abc import Iterator
+import time
+from collections.abc import Iterable, Iterator
 from dataclasses import dataclass, field
 
 from acdc_edge.calibration import StereoCalibration
@@ -71,3 +72,22 @@ class FrameSource:
                                    f"USB {i.usb}" if i.usb else "") if x)
         return (f"{i.kind}: {who or '-'}; IR {c.width}x{c.height} fx {c.fx:.1f} "
                 f"baseline {c.baseline * 1e3:.1f} mm, depth unit {c.depth_scale * 1e3:g} mm")
+
+
+def paced(frames: Iterable[StreamFrame], realtime: bool) -> Iterator[StreamFrame]:
+    """``frames`` of a file, each stamped with ``arrival_s``: with ``realtime`` released
+    at its own timestamp (as the camera delivered it; it "arrives" then), else as fast
+    as they come."""
+    t0 = wall0 = None
+    for frame in frames:
+        now = time.perf_counter()
+        if realtime:
+            if t0 is None:
+                t0, wall0 = frame.timestamp_ns, now
+            due = wall0 + (frame.timestamp_ns - t0) * 1e-9
+            if due > now:
+                time.sleep(due - now)
+            frame.arrival_s = max(now, due)
+        else:
+            frame.arrival_s = now
+        yield frame

@@ -29,7 +29,7 @@ import numpy as np
 
 from acdc_edge.calibration import StereoCalibration
 from acdc_edge.pipeline import StreamFrame
-from acdc_edge.sources.base import DeviceInfo, FrameSource, SourceError
+from acdc_edge.sources.base import DeviceInfo, FrameSource, SourceError, paced
 
 log = logging.getLogger(__name__)
 
@@ -70,13 +70,24 @@ class RawFrame:
     arrival_s: float = 0.0
 
 
+def emitter_state(laser_power_mode: int | None, emitter_mode: int | None) -> bool | None:
+    """The emitter state of a frame's metadata values (None: absent):
+    ``frame_laser_power_mode`` 1 = on, else ``frame_emitter_mode`` non-zero = on."""
+    if laser_power_mode is not None:
+        return laser_power_mode == 1
+    if emitter_mode is not None:
+        return emitter_mode != 0
+    return None
+
+
 def _emitter_from_metadata(rs, frame) -> bool | None:
     md = rs.frame_metadata_value
-    for key, on in ((md.frame_laser_power_mode, lambda v: v == 1),
-                    (md.frame_emitter_mode, lambda v: v != 0)):
-        if frame.supports_frame_metadata(key):
-            return bool(on(int(frame.get_frame_metadata(key))))
-    return None
+
+    def value(key) -> int | None:
+        return int(frame.get_frame_metadata(key)) if frame.supports_frame_metadata(key) \
+            else None
+
+    return emitter_state(value(md.frame_laser_power_mode), value(md.frame_emitter_mode))
 
 
 def raw_frame(rs, frame) -> RawFrame | None:
@@ -461,19 +472,7 @@ class ReplaySource(_SensorStreams):
                 f"corrupt recording?)")
 
     def _frames(self) -> Iterator[StreamFrame]:
-        t0 = wall0 = None
-        for frame in super()._frames():
-            if self.realtime:
-                now = time.perf_counter()
-                if t0 is None:
-                    t0, wall0 = frame.timestamp_ns, now
-                due = wall0 + (frame.timestamp_ns - t0) * 1e-9
-                if due > now:
-                    time.sleep(due - now)
-                frame.arrival_s = max(now, due)  # it "arrives" when the camera would give it
-            else:
-                frame.arrival_s = time.perf_counter()
-            yield frame
+        return paced(super()._frames(), self.realtime)
 
     def close(self) -> None:
         # pause the playback's reader thread before its sensors stop and the device goes:

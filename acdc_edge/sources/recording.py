@@ -199,19 +199,25 @@ class RecordingWriter:
         self.close()
 
 
+def write_frames(writer, frames: Iterable[StreamFrame], limit: int | None = None,
+                 on_frame: Callable[[StreamFrame], None] | None = None) -> int:
+    """``writer.write`` each of ``frames`` (at most ``limit``); returns how many."""
+    written = 0
+    for frame in frames:
+        writer.write(frame)
+        written += 1
+        if on_frame is not None:
+            on_frame(frame)
+        if limit is not None and written >= limit:
+            break
+    return written
+
+
 def record_frames(path: str | Path, frames: Iterable[StreamFrame],
                   calibration: StereoCalibration, info: DeviceInfo | None = None,
                   limit: int | None = None,
                   on_frame: Callable[[StreamFrame], None] | None = None) -> int:
     """Write ``frames`` (at most ``limit``) to ``path``; returns how many were written.
     The file is finished even when ``frames`` raises (what was written stays readable)."""
-    written = 0
     with RecordingWriter(path, calibration, info) as writer:
-        for frame in frames:
-            writer.write(frame)
-            written += 1
-            if on_frame is not None:
-                on_frame(frame)
-            if limit is not None and written >= limit:
-                break
-    return written
+        return write_frames(writer, frames, limit, on_frame)
