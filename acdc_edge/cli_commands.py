@@ -120,12 +120,14 @@ def add_synth(p: argparse.ArgumentParser):
                 "simulated D435i")
 def add_run(p: argparse.ArgumentParser):
     from acdc_edge.cli_devices import add_live_arguments, run_live
+    from acdc_edge.cli_ros import add_ros_arguments, wants_live_path
 
     p.add_argument(
         "--device",
         default="sim",
         help="sim (the simulated interleaved D435i, the default), realsense[:SERIAL], "
-        "oak[:ID], replay:FILE (.db3/.bag) or dataset:DIR",
+        "oak[:ID], replay:PATH (a librealsense .db3/.bag, or a realsense-ros bag: rosbag2 "
+        "folder, .mcap, .db3, ROS 1 .bag) or dataset:DIR",
     )
     p.add_argument("--out", type=Path, default=Path("out/run"), help="output folder")
     p.add_argument(
@@ -147,6 +149,7 @@ def add_run(p: argparse.ArgumentParser):
     p.add_argument("--save-depth", action="store_true",
                    help="also write depth/<timestamp>.png (uint16 millimetres) per ON frame")
     add_live_arguments(p)
+    add_ros_arguments(p)
 
     def run(args: argparse.Namespace) -> int:
         import json
@@ -162,7 +165,7 @@ def add_run(p: argparse.ArgumentParser):
         from acdc_edge.sim import SimConfig, SimulatedD435i
         from acdc_edge.sim.preview import completion_sheet, write_preview
 
-        if args.device != "sim":
+        if args.device != "sim" or wants_live_path(args):
             return run_live(args)
         args.frames = args.frames or 40
         out = ensure_writable_dir(args.out, "--out")

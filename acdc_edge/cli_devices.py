@@ -74,6 +74,7 @@ def _status_printer(stream=None):
 
 def run_live(args: argparse.Namespace) -> int:
     """``run`` on any source but sim: capture thread -> pipeline -> sinks."""
+    from acdc_edge.cli_ros import check_ros_arguments, report_ros_sinks, ros_sinks
     from acdc_edge.data.writer import ensure_writable_dir
     from acdc_edge.pipeline import Pipeline
     from acdc_edge.runtime import AcdcRuntime
@@ -83,12 +84,14 @@ def run_live(args: argparse.Namespace) -> int:
 
     if args.queue < 1:
         raise ValueError(f"--queue must be >= 1, got {args.queue}")
+    check_ros_arguments(args)
     out = ensure_writable_dir(args.out, "--out")
     providers = [p.strip() for p in args.providers.split(",")] if "," in args.providers \
         else args.providers
     runtime = AcdcRuntime(args.model, providers=providers, threads=args.threads,
                           spin=args.spin)
-    source = open_source(args.device, realtime=args.realtime, **_mode_kwargs(args))
+    source = open_source(args.device, realtime=args.realtime, topics=args.topics,
+                         **_mode_kwargs(args))
     stop = threading.Event()
     sinks: list = []
     capture = None
@@ -106,6 +109,7 @@ def run_live(args: argparse.Namespace) -> int:
             sinks.append(PlySink(out, c))
         if args.show:
             sinks.append(WindowSink(stop=stop))
+        sinks += ros_sinks(args, source, out)
         lossless = not source.realtime
         capture = CaptureThread(_limited(source, args.frames), maxsize=args.queue,
                                 lossless=lossless)
@@ -135,6 +139,7 @@ def run_live(args: argparse.Namespace) -> int:
     summary["providers"] = runtime.providers
     summary["stopped"] = "ctrl-c" if stopped_by_user else ("error" if error else "end")
     summary["depth_pngs"] = 0 if args.no_depth else sinks[0].written
+    summary["source_skipped"] = dict(getattr(source, "skipped", {}))
     if error is not None:
         summary["errors"].append(str(error))
     from acdc_edge.cli import json_safe
@@ -158,6 +163,8 @@ def run_live(args: argparse.Namespace) -> int:
           f"ms p50/p99: {stages}")
     written = f"{sinks[0].written} depth PNGs in {out / 'depth'}, " if not args.no_depth else ""
     print(f"wrote {written}preview {out / 'preview.png'}, summary {out / 'summary.json'}")
+    for line in report_ros_sinks(sinks):
+        print(line)
     if stopped_by_user:
         print("stopped (Ctrl-C)")
     if error is not None:

@@ -93,8 +93,8 @@ def add_eval(p: argparse.ArgumentParser):
 
     p.add_argument("--data", required=True,
                    help="dataset folder (acdc-edge synth, make-middlebury, the ACDC release), or "
-                   "replay:FILE, a recording without ground truth: scored on held-out blocks "
-                   "of its sensor depth")
+                   "replay:PATH, a recording without ground truth (librealsense .db3/.bag, or "
+                   "a realsense-ros bag): scored on held-out blocks of its sensor depth")
     p.add_argument("--split", default="test", help="split of splits.json, or 'all' (default test)")
     p.add_argument("--methods", default=None,
                    help=f"comma-separated, from {','.join(METHODS)}; acdc:MODEL for another "

@@ -60,13 +60,20 @@ class StreamFrame:
 
 @dataclass
 class CompletedFrame:
-    """An active frame and its dense depth (HxW float32 metres)."""
+    """An active frame and its dense depth (HxW float32 metres).
+
+    ``pose`` is the tracker's (4, 4) T_world_cam of the left IR camera predicted at the
+    frame's time (world: the tracker's, x right, y down, z forward at its start; None
+    before the first passive frame or without landmarks); ``confidence`` an HxW float32
+    map in [0, 1] when the model gives one, else None (sinks then leave it out)."""
 
     frame: StreamFrame
     dense: np.ndarray
     landmarks: np.ndarray  # (N, 3) u, v, z fed to the model
     latency_ms: float  # complete() alone
     tracker_state: str
+    pose: np.ndarray | None = None
+    confidence: np.ndarray | None = None
 
 
 def _percentile(values, q: float) -> float:
@@ -218,11 +225,12 @@ class Pipeline:
             self.stats.tracker_states[result.state] += 1
             self.stats.stage_ms["track"].append((time.perf_counter() - t1) * 1e3)
             return None
-        landmarks = np.zeros((0, 3))
+        landmarks, pose = np.zeros((0, 3)), None
         last = self.tracker.last_result
         if self.use_landmarks and last is not None:
             try:
-                landmarks = self.tracker.landmarks_at(frame.timestamp_ns, imu)
+                seen = self.tracker.project(frame.timestamp_ns, imu)
+                landmarks, pose = seen.points, seen.T_world_cam
             except ValueError as exc:  # too long since the last passive frame
                 self.stats.errors.append(f"landmarks at {frame.timestamp_ns}: {exc}")
                 del self.stats.errors[:-100]
@@ -239,7 +247,8 @@ class Pipeline:
         self.stats.stage_ms["complete"].append(ms)
         if frame.arrival_s is not None:
             self.stats.stage_ms["to_depth"].append((time.perf_counter() - frame.arrival_s) * 1e3)
-        return CompletedFrame(frame, dense, landmarks, ms, last.state if last else "none")
+        return CompletedFrame(frame, dense, landmarks, ms, last.state if last else "none",
+                              pose)
 
     def run(self, frames: Iterable[StreamFrame],
             sinks: Iterable[Callable[[CompletedFrame], None]] = (),

@@ -96,23 +96,39 @@ class PreviewSink:
             self._write()
 
 
+def backproject(u: np.ndarray, v: np.ndarray, z: np.ndarray,
+                calibration: StereoCalibration) -> np.ndarray:
+    """(N, 3) float32 camera-frame points (metres; x right, y down, z forward) of pixels
+    (u, v) at depth z through the pinhole ``calibration``."""
+    c = calibration
+    z = np.asarray(z, np.float32)
+    return np.stack([(np.asarray(u, np.float32) - c.cx) / c.fx * z,
+                     (np.asarray(v, np.float32) - c.cy) / c.fy * z, z], axis=1)
+
+
+def depth_points(depth_m: np.ndarray, calibration: StereoCalibration,
+                 intensity: np.ndarray | None = None,
+                 stride: int = 1) -> tuple[np.ndarray, np.ndarray]:
+    """The (N, 3) float32 points of every ``stride``-th pixel with depth (finite, > 0)
+    of an HxW depth map in metres, and their (N,) uint8 intensity (0 without one)."""
+    z = np.asarray(depth_m, np.float32)[::stride, ::stride]
+    v, u = np.mgrid[0 : depth_m.shape[0] : stride, 0 : depth_m.shape[1] : stride]
+    ok = np.isfinite(z) & (z > 0)
+    grey = np.zeros(int(ok.sum()), np.uint8) if intensity is None else \
+        np.asarray(intensity)[::stride, ::stride][ok].astype(np.uint8)
+    return backproject(u[ok], v[ok], z[ok], calibration), grey
+
+
 def write_ply(path: Path, depth_m: np.ndarray, calibration: StereoCalibration,
               intensity: np.ndarray | None = None, stride: int = 1) -> int:
     """Back-project an HxW depth map (metres) through the pinhole ``calibration`` to a
     binary little-endian PLY of float32 x, y, z (metres, camera frame: x right, y down,
     z forward) and uint8 intensity; pixels without depth are left out. Returns the
     number of points."""
-    c = calibration
-    z = np.asarray(depth_m, np.float32)[::stride, ::stride]
-    v, u = np.mgrid[0 : depth_m.shape[0] : stride, 0 : depth_m.shape[1] : stride]
-    ok = np.isfinite(z) & (z > 0)
-    z = z[ok]
-    x = (u[ok] - c.cx) / c.fx * z
-    y = (v[ok] - c.cy) / c.fy * z
-    grey = np.zeros(len(z), np.uint8) if intensity is None else \
-        np.asarray(intensity)[::stride, ::stride][ok].astype(np.uint8)
+    xyz, grey = depth_points(depth_m, calibration, intensity, stride)
+    z = xyz[:, 2]
     rec = np.empty(len(z), dtype=[("x", "<f4"), ("y", "<f4"), ("z", "<f4"), ("i", "u1")])
-    rec["x"], rec["y"], rec["z"], rec["i"] = x, y, z, grey
+    rec["x"], rec["y"], rec["z"], rec["i"] = xyz[:, 0], xyz[:, 1], z, grey
     header = ("ply\nformat binary_little_endian 1.0\n"
               f"element vertex {len(z)}\nproperty float x\nproperty float y\n"
               "property float z\nproperty uchar intensity\nend_header\n")

@@ -94,10 +94,11 @@ def run_replay_holdout(
     keep: int = 0,
     config: HoldoutConfig | None = None,
 ):
-    """:class:`~acdc_edge.eval.evaluate.EvalReport` of ``methods`` on a librealsense
-    recording, scored on held-out blocks of its sensor depth (see the module docstring).
-    ``max_frames`` caps the active frames; ``keep`` keeps the first frames for a figure
-    (their "ground truth" is the held-out depth)."""
+    """:class:`~acdc_edge.eval.evaluate.EvalReport` of ``methods`` on a recording (a
+    librealsense one or a realsense-ros bag: what ``replay:`` opens), scored on held-out
+    blocks of its sensor depth (see the module docstring). ``max_frames`` caps the active
+    frames; ``keep`` keeps the first frames for a figure (their "ground truth" is the
+    held-out depth)."""
     from dataclasses import replace
 
     from acdc_edge.eval.evaluate import EvalReport, KeptFrame, MethodResult
@@ -108,7 +109,7 @@ def run_replay_holdout(
     cfg = config if config is not None else HoldoutConfig()
     names = check_names(methods)
     path = Path(path)
-    if not path.is_file():
+    if not path.exists():  # a file, or a rosbag2 folder
         raise ValueError(f"recording {path} not found")
     source = open_source(f"replay:{path}")
     try:

@@ -50,6 +50,8 @@ def open_source(spec: str, *, frames: int | None = None, realtime: bool = False,
     live camera's mode (RealSense default 848x480 at 30, OAK 640x400 at 30); ``topics``
     overrides the topics found in a ROS bag (``ir1=/a,ir2=/b,depth=/c``)."""
     kind, arg = parse_device(spec)
+    if topics and kind != "replay":
+        raise ValueError(f"--topics: only replay: of a ROS bag has topics, not {kind}")
     if kind == "sim":
         from acdc_edge.sources.sim import SimSource
 
