@@ -61,10 +61,11 @@ $(STAMPS)/runtime: $(VENV)/bin/python $(STAMPS)/libusb $(NATIVE_SOURCES) $(PACKA
 	$(PIP) install -q --no-build-isolation -e ".[realsense]"
 	@touch $@
 
-# Development: the runtime plus the torch side (CPU torch from this disk) and test tools.
+# Development: the runtime plus the torch side (CPU torch from this disk), test tools, and
+# the optional extras the tests exercise (Open3D maps, rosbags, rerun-sdk).
 $(STAMPS)/dev: $(STAMPS)/runtime export/pyproject.toml
 	$(PIP) install -q "torch==2.13.0"
-	$(PIP) install -q -e ".[test,map]" --no-build-isolation
+	$(PIP) install -q -e ".[test,map,ros,rerun]" --no-build-isolation
 	$(PIP) install -q -e ./export --no-deps
 	$(PIP) install -q "onnx>=1.15" "onnxslim>=0.1" "tensorboard>=2.14" "matplotlib>=3.7" "pytest-xdist>=3"
 	@touch $@

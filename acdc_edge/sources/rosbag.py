@@ -74,32 +74,45 @@ def _librealsense_topics(topics) -> bool:
     return any(t == "/file_version" or t.startswith("/device_") for t in topics)
 
 
-def is_librealsense_recording(path: str | Path) -> bool:
-    """Whether ``replay:PATH`` is one of librealsense's own recordings (by its topics),
-    not a bag of ROS topics. A folder or an ``.mcap`` never is; a ``.db3`` or ``.bag``
-    that cannot be read as a bag is left to librealsense (which says what is wrong)."""
-    path = Path(path)
-    if path.is_dir() or path.suffix == ".mcap":
-        return False
-    if not path.is_file():
-        return True  # ReplaySource says "not found"
+def _librealsense_bytes(path: Path, size: int = 4 << 20) -> bool:
+    """Whether the start of a file that no reader opens names librealsense's topics (a
+    cut-short recording: its connection records come before its messages)."""
+    with open(path, "rb") as fh:
+        head = fh.read(size)
+    return b"/file_version" in head or b"/device_0/" in head
+
+
+def _topics_of(path: Path) -> list[str] | None:
+    """The topics of a ``.db3`` or ``.bag``, or None when it cannot be opened as one."""
     if path.suffix == ".db3":
         try:
             with sqlite3.connect(f"file:{path}?mode=ro", uri=True) as db:
-                names = [r[0] for r in db.execute("SELECT name FROM topics")]
+                return [r[0] for r in db.execute("SELECT name FROM topics")]
         except sqlite3.Error:
-            return True
-        return _librealsense_topics(names)
-    if path.suffix == ".bag":
-        try:
-            import_rosbags()
-            from rosbags.rosbag1 import Reader
+            return None
+    try:
+        import_rosbags()
+        from rosbags.rosbag1 import Reader
 
-            with Reader(path) as reader:
-                return _librealsense_topics(c.topic for c in reader.connections)
-        except Exception:  # noqa: BLE001 - unreadable here: librealsense's to judge
-            return True
-    return True
+        with Reader(path) as reader:
+            return [c.topic for c in reader.connections]
+    except Exception:  # noqa: BLE001 - any failure: not readable as a ROS 1 bag
+        return None
+
+
+def is_librealsense_recording(path: str | Path) -> bool:
+    """Whether ``replay:PATH`` is one of librealsense's own recordings (by its topics),
+    not a bag of ROS topics. A folder or an ``.mcap`` never is; a ``.db3`` or ``.bag``
+    that no reader opens is judged by the topic names at its start."""
+    path = Path(path)
+    if path.is_dir() or path.suffix == ".mcap":
+        return False
+    if not path.is_file() or path.suffix not in (".db3", ".bag"):
+        return True  # ReplaySource says what is wrong with it
+    topics = _topics_of(path)
+    if topics is None:
+        return _librealsense_bytes(path)
+    return _librealsense_topics(topics)
 
 
 class _MetadataMatcher:
@@ -191,8 +204,9 @@ class RosbagSource(FrameSource):
             self._reader = AnyReader([self.path], default_typestore=typestore(self.ros1))
             self._reader.open()
         except Exception as exc:  # noqa: BLE001 - any reader failure is one line
+            hint = " (mcap recover rebuilds a cut-short .mcap)" if self._is_mcap() else ""
             raise SourceError(f"{self.path}: not a readable ROS bag (corrupt or truncated?): "
-                              f"{_one_line(exc)}") from None
+                              f"{_one_line(exc)}{hint}") from None
         try:
             self._setup(overrides, imu)
         except BaseException:

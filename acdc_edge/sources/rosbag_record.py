@@ -6,9 +6,9 @@ ROS replay path is tested without a camera.
 Per frame, in the order realsense-ros publishes them: the IMU samples before it
 (``gyro/sample`` + ``accel/sample``, or one united ``imu`` topic), then for infra1,
 infra2 and depth the image, its ``camera_info`` and its ``metadata``; the latched
-``extrinsics/depth_to_infra1|2`` once at the start. The bag time of each message is its
-stamp plus a receive delay (1 ms, and 10 us per message after the first of its frame),
-as a recorder on the same host would log it.
+``extrinsics/depth_to_infra1|2`` once at the start. The bag time of each message is when
+a recorder on the same host would log it: its stamp plus 1 ms, and never before the
+message logged before it (+10 us; a recorder's clock does not go back when a stamp does).
 """
 
 from __future__ import annotations
@@ -65,11 +65,11 @@ class RealsenseRosBagWriter:
         self.ros1 = storage == "ros1"
         self.frames = 0
         self.imu_rows = 0
-        self._t = 0
+        self._clock = 0
 
     def _write(self, topic: str, msg, stamp: int) -> None:
-        self.bag.write(f"{self.ns}/{topic}", msg, stamp + _RECEIVE_DELAY_NS + self._t)
-        self._t += _MESSAGE_GAP_NS
+        self._clock = max(self._clock + _MESSAGE_GAP_NS, stamp + _RECEIVE_DELAY_NS)
+        self.bag.write(f"{self.ns}/{topic}", msg, self._clock)
 
     def _extrinsics(self, stamp: int) -> None:
         t = self.bag.build.types[extrinsics_type(self.ros1)]
@@ -109,7 +109,6 @@ class RealsenseRosBagWriter:
                 raise ValueError(f"frame.{name} must be {c.height}x{c.width} "
                                  f"{np.dtype(dtype)}, got {img.dtype} {img.shape}")
         t = int(frame.timestamp_ns)
-        self._t = 0
         if self.frames == 0:
             self._extrinsics(t)
         if frame.imu is not None and self.imu is not None:
