@@ -241,7 +241,7 @@ def test_a_cut_short_or_corrupt_bag_ends_or_fails_in_one_line(tmp_path, camera, 
             got = list(replay)
     except SourceError as exc:
         assert "\n" not in str(exc) and str(path) in str(exc)
-        assert "ROS bag" in str(exc) or "cannot be read on" in str(exc)
+        assert "corrupt or truncated" in str(exc) and "RealSense" not in str(exc)
     else:
         for frame in got:
             assert frame.ir_left.shape == frame.depth.shape == (H, W)
