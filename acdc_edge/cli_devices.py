@@ -187,15 +187,20 @@ def _limited(source, n: int | None):
 
 
 # -- record -----------------------------------------------------------------------------
-@command("record", "record a camera (or the simulator, a dataset) to a librealsense .db3")
+@command("record", "record a camera (or the simulator, a dataset, a recording) to a "
+                   "librealsense .db3, or to a realsense-ros bag")
 def add_record(p: argparse.ArgumentParser):
     p.add_argument("--device", default="sim",
-                   help="sim, realsense[:SERIAL], oak[:ID], dataset:DIR or replay:FILE "
+                   help="sim, realsense[:SERIAL], oak[:ID], dataset:DIR or replay:PATH "
                         "(default sim)")
-    p.add_argument("--out", required=True, type=Path, help="the .db3 file to write")
+    p.add_argument("--out", required=True, type=Path,
+                   help="the .db3 file to write (with --ros: the bag)")
     p.add_argument("--frames", type=int, default=None,
                    help="frames to record (sim: default 60; others: until the end or Ctrl-C)")
     p.add_argument("--seed", type=int, default=0, help="random seed of the simulated device")
+    p.add_argument("--ros", choices=("mcap", "sqlite3", "ros1"), default=None,
+                   help="write a bag in the realsense-ros layout instead: a rosbag2 folder "
+                        "(mcap, sqlite3) or a ROS 1 .bag (needs acdc-edge[ros])")
     add_mode_argument(p)
 
     def run(args: argparse.Namespace) -> int:
@@ -204,7 +209,9 @@ def add_record(p: argparse.ArgumentParser):
 
         if args.frames is not None and args.frames < 1:
             raise ValueError(f"--frames must be >= 1, got {args.frames}")
-        if args.out.suffix != ".db3":
+        if args.ros:
+            record_frames = _ros_recorder(args)
+        elif args.out.suffix != ".db3":
             raise ValueError(f"--out must end in .db3 (librealsense 2.59 writes rosbag2 / "
                              f"SQLite), got {args.out.name!r}")
         args.out.parent.mkdir(parents=True, exist_ok=True)
@@ -223,13 +230,14 @@ def add_record(p: argparse.ArgumentParser):
         if kind == "realsense":
             from acdc_edge.sources.realsense import RealSenseSource
 
-            src = RealSenseSource(arg, record_to=args.out, **_mode_kwargs(args))
+            src = RealSenseSource(arg, record_to=None if args.ros else args.out,
+                                  **_mode_kwargs(args))
         else:
             src = open_source(args.device, frames=args.frames or 60, seed=args.seed,
                               **_mode_kwargs(args))
         print(f"device {src.describe()}")
         try:
-            if kind == "realsense":
+            if kind == "realsense" and not args.ros:
                 for frame in _limited(src, args.frames):
                     count(frame)
             else:
@@ -241,7 +249,8 @@ def add_record(p: argparse.ArgumentParser):
             if sys.stderr.isatty():
                 print(file=sys.stderr)
         n = counts["on"] + counts["off"] + counts["none"]
-        size = args.out.stat().st_size / 1e6 if args.out.exists() else 0.0
+        files = [args.out] if args.out.is_file() else list(args.out.glob("*"))
+        size = sum(f.stat().st_size for f in files) / 1e6
         print(f"wrote {n} frames ({counts['on']} emitter ON, {counts['off']} OFF, "
               f"{counts['none']} without metadata) and {counts['imu']} IMU samples to "
               f"{args.out} ({size:.1f} MB)" + (" (stopped by Ctrl-C)" if interrupted else ""))
@@ -249,6 +258,24 @@ def add_record(p: argparse.ArgumentParser):
         return 0
 
     return run
+
+
+def _ros_recorder(args: argparse.Namespace):
+    """``record --ros``: a writer of realsense-ros bags with record_frames' arguments."""
+    from acdc_edge.sources.ros_messages import import_rosbags
+    from acdc_edge.sources.rosbag_record import record_ros_bag
+
+    import_rosbags()
+    if (args.ros == "ros1") != (args.out.suffix == ".bag"):
+        raise ValueError(f"--out {args.out.name!r}: a ROS 1 bag ends in .bag, a rosbag2 "
+                         "(--ros mcap|sqlite3) is a folder")
+    if args.out.exists():
+        raise OSError(f"--out {args.out} exists already (a bag is never overwritten)")
+
+    def record(path, frames, calibration, info, limit, on_frame):
+        return record_ros_bag(path, frames, calibration, args.ros, limit, on_frame)
+
+    return record
 
 
 # -- devices ----------------------------------------------------------------------------

@@ -30,6 +30,7 @@ import psutil
 from acdc_edge.pipeline import Pipeline
 from acdc_edge.runtime import AcdcRuntime
 from acdc_edge.sinks import DepthPngSink
+from acdc_edge.sources.base import paced
 from acdc_edge.sources.capture import CaptureThread
 from acdc_edge.sources.realsense import ReplaySource
 from acdc_edge.sources.recording import record_frames
@@ -46,15 +47,13 @@ def make_recording(path: Path, frames: int, seed: int) -> None:
           f"{time.perf_counter() - t0:.0f} s")
 
 
-def paced_loop(path: Path, total: int):
-    """The recording's frames, looped to ``total`` (timestamps, IMU times and frame
-    numbers shifted per loop), each released at its time on one continuous timeline (as
-    a camera would); ``arrival_s`` is that moment."""
+def looped(open_replay, total: int):
+    """The frames of ``open_replay()`` (a source), looped to ``total``: timestamps, IMU
+    times and frame numbers shifted per loop onto one continuous timeline."""
     done, loop = 0, 0
     span_ns = count = None
-    wall0 = t0 = None
     while done < total:
-        with ReplaySource(path) as replay:
+        with open_replay() as replay:
             first = last = None
             n = 0
             for f in replay:
@@ -67,13 +66,6 @@ def paced_loop(path: Path, total: int):
                     f.imu = f.imu.copy()
                     f.imu[:, 0] += shift
                 f.frame_number += loop * (count or 0)
-                now = time.perf_counter()
-                if t0 is None:
-                    t0, wall0 = f.timestamp_ns, now
-                due = wall0 + (f.timestamp_ns - t0) * 1e-9
-                if due > now:
-                    time.sleep(due - now)
-                f.arrival_s = max(now, due)
                 yield f
                 done += 1
                 if done >= total:
@@ -81,6 +73,12 @@ def paced_loop(path: Path, total: int):
         if span_ns is None:
             count, span_ns = n, (last - first) * n // (n - 1)
         loop += 1
+
+
+def paced_loop(path: Path, total: int, source=ReplaySource):
+    """The recording's frames, looped to ``total``, each released at its time (as a camera
+    would); ``arrival_s`` is that moment."""
+    return paced(looped(lambda: source(path), total), realtime=True)
 
 
 def main(argv: list[str] | None = None) -> int:

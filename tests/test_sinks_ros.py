@@ -9,11 +9,11 @@ import json
 import math
 import subprocess
 import sys
-import time
 
 import cv2
 import numpy as np
 import pytest
+from interrupt import run_interrupted
 
 from acdc_edge.cli import main
 from acdc_edge.pipeline import CompletedFrame, StreamFrame
@@ -161,31 +161,14 @@ def test_quaternions_of_rotations_far_and_near_half_turns():
             np.testing.assert_allclose(got, want if want[3] >= 0 else -want, atol=1e-7)
 
 
-def _interruptible():
-    import signal
-
-    signal.signal(signal.SIGINT, signal.SIG_DFL)
-
-
 def test_an_interrupted_run_leaves_a_valid_bag(tmp_path, camera):
-    import signal
-
     src = tmp_path / "long"
     record_ros_bag(src, SimSource(90, camera=camera), camera.calibration)  # 3 s at 30 fps
     out, bag = tmp_path / "run", tmp_path / "completed"
-    proc = subprocess.Popen([sys.executable, "-m", "acdc_edge", "run", "--device",
-                             f"replay:{src}", "--realtime", "--out", str(out), "--out-bag",
-                             str(bag), "--threads", "1"], stdout=subprocess.PIPE,
-                            stderr=subprocess.PIPE, text=True, preexec_fn=_interruptible)
-    try:
-        deadline = time.monotonic() + 60
-        while time.monotonic() < deadline and len(list((out / "depth").glob("*.png"))) < 3:
-            time.sleep(0.02)
-        proc.send_signal(signal.SIGINT)
-        stdout, err = proc.communicate(timeout=60)
-    finally:
-        proc.kill()
-    assert proc.returncode == 0, err
+    code, stdout, err = run_interrupted(
+        ["run", "--device", f"replay:{src}", "--realtime", "--out", out, "--out-bag", bag,
+         "--threads", "1"], lambda: len(list((out / "depth").glob("*.png"))) >= 3)
+    assert code == 0, err
     assert "stopped (Ctrl-C)" in stdout
     summary = json.loads((out / "summary.json").read_text())
     assert summary["stopped"] == "ctrl-c" and summary["frames"] < 90

@@ -8,11 +8,11 @@ from __future__ import annotations
 import json
 import subprocess
 import sys
-import time
 
 import cv2
 import numpy as np
 import pytest
+from interrupt import run_interrupted
 
 from acdc_edge.cli import main
 from acdc_edge.sim import SimConfig, SimulatedD435i
@@ -162,22 +162,11 @@ def test_record_rejects_other_formats(tmp_path, capsys):
     assert ".db3" in capsys.readouterr().err
 
 
-def _interruptible() -> None:
-    """In the child before exec: SIGINT back to its default. A test run started in the
-    background has SIGINT ignored, the child would inherit that, and Python then installs
-    no KeyboardInterrupt handler."""
-    import signal
-
-    signal.signal(signal.SIGINT, signal.SIG_DFL)
-
-
 def _final_pngs(out):
     return [p for p in (out / "depth").glob("*.png") if not p.name.endswith(".tmp.png")]
 
 
 def test_ctrl_c_stops_cleanly_and_flushes(tmp_path):
-    import signal
-
     from acdc_edge.sources.recording import record_frames
     from acdc_edge.sources.sim import SimSource
 
@@ -187,23 +176,11 @@ def test_ctrl_c_stops_cleanly_and_flushes(tmp_path):
     # lands mid-stream even on a loaded machine
     record_frames(rec, src, src.calibration, src.info)
     out = tmp_path / "run"
-    proc = subprocess.Popen([sys.executable, "-m", "acdc_edge", "run", "--device",
-                             f"replay:{rec}", "--realtime", "--out", str(out), "--threads",
-                             "1"], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
-                            preexec_fn=_interruptible)
-    try:
-        for line in proc.stdout:  # wait until it streams
-            if line.startswith("model "):
-                break
-        deadline = time.monotonic() + 60
-        # a PNG under its final name (the sink writes <ts>.tmp.png, then renames it)
-        while not _final_pngs(out) and time.monotonic() < deadline:
-            time.sleep(0.02)
-        proc.send_signal(signal.SIGINT)
-        rest, err = proc.communicate(timeout=60)
-    finally:
-        proc.kill()
-    assert proc.returncode == 0, err
+    # interrupted once a PNG is under its final name (the sink writes <ts>.tmp.png first)
+    code, rest, err = run_interrupted(["run", "--device", f"replay:{rec}", "--realtime",
+                                       "--out", out, "--threads", "1"],
+                                      lambda: bool(_final_pngs(out)))
+    assert code == 0, err
     assert "stopped (Ctrl-C)" in rest
     summary = json.loads((out / "summary.json").read_text())
     assert summary["stopped"] == "ctrl-c" and summary["frames"] < 300
@@ -216,25 +193,15 @@ def test_ctrl_c_stops_cleanly_and_flushes(tmp_path):
 
 
 def test_ctrl_c_during_record_leaves_a_playable_file(tmp_path):
-    import signal
-
     from acdc_edge.sources.realsense import ReplaySource
 
     path = tmp_path / "cut.db3"
-    proc = subprocess.Popen([sys.executable, "-m", "acdc_edge", "record", "--device", "sim",
-                             "--frames", "500", "--out", str(path)],
-                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
-                            preexec_fn=_interruptible)
-    try:
-        deadline = time.monotonic() + 60
-        while time.monotonic() < deadline and (not path.exists()
-                                               or path.stat().st_size < 2_000_000):
-            time.sleep(0.05)  # a few frames are in
-        proc.send_signal(signal.SIGINT)
-        out, err = proc.communicate(timeout=180)  # closing the recorder, on a loaded machine
-    finally:
-        proc.kill()
-    assert proc.returncode == 0, err
+    # interrupted once a few frames are in; closing the recorder takes a while when loaded
+    code, out, err = run_interrupted(["record", "--device", "sim", "--frames", "500", "--out",
+                                      path],
+                                     lambda: path.exists() and path.stat().st_size > 2_000_000,
+                                     finish_s=180)
+    assert code == 0, err
     assert "(stopped by Ctrl-C)" in out
     n = int(out.split("wrote ")[1].split(" frames")[0])
     with ReplaySource(path) as replay:

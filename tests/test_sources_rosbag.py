@@ -290,3 +290,23 @@ def test_a_librealsense_recording_still_goes_to_librealsense(tmp_path, camera):
     assert is_librealsense_recording(path)
     with open_source(f"replay:{path}") as replay:
         assert isinstance(replay, ReplaySource) and len(list(replay)) == 3
+
+
+def test_record_writes_a_realsense_ros_bag_and_converts_one(tmp_path, mcap_bag, camera):
+    from acdc_edge.cli import main
+
+    out = tmp_path / "rec"
+    assert main(["record", "--device", "sim", "--frames", "3", "--ros", "sqlite3", "--out",
+                 str(out)]) == 0
+    sim = SimulatedD435i(SimConfig(seed=0))  # what record --device sim streams
+    with open_source(f"replay:{out}") as replay:
+        got = list(replay)
+    assert [f.timestamp_ns for f in got] == [sim.timestamp_ns(i) for i in range(3)]
+    assert np.array_equal(got[2].depth, sim.frame(2).depth)
+    pytest.importorskip("pyrealsense2", reason="pyrealsense2 writes the librealsense .db3")
+    db3 = tmp_path / "converted.db3"
+    assert main(["record", "--device", f"replay:{mcap_bag}", "--out", str(db3)]) == 0
+    with open_source(f"replay:{db3}") as replay:
+        frames = list(replay)
+    assert [f.frame_number for f in frames] == list(range(N))
+    assert all(np.array_equal(f.ir_left, camera.frame(i).ir_left) for i, f in enumerate(frames))

@@ -33,6 +33,17 @@ log = logging.getLogger(__name__)
 _IDENTITY = [1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0]
 
 
+def check_frame_images(frame: StreamFrame, c: StereoCalibration) -> None:
+    """ValueError naming the image unless both IR images are HxW uint8 and the depth
+    HxW uint16 at the calibration's size."""
+    for name, img, dtype in (("ir_left", frame.ir_left, np.uint8),
+                             ("ir_right", frame.ir_right, np.uint8),
+                             ("depth", frame.depth, np.uint16)):
+        if img.shape != (c.height, c.width) or img.dtype != dtype:
+            raise ValueError(f"frame.{name} must be {c.height}x{c.width} "
+                             f"{np.dtype(dtype)}, got {img.dtype} {img.shape}")
+
+
 class RecordingWriter:
     """Writes StreamFrames to ``path`` (.db3) through librealsense's recorder.
 
@@ -142,13 +153,7 @@ class RecordingWriter:
 
     def write(self, frame: StreamFrame) -> None:
         """Write one frame (its IMU rows first: they are the samples before it)."""
-        c = self.calibration
-        for name, img, dtype in (("ir_left", frame.ir_left, np.uint8),
-                                 ("ir_right", frame.ir_right, np.uint8),
-                                 ("depth", frame.depth, np.uint16)):
-            if img.shape != (c.height, c.width) or img.dtype != dtype:
-                raise ValueError(f"frame.{name} must be {c.height}x{c.width} "
-                                 f"{np.dtype(dtype)}, got {img.dtype} {img.shape}")
+        check_frame_images(frame, self.calibration)
         if frame.imu is not None:
             for row in np.asarray(frame.imu, np.float64):
                 ts = row[0] * 1e-6

@@ -21,7 +21,7 @@ import numpy as np
 
 from acdc_edge.calibration import StereoCalibration
 from acdc_edge.pipeline import StreamFrame
-from acdc_edge.sources.recording import write_frames
+from acdc_edge.sources.recording import check_frame_images, write_frames
 from acdc_edge.sources.ros_layout import metadata_json, optical_frame
 from acdc_edge.sources.ros_messages import BagWriter, extrinsics_type, metadata_type
 
@@ -102,12 +102,7 @@ class RealsenseRosBagWriter:
     def write(self, frame: StreamFrame) -> None:
         """Write one frame (its IMU rows first: they are the samples before it)."""
         c, b = self.calibration, self.bag.build
-        for name, img, dtype in (("ir_left", frame.ir_left, np.uint8),
-                                 ("ir_right", frame.ir_right, np.uint8),
-                                 ("depth", frame.depth, np.uint16)):
-            if img.shape != (c.height, c.width) or img.dtype != dtype:
-                raise ValueError(f"frame.{name} must be {c.height}x{c.width} "
-                                 f"{np.dtype(dtype)}, got {img.dtype} {img.shape}")
+        check_frame_images(frame, c)
         t = int(frame.timestamp_ns)
         if self.frames == 0:
             self._extrinsics(t)

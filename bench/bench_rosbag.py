@@ -1,0 +1,123 @@
+"""The ROS path on a 30 fps realsense-ros bag, paced in real time, completed depth into a
+bag: what ``acdc-edge run --device replay:BAG --realtime --out-bag OUT`` runs.
+
+A realsense-ros MCAP bag of the simulated D435i (848x480, emitter ON/OFF, metadata, IMU)
+is written once with rosbags, then read back by the ROS replay (rosbags, the frame
+assembler), looped (timestamps and frame numbers shifted per loop) up to ``--frames``
+and released at its own stamps. It goes through the capture thread with its bounded
+queue, the demultiplexer, the native tracker, the shipped model and the sinks of that
+command: the 16-bit PNGs, the preview and the completed-depth bag (32FC1, camera_info,
+pose, landmarks). Measured: active frames completed per second (goal 15/s), latency
+from frame arrival to completed depth (goal p99 <= 80 ms), drops. Writes
+bench/results/rosbag.json.
+
+    .venv/bin/python bench/bench_rosbag.py [--frames 1800] [--threads N] [--no-png]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import platform
+import tempfile
+import time
+from pathlib import Path
+
+from bench_live import paced_loop
+
+from acdc_edge.pipeline import Pipeline
+from acdc_edge.runtime import AcdcRuntime
+from acdc_edge.sinks import DepthPngSink, PreviewSink
+from acdc_edge.sinks_ros import CompletedDepthBagSink
+from acdc_edge.sources.capture import CaptureThread
+from acdc_edge.sources.rosbag import RosbagSource
+from acdc_edge.sources.rosbag_record import record_ros_bag
+from acdc_edge.sources.sim import SimSource
+
+HERE = Path(__file__).resolve().parent
+
+
+def make_bag(path: Path, frames: int, seed: int) -> None:
+    src = SimSource(frames, seed=seed)
+    t0 = time.perf_counter()
+    record_ros_bag(path, src, src.calibration)
+    size = sum(p.stat().st_size for p in path.iterdir()) / 1e6
+    print(f"wrote a {frames}-frame realsense-ros bag to {path} ({size:.0f} MB) in "
+          f"{time.perf_counter() - t0:.0f} s")
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--frames", type=int, default=1800)
+    ap.add_argument("--bag-frames", type=int, default=150)
+    ap.add_argument("--bag", type=Path, default=None,
+                    help="reuse this realsense-ros bag (default: write one in a temp folder)")
+    ap.add_argument("--threads", type=int, default=None)
+    ap.add_argument("--queue", type=int, default=2)
+    ap.add_argument("--no-png", action="store_true", help="leave out the PNG sink (--no-depth)")
+    ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--out", default=str(HERE / "results" / "rosbag.json"))
+    args = ap.parse_args(argv)
+
+    tmp = Path(tempfile.mkdtemp(prefix="bench_rosbag_"))
+    bag = args.bag or tmp / "sim"
+    if not bag.exists():
+        make_bag(bag, args.bag_frames, args.seed)
+    runtime = AcdcRuntime(None, threads=args.threads)
+    with RosbagSource(bag) as probe:
+        calibration = probe.calibration
+    pipe = Pipeline(calibration, runtime)
+    out_bag = CompletedDepthBagSink(tmp / "completed", calibration)
+    sinks = [] if args.no_png else [DepthPngSink(tmp / "run")]
+    sinks += [PreviewSink(tmp / "run", calibration.depth_scale), out_bag]
+
+    def status(stats) -> None:
+        print("\r" + stats.status_line()[:150].ljust(150), end="", flush=True)
+
+    capture = CaptureThread(paced_loop(bag, args.frames, RosbagSource), maxsize=args.queue)
+    t0 = time.perf_counter()
+    stats = pipe.run(capture, sinks, on_status=status)
+    wall = time.perf_counter() - t0
+    for sink in sinks:
+        sink.close()
+    print()
+    s = stats.summary()
+    result = {
+        "date_utc": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
+        "machine": f"{platform.processor() or platform.machine()}, {os.cpu_count()} CPUs "
+                   "(shared with other jobs)",
+        "protocol": f"{args.frames} frames of a {args.bag_frames}-frame 848x480 30 fps "
+                    "interleaved sim realsense-ros bag (MCAP, rosbags), looped, paced in real "
+                    f"time; capture queue {args.queue}; shipped model {runtime.model_path.name}, "
+                    f"{runtime.providers[0]}, threads {args.threads or 'default'}; sinks: "
+                    + ("" if args.no_png else "depth PNGs, ") + "preview, --out-bag (MCAP, "
+                    "32FC1, camera_info, pose, landmarks)",
+        "frames": s["frames"],
+        "wall_s": wall,
+        "active_completed": s["active"],
+        "active_completed_per_s": s["active"] / wall,
+        "goal_active_per_s": 15.0,
+        "passive_tracked": s["passive"],
+        "skipped": s["skipped"],
+        "capture_drops": s["capture_drops"],
+        "camera_drops": s["camera_drops"],
+        "bag_images_written": out_bag.written,
+        "latency_arrival_to_depth_ms": s["stage_ms"].get("to_depth"),
+        "latency_arrival_to_sinks_done_ms": s["stage_ms"].get("end_to_end"),
+        "stage_ms": s["stage_ms"],
+        "goal_latency_ms": {"p99": 80},
+        "emitter_sources": s["emitter_sources"],
+    }
+    Path(args.out).parent.mkdir(parents=True, exist_ok=True)
+    Path(args.out).write_text(json.dumps(result, indent=2))
+    lat = result["latency_arrival_to_depth_ms"] or {"p50": float("nan"), "p99": float("nan")}
+    print(f"{result['active_completed_per_s']:.1f} active frames completed per s (goal 15), "
+          f"arrival -> depth p50 {lat['p50']:.0f} ms p99 {lat['p99']:.0f} ms (goal p99 <= 80), "
+          f"capture drops {s['capture_drops']}, {out_bag.written} images in the bag; wrote "
+          f"{args.out}")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
