@@ -66,20 +66,22 @@ def _ros_frame(source) -> tuple[str, str]:
 
 
 def ros_sinks(args: argparse.Namespace, source, out: Path) -> list:
-    """The --out-bag and --rerun sinks asked for."""
+    """The --out-bag and --rerun sinks asked for, each writing in its own thread."""
+    from acdc_edge.sinks import BackgroundSink
+
     sinks: list = []
     if getattr(args, "out_bag", None) is not None:
         from acdc_edge.sinks_ros import CompletedDepthBagSink
 
         ns, frame_id = _ros_frame(source)
-        sinks.append(CompletedDepthBagSink(args.out_bag, source.calibration, args.storage,
-                                           args.encoding, ns, frame_id))
+        sinks.append(BackgroundSink(lambda: CompletedDepthBagSink(
+            args.out_bag, source.calibration, args.storage, args.encoding, ns, frame_id)))
     if getattr(args, "rerun", None) is not None:
         from acdc_edge.sinks_rerun import RerunSink, has_display
 
         target = Path(args.rerun) if args.rerun else (None if has_display() else
                                                       out / "run.rrd")
-        sinks.append(RerunSink(source.calibration, target))
+        sinks.append(BackgroundSink(lambda: RerunSink(source.calibration, target)))
     return sinks
 
 
@@ -89,7 +91,7 @@ def report_ros_sinks(sinks: list) -> list[str]:
     from acdc_edge.sinks_ros import CompletedDepthBagSink
 
     lines = []
-    for sink in sinks:
+    for sink in (getattr(s, "sink", s) for s in sinks):
         if isinstance(sink, CompletedDepthBagSink):
             lines.append(f"wrote {sink.written} completed depth images to {sink.path} "
                          f"({sink.prefix}/); play it: ros2 bag play {sink.path}")

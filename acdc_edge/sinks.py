@@ -8,7 +8,9 @@ from __future__ import annotations
 
 import logging
 import os
+import queue
 import sys
+import threading
 from pathlib import Path
 
 import cv2
@@ -190,3 +192,69 @@ class WindowSink:
             cv2.destroyWindow(self.title)
         except cv2.error:
             pass
+
+
+class BackgroundSink:
+    """Runs a sink in its own thread behind a bounded queue, so its writing overlaps the
+    next frame's tracking and completion; nothing is dropped (a full queue waits).
+
+    ``make_sink()`` builds the sink in that thread (SQLite, for one, keeps its connection
+    to the thread that made it); an error there is raised here. Frames reach the sink in
+    order; an exception in it is raised by the next call or by :meth:`close`, which hands
+    over every frame queued before it and closes the sink (so a run stopped by Ctrl-C
+    still finishes what it started)."""
+
+    def __init__(self, make_sink, maxsize: int = 4):
+        self.sink = None
+        self._make = make_sink
+        self._queue: queue.Queue = queue.Queue(maxsize=maxsize)
+        self._error: BaseException | None = None
+        self._ready = threading.Event()
+        self._thread = threading.Thread(target=self._run, name="acdc-sink", daemon=True)
+        self._thread.start()
+        self._ready.wait()
+        if self.sink is None:
+            self._thread.join()
+            self._raise()
+
+    def _run(self) -> None:
+        try:
+            self.sink = self._make()
+        except BaseException as exc:  # raised in the caller's thread
+            self._error = exc
+            return
+        finally:
+            self._ready.set()
+        try:
+            for done in iter(self._queue.get, None):
+                if self._error is None:
+                    try:
+                        self.sink(done)
+                    except BaseException as exc:
+                        self._error = exc
+        finally:
+            try:
+                self.sink.close()
+            except BaseException as exc:
+                self._error = self._error or exc
+
+    def _raise(self) -> None:
+        if self._error is not None:
+            error, self._error = self._error, None
+            raise error
+
+    def __call__(self, done: CompletedFrame) -> None:
+        self._raise()
+        self._queue.put(done)
+
+    def close(self) -> None:
+        """Hand over what is queued, close the sink, raise what went wrong (idempotent)."""
+        if self._thread.is_alive():
+            self._queue.put(None)
+            self._thread.join()
+        self._raise()
+
+    def __getattr__(self, name: str):
+        if name == "sink":
+            raise AttributeError(name)
+        return getattr(self.sink, name)  # the sink's counters and paths

@@ -97,3 +97,33 @@ def test_an_interrupted_png_leaves_no_trace_and_the_index_matches(tmp_path, monk
     assert sorted(p.name for p in folder.iterdir()) == ["1.png", "3.png", "data.csv"]
     rows = (folder / "data.csv").read_text().splitlines()[1:]
     assert rows == ["1,1.png", "3,3.png"] and sink.written == 2
+
+
+def test_a_background_sink_writes_every_frame_in_order_and_raises_its_errors(tmp_path):
+    from acdc_edge.sinks import BackgroundSink
+
+    sink = BackgroundSink(lambda: DepthPngSink(tmp_path), maxsize=2)
+    frames = [completed(1000 + i, np.full((4, 6), 0.5 + i)) for i in range(12)]
+    for done in frames:
+        sink(done)
+    sink.close()
+    lines = (tmp_path / "depth" / "data.csv").read_text().splitlines()[1:]
+    assert [int(x.split(",")[0]) for x in lines] == [1000 + i for i in range(12)]
+    assert sink.written == 12
+    mm = cv2.imread(str(tmp_path / "depth" / "1011.png"), cv2.IMREAD_UNCHANGED)
+    assert (mm == 11500).all()
+
+    class Failing(DepthPngSink):
+        def __call__(self, done):
+            if done.frame.timestamp_ns == 1003:
+                raise OSError("disk full")
+            super().__call__(done)
+
+    sink = BackgroundSink(lambda: Failing(tmp_path / "f"))
+    with pytest.raises(OSError, match="disk full"):
+        for done in frames:
+            sink(done)
+        sink.close()
+    assert (tmp_path / "f" / "depth" / "1002.png").is_file()
+    with pytest.raises(OSError, match="no such folder"):
+        BackgroundSink(lambda: (_ for _ in ()).throw(OSError("no such folder")))
