@@ -310,3 +310,19 @@ def test_record_writes_a_realsense_ros_bag_and_converts_one(tmp_path, mcap_bag, 
         frames = list(replay)
     assert [f.frame_number for f in frames] == list(range(N))
     assert all(np.array_equal(f.ir_left, camera.frame(i).ir_left) for i, f in enumerate(frames))
+
+
+def test_depth_in_metres_is_read_as_millimetres(tmp_path):
+    ir = np.full((H, W), 90, np.uint8)
+    metres = np.linspace(0.2, 70.0, H * W, dtype=np.float32).reshape(H, W)
+    metres[0, :3] = [np.nan, -1.0, 0.0]  # no depth
+    _write_images(tmp_path / "m", {"infra1": ir, "infra2": ir, "depth": metres},
+                  {"depth": "32FC1"})
+    with open_source(f"replay:{tmp_path / 'm'}") as replay:
+        (frame,) = list(replay)
+        # no extrinsics topic here: the baseline from the IR2 projection matrix
+        assert replay.calibration.depth_scale == 0.001 and replay.calibration.baseline == 0.05
+    want = np.round(metres.astype(np.float64) * 1000)
+    want[~np.isfinite(want) | (want < 0) | (want > 65535)] = 0  # beyond the uint16 range too
+    assert frame.depth.dtype == np.uint16 and np.array_equal(frame.depth, want.astype(np.uint16))
+    assert (frame.depth[0, :3] == 0).all() and frame.timestamp_ns == 10**9
