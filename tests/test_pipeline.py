@@ -96,4 +96,4 @@ def test_run_command_writes_preview_and_summary(tmp_path, capsys):
 def test_run_unknown_device(tmp_path, capsys):
     assert main(["run", "--device", "kinect", "--out", str(tmp_path)]) == 1
     err = capsys.readouterr().err
-    assert "--device 'kinect'" in err and "replay:FILE" in err and len(err.splitlines()) == 1
+    assert "--device 'kinect'" in err and "replay:PATH" in err and len(err.splitlines()) == 1
