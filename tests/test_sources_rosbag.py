@@ -326,3 +326,23 @@ def test_depth_in_metres_is_read_as_millimetres(tmp_path):
     want[~np.isfinite(want) | (want < 0) | (want > 65535)] = 0  # beyond the uint16 range too
     assert frame.depth.dtype == np.uint16 and np.array_equal(frame.depth, want.astype(np.uint16))
     assert (frame.depth[0, :3] == 0).all() and frame.timestamp_ns == 10**9
+
+
+def test_eval_scores_a_ros_bag_on_held_out_blocks(mcap_bag, camera):
+    from acdc_edge.eval.baselines import nearest_fill
+    from acdc_edge.eval.holdout import run_replay_holdout
+
+    report = run_replay_holdout(mcap_bag, ("sensor", "nearest"), keep=1)
+    result = report.as_dict()
+    # the ON frames after the first (skipped: nothing to check it against yet)
+    assert result["frames"] == len([i for i in range(1, N) if camera.emitter_on(i)])
+    kept = report.kept[0]
+    assert kept.timestamp_ns == camera.timestamp_ns(2)
+    truth, masked = kept.gt, kept.frame.depth
+    sensor = camera.frame(2).depth.astype(np.float32) * np.float32(0.001)
+    assert np.array_equal(np.where(truth > 0, truth, masked), sensor)  # the bag's depth
+    ok = (truth > 0.3) & (truth < 10)
+    pred = np.clip(nearest_fill(masked)[ok], 0.3, 10)
+    hand = float(np.mean(np.abs(truth[ok] - pred) / truth[ok]))
+    assert result["methods"]["nearest"]["per_image"][0]["all"]["abs_rel"] == \
+        pytest.approx(hand, rel=1e-5)
