@@ -7,9 +7,9 @@ assembler), looped (timestamps and frame numbers shifted per loop) up to ``--fra
 and released at its own stamps. It goes through the capture thread with its bounded
 queue, the demultiplexer, the native tracker, the shipped model and the sinks of that
 command: the 16-bit PNGs, the preview and the completed-depth bag (32FC1, camera_info,
-pose, landmarks). Measured: active frames completed per second (goal 15/s), latency
-from frame arrival to completed depth (goal p99 <= 80 ms), drops. Writes
-bench/results/rosbag.json.
+pose, landmarks; written in its own thread, as the command does). Measured: active
+frames completed per second (goal 15/s), latency from frame arrival to completed depth
+(goal p99 <= 80 ms), drops. Writes bench/results/rosbag.json.
 
     .venv/bin/python bench/bench_rosbag.py [--frames 1800] [--threads N] [--no-png]
 """
@@ -28,7 +28,7 @@ from bench_live import paced_loop
 
 from acdc_edge.pipeline import Pipeline
 from acdc_edge.runtime import AcdcRuntime
-from acdc_edge.sinks import DepthPngSink, PreviewSink
+from acdc_edge.sinks import BackgroundSink, DepthPngSink, PreviewSink
 from acdc_edge.sinks_ros import CompletedDepthBagSink
 from acdc_edge.sources.capture import CaptureThread
 from acdc_edge.sources.rosbag import RosbagSource
@@ -45,6 +45,14 @@ def make_bag(path: Path, frames: int, seed: int) -> None:
     size = sum(p.stat().st_size for p in path.iterdir()) / 1e6
     print(f"wrote a {frames}-frame realsense-ros bag to {path} ({size:.0f} MB) in "
           f"{time.perf_counter() - t0:.0f} s")
+
+
+def reader_cost_ms(bag: Path) -> float:
+    """CPU ms per frame of the ROS reader alone, reading the bag as fast as it can."""
+    c0 = time.process_time()
+    with RosbagSource(bag) as source:
+        n = sum(1 for _ in source)
+    return (time.process_time() - c0) * 1e3 / max(n, 1)
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -64,11 +72,12 @@ def main(argv: list[str] | None = None) -> int:
     bag = args.bag or tmp / "sim"
     if not bag.exists():
         make_bag(bag, args.bag_frames, args.seed)
+    reader_ms = reader_cost_ms(bag)
     runtime = AcdcRuntime(None, threads=args.threads)
     with RosbagSource(bag) as probe:
         calibration = probe.calibration
     pipe = Pipeline(calibration, runtime)
-    out_bag = CompletedDepthBagSink(tmp / "completed", calibration)
+    out_bag = BackgroundSink(lambda: CompletedDepthBagSink(tmp / "completed", calibration))
     sinks = [] if args.no_png else [DepthPngSink(tmp / "run")]
     sinks += [PreviewSink(tmp / "run", calibration.depth_scale), out_bag]
 
@@ -103,6 +112,7 @@ def main(argv: list[str] | None = None) -> int:
         "capture_drops": s["capture_drops"],
         "camera_drops": s["camera_drops"],
         "bag_images_written": out_bag.written,
+        "reader_cpu_ms_per_frame": reader_ms,
         "latency_arrival_to_depth_ms": s["stage_ms"].get("to_depth"),
         "latency_arrival_to_sinks_done_ms": s["stage_ms"].get("end_to_end"),
         "stage_ms": s["stage_ms"],
@@ -114,7 +124,8 @@ def main(argv: list[str] | None = None) -> int:
     lat = result["latency_arrival_to_depth_ms"] or {"p50": float("nan"), "p99": float("nan")}
     print(f"{result['active_completed_per_s']:.1f} active frames completed per s (goal 15), "
           f"arrival -> depth p50 {lat['p50']:.0f} ms p99 {lat['p99']:.0f} ms (goal p99 <= 80), "
-          f"capture drops {s['capture_drops']}, {out_bag.written} images in the bag; wrote "
+          f"capture drops {s['capture_drops']}, {out_bag.written} images in the bag, reader "
+          f"{reader_ms:.1f} ms CPU a frame; wrote "
           f"{args.out}")
     return 0
 
