@@ -81,6 +81,42 @@ def paced_loop(path: Path, total: int, source=ReplaySource):
     return paced(looped(lambda: source(path), total), realtime=True)
 
 
+def run_paced(pipe: Pipeline, frames, sinks: list, queue: int, on_status) -> tuple:
+    """``frames`` through the capture thread (``queue`` slots) and ``pipe`` into
+    ``sinks``; (the pipeline's summary, wall seconds). The sinks are closed."""
+    capture = CaptureThread(frames, maxsize=queue)
+    t0 = time.perf_counter()
+    stats = pipe.run(capture, sinks, on_status=on_status)
+    wall = time.perf_counter() - t0
+    for sink in sinks:
+        sink.close()
+    print()
+    return stats.summary(), wall
+
+
+def run_facts(s: dict, wall: float, protocol: str) -> dict:
+    """What both live benchmarks report of a run: when, where, counts, rates, stages."""
+    return {
+        "date_utc": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
+        "machine": f"{platform.processor() or platform.machine()}, {os.cpu_count()} CPUs "
+                   "(shared with other jobs)",
+        "protocol": protocol,
+        "frames": s["frames"],
+        "wall_s": wall,
+        "active_completed": s["active"],
+        "active_completed_per_s": s["active"] / wall,
+        "goal_active_per_s": 15.0,
+        "passive_tracked": s["passive"],
+        "skipped": s["skipped"],
+        "capture_drops": s["capture_drops"],
+        "camera_drops": s["camera_drops"],
+        "latency_arrival_to_depth_ms": s["stage_ms"].get("to_depth"),
+        "stage_ms": s["stage_ms"],
+        "emitter_sources": s["emitter_sources"],
+        "tracker_states": s["tracker_states"],
+    }
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--frames", type=int, default=3000)
@@ -110,46 +146,25 @@ def main(argv: list[str] | None = None) -> int:
         rss.append((stats.frames, proc.memory_info().rss / 2**20))
         print("\r" + stats.status_line()[:150].ljust(150), end="", flush=True)
 
-    capture = CaptureThread(paced_loop(rec, args.frames), maxsize=args.queue)
-    t0 = time.perf_counter()
-    stats = pipe.run(capture, [sink], on_status=status)
-    wall = time.perf_counter() - t0
-    sink.close()
-    print()
-    s = stats.summary()
+    s, wall = run_paced(pipe, paced_loop(rec, args.frames), [sink], args.queue, status)
     frames_rss = np.array(rss)
     warm = frames_rss[frames_rss[:, 0] >= min(300, args.frames // 10)]
+    protocol = (f"{args.frames} frames of a {args.record_frames}-frame 848x480 30 fps "
+                "interleaved sim recording (.db3, librealsense playback), looped, paced in "
+                f"real time; capture queue {args.queue} (freshest wins); shipped model "
+                f"{runtime.model_path.name}, {runtime.providers[0]}, threads "
+                f"{args.threads or 'default'}; depth PNG sink on")
     result = {
-        "date_utc": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
-        "machine": f"{platform.processor() or platform.machine()}, {os.cpu_count()} CPUs "
-                   "(shared with other jobs)",
-        "protocol": f"{args.frames} frames of a {args.record_frames}-frame 848x480 30 fps "
-                    "interleaved sim recording (.db3, librealsense playback), looped, paced "
-                    f"in real time; capture queue {args.queue} (freshest wins); shipped "
-                    f"model {runtime.model_path.name}, {runtime.providers[0]}, threads "
-                    f"{args.threads or 'default'}; depth PNG sink on",
-        "frames": s["frames"],
-        "wall_s": wall,
+        **run_facts(s, wall, protocol),
         "frames_offered_per_s": s["frames"] / wall if not s["capture_drops"] else
         (s["frames"] + s["capture_drops"]) / wall,
-        "active_completed": s["active"],
-        "active_completed_per_s": s["active"] / wall,
-        "goal_active_per_s": 15.0,
-        "passive_tracked": s["passive"],
-        "skipped": s["skipped"],
-        "capture_drops": s["capture_drops"],
-        "camera_drops": s["camera_drops"],
-        "latency_arrival_to_depth_ms": s["stage_ms"].get("to_depth"),
         "latency_arrival_to_png_written_ms": s["stage_ms"].get("end_to_end"),
-        "stage_ms": s["stage_ms"],
         "goal_latency_ms": {"p50": 40, "p99": 80},
         "rss_mb": {"after_warmup": float(warm[0, 1]) if len(warm) else None,
                    "end": float(frames_rss[-1, 1]), "peak": float(frames_rss[:, 1].max()),
                    "growth_after_warmup": float(frames_rss[-1, 1] - warm[0, 1])
                    if len(warm) else None},
         "goal_rss_growth_mb": 20,
-        "emitter_sources": s["emitter_sources"],
-        "tracker_states": s["tracker_states"],
     }
     Path(args.out).parent.mkdir(parents=True, exist_ok=True)
     Path(args.out).write_text(json.dumps(result, indent=2))

@@ -18,19 +18,16 @@ from __future__ import annotations
 
 import argparse
 import json
-import os
-import platform
 import tempfile
 import time
 from pathlib import Path
 
-from bench_live import paced_loop
+from bench_live import paced_loop, run_facts, run_paced
 
 from acdc_edge.pipeline import Pipeline
 from acdc_edge.runtime import AcdcRuntime
 from acdc_edge.sinks import BackgroundSink, DepthPngSink, PreviewSink
 from acdc_edge.sinks_ros import CompletedDepthBagSink
-from acdc_edge.sources.capture import CaptureThread
 from acdc_edge.sources.rosbag import RosbagSource
 from acdc_edge.sources.rosbag_record import record_ros_bag
 from acdc_edge.sources.sim import SimSource
@@ -84,40 +81,20 @@ def main(argv: list[str] | None = None) -> int:
     def status(stats) -> None:
         print("\r" + stats.status_line()[:150].ljust(150), end="", flush=True)
 
-    capture = CaptureThread(paced_loop(bag, args.frames, RosbagSource), maxsize=args.queue)
-    t0 = time.perf_counter()
-    stats = pipe.run(capture, sinks, on_status=status)
-    wall = time.perf_counter() - t0
-    for sink in sinks:
-        sink.close()
-    print()
-    s = stats.summary()
+    s, wall = run_paced(pipe, paced_loop(bag, args.frames, RosbagSource), sinks, args.queue,
+                        status)
+    protocol = (f"{args.frames} frames of a {args.bag_frames}-frame 848x480 30 fps interleaved "
+                "sim realsense-ros bag (MCAP, rosbags), looped, paced in real time; capture "
+                f"queue {args.queue}; shipped model {runtime.model_path.name}, "
+                f"{runtime.providers[0]}, threads {args.threads or 'default'}; sinks: "
+                + ("" if args.no_png else "depth PNGs, ") + "preview, --out-bag (MCAP, 32FC1, "
+                "camera_info, pose, landmarks)")
     result = {
-        "date_utc": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
-        "machine": f"{platform.processor() or platform.machine()}, {os.cpu_count()} CPUs "
-                   "(shared with other jobs)",
-        "protocol": f"{args.frames} frames of a {args.bag_frames}-frame 848x480 30 fps "
-                    "interleaved sim realsense-ros bag (MCAP, rosbags), looped, paced in real "
-                    f"time; capture queue {args.queue}; shipped model {runtime.model_path.name}, "
-                    f"{runtime.providers[0]}, threads {args.threads or 'default'}; sinks: "
-                    + ("" if args.no_png else "depth PNGs, ") + "preview, --out-bag (MCAP, "
-                    "32FC1, camera_info, pose, landmarks)",
-        "frames": s["frames"],
-        "wall_s": wall,
-        "active_completed": s["active"],
-        "active_completed_per_s": s["active"] / wall,
-        "goal_active_per_s": 15.0,
-        "passive_tracked": s["passive"],
-        "skipped": s["skipped"],
-        "capture_drops": s["capture_drops"],
-        "camera_drops": s["camera_drops"],
+        **run_facts(s, wall, protocol),
         "bag_images_written": out_bag.written,
         "reader_cpu_ms_per_frame": reader_ms,
-        "latency_arrival_to_depth_ms": s["stage_ms"].get("to_depth"),
         "latency_arrival_to_sinks_done_ms": s["stage_ms"].get("end_to_end"),
-        "stage_ms": s["stage_ms"],
         "goal_latency_ms": {"p99": 80},
-        "emitter_sources": s["emitter_sources"],
     }
     Path(args.out).parent.mkdir(parents=True, exist_ok=True)
     Path(args.out).write_text(json.dumps(result, indent=2))
