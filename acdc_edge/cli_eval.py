@@ -93,9 +93,10 @@ def add_eval(p: argparse.ArgumentParser):
 
     p.add_argument("--data", required=True,
                    help="dataset folder (acdc-edge synth, make-middlebury, the ACDC release); "
-                   "replay:FILE, a recording without ground truth; or a folder of one real "
-                   "frame (ir_on_left.png, depth_on.png): the last two scored on held-out "
-                   "blocks of their sensor depth")
+                   "replay:PATH, a recording without ground truth (librealsense .db3/.bag, or "
+                   "a realsense-ros bag); or a folder of one real frame (ir_on_left.png, "
+                   "depth_on.png): the last two scored on held-out blocks of their sensor "
+                   "depth")
     p.add_argument("--split", default="test", help="split of splits.json, or 'all' (default test)")
     p.add_argument("--methods", default=None,
                    help=f"comma-separated, from {','.join(METHODS)}; acdc:MODEL for another "

@@ -30,6 +30,7 @@ import psutil
 from acdc_edge.pipeline import Pipeline
 from acdc_edge.runtime import AcdcRuntime
 from acdc_edge.sinks import DepthPngSink
+from acdc_edge.sources.base import paced
 from acdc_edge.sources.capture import CaptureThread
 from acdc_edge.sources.realsense import ReplaySource
 from acdc_edge.sources.recording import record_frames
@@ -46,15 +47,13 @@ def make_recording(path: Path, frames: int, seed: int) -> None:
           f"{time.perf_counter() - t0:.0f} s")
 
 
-def paced_loop(path: Path, total: int):
-    """The recording's frames, looped to ``total`` (timestamps, IMU times and frame
-    numbers shifted per loop), each released at its time on one continuous timeline (as
-    a camera would); ``arrival_s`` is that moment."""
+def looped(open_replay, total: int):
+    """The frames of ``open_replay()`` (a source), looped to ``total``: timestamps, IMU
+    times and frame numbers shifted per loop onto one continuous timeline."""
     done, loop = 0, 0
     span_ns = count = None
-    wall0 = t0 = None
     while done < total:
-        with ReplaySource(path) as replay:
+        with open_replay() as replay:
             first = last = None
             n = 0
             for f in replay:
@@ -67,13 +66,6 @@ def paced_loop(path: Path, total: int):
                     f.imu = f.imu.copy()
                     f.imu[:, 0] += shift
                 f.frame_number += loop * (count or 0)
-                now = time.perf_counter()
-                if t0 is None:
-                    t0, wall0 = f.timestamp_ns, now
-                due = wall0 + (f.timestamp_ns - t0) * 1e-9
-                if due > now:
-                    time.sleep(due - now)
-                f.arrival_s = max(now, due)
                 yield f
                 done += 1
                 if done >= total:
@@ -81,6 +73,48 @@ def paced_loop(path: Path, total: int):
         if span_ns is None:
             count, span_ns = n, (last - first) * n // (n - 1)
         loop += 1
+
+
+def paced_loop(path: Path, total: int, source=ReplaySource):
+    """The recording's frames, looped to ``total``, each released at its time (as a camera
+    would); ``arrival_s`` is that moment."""
+    return paced(looped(lambda: source(path), total), realtime=True)
+
+
+def run_paced(pipe: Pipeline, frames, sinks: list, queue: int, on_status) -> tuple:
+    """``frames`` through the capture thread (``queue`` slots) and ``pipe`` into
+    ``sinks``; (the pipeline's summary, wall seconds). The sinks are closed."""
+    capture = CaptureThread(frames, maxsize=queue)
+    t0 = time.perf_counter()
+    stats = pipe.run(capture, sinks, on_status=on_status)
+    wall = time.perf_counter() - t0
+    for sink in sinks:
+        sink.close()
+    print()
+    return stats.summary(), wall
+
+
+def run_facts(s: dict, wall: float, protocol: str) -> dict:
+    """What both live benchmarks report of a run: when, where, counts, rates, stages."""
+    return {
+        "date_utc": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
+        "machine": f"{platform.processor() or platform.machine()}, {os.cpu_count()} CPUs "
+                   "(shared with other jobs)",
+        "protocol": protocol,
+        "frames": s["frames"],
+        "wall_s": wall,
+        "active_completed": s["active"],
+        "active_completed_per_s": s["active"] / wall,
+        "goal_active_per_s": 15.0,
+        "passive_tracked": s["passive"],
+        "skipped": s["skipped"],
+        "capture_drops": s["capture_drops"],
+        "camera_drops": s["camera_drops"],
+        "latency_arrival_to_depth_ms": s["stage_ms"].get("to_depth"),
+        "stage_ms": s["stage_ms"],
+        "emitter_sources": s["emitter_sources"],
+        "tracker_states": s["tracker_states"],
+    }
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -112,46 +146,25 @@ def main(argv: list[str] | None = None) -> int:
         rss.append((stats.frames, proc.memory_info().rss / 2**20))
         print("\r" + stats.status_line()[:150].ljust(150), end="", flush=True)
 
-    capture = CaptureThread(paced_loop(rec, args.frames), maxsize=args.queue)
-    t0 = time.perf_counter()
-    stats = pipe.run(capture, [sink], on_status=status)
-    wall = time.perf_counter() - t0
-    sink.close()
-    print()
-    s = stats.summary()
+    s, wall = run_paced(pipe, paced_loop(rec, args.frames), [sink], args.queue, status)
     frames_rss = np.array(rss)
     warm = frames_rss[frames_rss[:, 0] >= min(300, args.frames // 10)]
+    protocol = (f"{args.frames} frames of a {args.record_frames}-frame 848x480 30 fps "
+                "interleaved sim recording (.db3, librealsense playback), looped, paced in "
+                f"real time; capture queue {args.queue} (freshest wins); shipped model "
+                f"{runtime.model_path.name}, {runtime.providers[0]}, threads "
+                f"{args.threads or 'default'}; depth PNG sink on")
     result = {
-        "date_utc": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
-        "machine": f"{platform.processor() or platform.machine()}, {os.cpu_count()} CPUs "
-                   "(shared with other jobs)",
-        "protocol": f"{args.frames} frames of a {args.record_frames}-frame 848x480 30 fps "
-                    "interleaved sim recording (.db3, librealsense playback), looped, paced "
-                    f"in real time; capture queue {args.queue} (freshest wins); shipped "
-                    f"model {runtime.model_path.name}, {runtime.providers[0]}, threads "
-                    f"{args.threads or 'default'}; depth PNG sink on",
-        "frames": s["frames"],
-        "wall_s": wall,
+        **run_facts(s, wall, protocol),
         "frames_offered_per_s": s["frames"] / wall if not s["capture_drops"] else
         (s["frames"] + s["capture_drops"]) / wall,
-        "active_completed": s["active"],
-        "active_completed_per_s": s["active"] / wall,
-        "goal_active_per_s": 15.0,
-        "passive_tracked": s["passive"],
-        "skipped": s["skipped"],
-        "capture_drops": s["capture_drops"],
-        "camera_drops": s["camera_drops"],
-        "latency_arrival_to_depth_ms": s["stage_ms"].get("to_depth"),
         "latency_arrival_to_png_written_ms": s["stage_ms"].get("end_to_end"),
-        "stage_ms": s["stage_ms"],
         "goal_latency_ms": {"p50": 40, "p99": 80},
         "rss_mb": {"after_warmup": float(warm[0, 1]) if len(warm) else None,
                    "end": float(frames_rss[-1, 1]), "peak": float(frames_rss[:, 1].max()),
                    "growth_after_warmup": float(frames_rss[-1, 1] - warm[0, 1])
                    if len(warm) else None},
         "goal_rss_growth_mb": 20,
-        "emitter_sources": s["emitter_sources"],
-        "tracker_states": s["tracker_states"],
     }
     Path(args.out).parent.mkdir(parents=True, exist_ok=True)
     Path(args.out).write_text(json.dumps(result, indent=2))

@@ -33,6 +33,17 @@ log = logging.getLogger(__name__)
 _IDENTITY = [1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0]
 
 
+def check_frame_images(frame: StreamFrame, c: StereoCalibration) -> None:
+    """ValueError naming the image unless both IR images are HxW uint8 and the depth
+    HxW uint16 at the calibration's size."""
+    for name, img, dtype in (("ir_left", frame.ir_left, np.uint8),
+                             ("ir_right", frame.ir_right, np.uint8),
+                             ("depth", frame.depth, np.uint16)):
+        if img.shape != (c.height, c.width) or img.dtype != dtype:
+            raise ValueError(f"frame.{name} must be {c.height}x{c.width} "
+                             f"{np.dtype(dtype)}, got {img.dtype} {img.shape}")
+
+
 class RecordingWriter:
     """Writes StreamFrames to ``path`` (.db3) through librealsense's recorder.
 
@@ -142,13 +153,7 @@ class RecordingWriter:
 
     def write(self, frame: StreamFrame) -> None:
         """Write one frame (its IMU rows first: they are the samples before it)."""
-        c = self.calibration
-        for name, img, dtype in (("ir_left", frame.ir_left, np.uint8),
-                                 ("ir_right", frame.ir_right, np.uint8),
-                                 ("depth", frame.depth, np.uint16)):
-            if img.shape != (c.height, c.width) or img.dtype != dtype:
-                raise ValueError(f"frame.{name} must be {c.height}x{c.width} "
-                                 f"{np.dtype(dtype)}, got {img.dtype} {img.shape}")
+        check_frame_images(frame, self.calibration)
         if frame.imu is not None:
             for row in np.asarray(frame.imu, np.float64):
                 ts = row[0] * 1e-6
@@ -199,19 +204,25 @@ class RecordingWriter:
         self.close()
 
 
+def write_frames(writer, frames: Iterable[StreamFrame], limit: int | None = None,
+                 on_frame: Callable[[StreamFrame], None] | None = None) -> int:
+    """``writer.write`` each of ``frames`` (at most ``limit``); returns how many."""
+    written = 0
+    for frame in frames:
+        writer.write(frame)
+        written += 1
+        if on_frame is not None:
+            on_frame(frame)
+        if limit is not None and written >= limit:
+            break
+    return written
+
+
 def record_frames(path: str | Path, frames: Iterable[StreamFrame],
                   calibration: StereoCalibration, info: DeviceInfo | None = None,
                   limit: int | None = None,
                   on_frame: Callable[[StreamFrame], None] | None = None) -> int:
     """Write ``frames`` (at most ``limit``) to ``path``; returns how many were written.
     The file is finished even when ``frames`` raises (what was written stays readable)."""
-    written = 0
     with RecordingWriter(path, calibration, info) as writer:
-        for frame in frames:
-            writer.write(frame)
-            written += 1
-            if on_frame is not None:
-                on_frame(frame)
-            if limit is not None and written >= limit:
-                break
-    return written
+        return write_frames(writer, frames, limit, on_frame)
