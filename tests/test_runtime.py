@@ -230,7 +230,8 @@ def _fed(rt, monkeypatch):
     """The feeds of the next complete() calls, as the session gets them."""
     seen = []
     run = rt._run
-    monkeypatch.setattr(rt, "_run", lambda feeds: seen.append(dict(feeds)) or run(feeds))
+    monkeypatch.setattr(rt, "_run",
+                        lambda feeds, *names: seen.append(dict(feeds)) or run(feeds, *names))
     return seen
 
 
