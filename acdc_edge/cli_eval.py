@@ -236,7 +236,7 @@ def add_map(p: argparse.ArgumentParser):
         (out / "map.md").write_text(table)
         (out / "map.json").write_text(json.dumps(
             {"sequence": cmp.sequence, "frames": cmp.frames, "poses": args.poses,
-             "ate_rmse": cmp.ate_rmse,
+             "ate_rmse": cmp.ate_rmse, "ate_deg": cmp.ate_deg,
              "voxel": args.voxel, "depth_max": args.depth_max,
              "metrics": {k: m.as_dict() for k, m in cmp.metrics.items()}}, indent=1) + "\n")
         if not cv2.imwrite(str(out / "map.png"), cmp.picture()):

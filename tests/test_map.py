@@ -121,6 +121,50 @@ def test_align_trajectory_recovers_a_rigid_transform():
     np.testing.assert_allclose(two @ est[0], gt[0], atol=1e-9)
 
 
+def _rotation(axis, degrees: float) -> np.ndarray:
+    """Rodrigues' formula: the rotation of ``degrees`` about ``axis``."""
+    k = np.asarray(axis, float) / np.linalg.norm(axis)
+    K = np.array([[0, -k[2], k[1]], [k[2], 0, -k[0]], [-k[1], k[0], 0]])
+    a = np.radians(degrees)
+    return np.eye(3) + np.sin(a) * K + (1 - np.cos(a)) * K @ K
+
+
+def _short_straight_path(rng, n=30) -> np.ndarray:
+    """(n, 4, 4) camera poses 1 cm apart along x with 1 mm of jitter, looking along +z
+    with a degree of wobble: a hand-held second, nearly straight."""
+    T = np.tile(np.eye(4), (n, 1, 1))
+    for i in range(n):
+        T[i, :3, :3] = _rotation(rng.normal(size=3), rng.normal(0, 1.0))
+        T[i, :3, 3] = [0.01 * i, 0, 0] + rng.normal(0, 0.001, 3)
+    return T
+
+
+def _jitter(T: np.ndarray, rng, metres: float, degrees: float) -> np.ndarray:
+    """Each pose moved by ``metres`` and turned by ``degrees`` (tracker-like noise)."""
+    out = T.copy()
+    for i in range(len(T)):
+        out[i, :3, :3] = T[i, :3, :3] @ _rotation(rng.normal(size=3), degrees)
+        out[i, :3, 3] += rng.normal(0, metres, 3)
+    return out
+
+
+def test_alignment_recovers_a_known_rotation_on_a_short_straight_path():
+    from acdc_edge.data.poses import rotation_angle_deg
+    from acdc_edge.mapping.compare import align_trajectory, trajectory_errors
+
+    rng = np.random.default_rng(7)
+    gt = _short_straight_path(rng)
+    A = np.eye(4)
+    A[:3, :3] = _rotation([0.3, -1.0, 0.4], 35.0)  # the tracker's world against the true one
+    A[:3, 3] = [0.5, -2.0, 1.0]
+    est = np.linalg.inv(A)[None] @ _jitter(gt, rng, 0.002, 0.1)
+    fit = align_trajectory(est, gt)
+    # the rotation about the path is fixed by the cameras' orientations, not the positions
+    assert rotation_angle_deg(fit[:3, :3], A[:3, :3]) < 0.3
+    ate, ate_deg = trajectory_errors(fit[None] @ est, gt)
+    assert ate < 0.005 and ate_deg < 0.3
+
+
 @pytest.fixture(scope="module")
 def mapset(tmp_path_factory):
     from acdc_edge.sim import make_dataset

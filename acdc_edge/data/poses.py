@@ -135,5 +135,11 @@ def interpolate_poses(t_src: np.ndarray, T_src: np.ndarray, t_query: np.ndarray)
 
 def rotation_angle_deg(R_a: np.ndarray, R_b: np.ndarray) -> float:
     """Angle of the relative rotation R_a^T R_b in degrees."""
-    c = (np.trace(R_a.T @ R_b) - 1.0) / 2.0
-    return float(np.degrees(np.arccos(np.clip(c, -1.0, 1.0))))
+    return float(rotation_angles_deg(R_a[None], R_b[None])[0])
+
+
+def rotation_angles_deg(R_a: np.ndarray, R_b: np.ndarray) -> np.ndarray:
+    """(N,) angles in degrees of the relative rotations R_a[i]^T R_b[i] of (N, 3, 3)
+    stacks; NaN where either is not finite."""
+    cos = (np.einsum("nij,nij->n", R_a, R_b) - 1.0) / 2.0  # trace(R_a^T R_b)
+    return np.degrees(np.arccos(np.clip(cos, -1.0, 1.0)))
