@@ -1,7 +1,8 @@
 """acdc-edge: real-time self-supervised depth completion for active-stereo cameras.
 
-The public API is :class:`AcdcRuntime` (``AcdcRuntime().complete(ir, depth, landmarks)``);
-everything else is documented as advanced.
+The public API is :class:`AcdcRuntime` (``AcdcRuntime().complete(ir, depth, landmarks)``)
+and :class:`NoDepthError`, the ``ValueError`` it raises for a frame with nothing measured
+in it; everything else is documented as advanced.
 """
 
 from __future__ import annotations
@@ -12,7 +13,7 @@ __version__ = "0.1.0"
 
 logging.getLogger(__name__).addHandler(logging.NullHandler())
 
-__all__ = ["__version__", "AcdcRuntime"]
+__all__ = ["__version__", "AcdcRuntime", "NoDepthError"]
 
 
 def __getattr__(name: str):
@@ -22,4 +23,8 @@ def __getattr__(name: str):
         from acdc_edge.runtime import AcdcRuntime
 
         return AcdcRuntime
+    if name == "NoDepthError":
+        from acdc_edge.frame_checks import NoDepthError
+
+        return NoDepthError
     raise AttributeError(f"module 'acdc_edge' has no attribute {name!r}")

@@ -9,6 +9,15 @@ D435's z16 range ends at 65.5 m at its default 1 mm unit) is an error. uint16 de
 whose largest value (65535 units) cannot reach that range (any scale up to 1.5 mm per
 unit, the D435's default among them) is not read at all.
 
+A frame with nothing measured in it, no sensor depth inside the model's depth range
+and no landmark there either, has no answer: the model would only return its prior's
+guess, a plane, and a robot would see a wall that is not there. ``complete`` raises
+:class:`NoDepthError` for it (:func:`has_depth_in_range` reads the same strided sample
+first, and the whole frame only when the sample holds none).
+
+Landmarks follow one rule in both forms, rows and a sparse image: a non-finite or
+negative depth is no landmark, dropped and counted (``invalid``), never an error.
+
 The checks run right after the network, on caches it has emptied, where each numpy call
 costs microseconds more than on a warm cache: the common path (uint8 IR, uint16 depth,
 landmark rows) makes few of them.
@@ -25,6 +34,12 @@ DEFAULT_DEPTH_SCALE = 0.001  # metres per z16 unit, the D435i default
 IMPLAUSIBLE_DEPTH_M = 100.0
 _SAMPLE_STRIDE = 8  # rows and columns: one pixel in 64
 _UINT16_MAX = 65535
+
+
+class NoDepthError(ValueError):
+    """The frame has no usable depth: no sensor pixel and no landmark inside the model's
+    depth range. Nothing measured reaches any pixel, so there is nothing to complete;
+    skip the frame (the pipeline counts such frames and goes on)."""
 
 
 def describe(arr: np.ndarray) -> str:
@@ -120,10 +135,11 @@ def check_finite_nonnegative(name: str, arr: np.ndarray) -> None:
 
 def check_landmarks(
     landmarks: Any, shape: tuple[int, int]
-) -> tuple[np.ndarray | None, np.ndarray | None]:
-    """(rows, sparse image): at most one is not None."""
+) -> tuple[np.ndarray | None, np.ndarray | None, int]:
+    """(rows, sparse image, invalid pixels of the image): at most one of rows and image
+    is not None; the image's non-finite and negative pixels are set to 0 and counted."""
     if landmarks is None:
-        return None, None
+        return None, None, 0
     if not isinstance(landmarks, np.ndarray):
         try:
             landmarks = np.asarray(landmarks, dtype=np.float64)
@@ -138,10 +154,10 @@ def check_landmarks(
                 f"landmarks as a sparse image must be HxW float32 metres, got "
                 f"{describe(landmarks)}"
             )
-        check_finite_nonnegative("landmarks (sparse image)", landmarks)
+        landmarks, invalid = _drop_invalid_pixels(landmarks)
         if landmarks.max() > IMPLAUSIBLE_DEPTH_M:  # cheap gate before the full median
             _check_median("landmarks (sparse image)", landmarks[landmarks > 0])
-        return None, landmarks
+        return None, landmarks, invalid
     if landmarks.ndim == 2 and landmarks.shape[1] == 3:
         if landmarks.dtype.kind not in "fiu":
             raise TypeError(
@@ -150,11 +166,47 @@ def check_landmarks(
         z = landmarks[:, 2]
         if np.count_nonzero(z > IMPLAUSIBLE_DEPTH_M):  # a cheap gate (NaN: False)
             _check_median("landmarks", z[np.isfinite(z) & (z > 0)])
-        return landmarks, None
+        return landmarks, None, 0
     raise ValueError(
         f"landmarks must be None, (N, 3) rows of (u px, v px, z m) or an HxW sparse image "
         f"matching ir {shape}, got {describe(landmarks)}"
     )
+
+
+def _drop_invalid_pixels(image: np.ndarray) -> tuple[np.ndarray, int]:
+    """The sparse image with its non-finite and negative pixels set to 0 (a copy only
+    when there are any), and how many there were."""
+    lo, hi = image.min(), image.max()
+    if np.isfinite(lo) and np.isfinite(hi) and lo >= 0:
+        return image, 0
+    with np.errstate(invalid="ignore"):
+        bad = ~(image >= 0) | ~np.isfinite(image)  # NaN >= 0 is False
+    return np.where(bad, np.float32(0), image), int(np.count_nonzero(bad))
+
+
+def has_depth_in_range(depth: np.ndarray, scale: float | None, lo: float, hi: float) -> bool:
+    """Whether any pixel of ``depth`` (uint16 units times ``scale``, or float32 metres
+    when ``scale`` is None) lies in [lo, hi] metres, compared in float32 as the graph
+    does. The strided sample first: the whole frame is read only when it holds none."""
+    lo32, hi32 = np.float32(lo), np.float32(hi)
+
+    def any_in_range(d: np.ndarray) -> bool:
+        m = d.astype(np.float32) if scale is None else d.astype(np.float32) * np.float32(scale)
+        return bool(np.count_nonzero((m >= lo32) & (m <= hi32)))
+
+    return any_in_range(depth[::_SAMPLE_STRIDE, ::_SAMPLE_STRIDE]) or any_in_range(depth)
+
+
+def rows_in_range(rows: np.ndarray, shape: tuple[int, int], lo: float, hi: float) -> int:
+    """How many landmark rows (u, v, z) land on a pixel of an HxW ``shape`` frame (nearest
+    pixel floor(x + 0.5)) with z in [lo, hi] metres (float32, as the graph compares)."""
+    r = np.asarray(rows, np.float64)
+    with np.errstate(invalid="ignore"):
+        z = r[:, 2].astype(np.float32)
+        u, v = np.floor(r[:, 0] + 0.5), np.floor(r[:, 1] + 0.5)
+        ok = ((u >= 0) & (u < shape[1]) & (v >= 0) & (v < shape[0])
+              & (z >= np.float32(lo)) & (z <= np.float32(hi)))
+    return int(np.count_nonzero(ok))
 
 
 def _check_median(name: str, depths: np.ndarray) -> None:

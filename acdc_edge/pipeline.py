@@ -4,7 +4,10 @@ One interleaved stream goes through: each frame is labelled ON, OFF or skipped
 (:class:`~acdc_edge.interleave.Demultiplexer`); OFF (passive) stereo frames update the
 landmark tracker with the IMU samples since the last call; ON (active) frames get the
 tracker's landmarks at their timestamp and are completed by the runtime; skipped frames
-(duplicates, reordered, undecided) only pass their IMU samples on. Sinks receive each
+(duplicates, reordered, undecided) only pass their IMU samples on. An ON frame with
+nothing measured in it (no sensor depth and no landmark in the model's range: a covered
+lens, a scene out of range) has no answer: it is counted (``no_depth``) and the stream
+goes on. Sinks receive each
 :class:`CompletedFrame`.
 
 The loop itself is synchronous and holds one frame at a time. A live camera runs
@@ -26,6 +29,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from acdc_edge.calibration import StereoCalibration
+from acdc_edge.frame_checks import NoDepthError
 from acdc_edge.interleave import Demultiplexer
 from acdc_edge.landmarks import LandmarkTracker
 
@@ -81,6 +85,7 @@ class PipelineStats:
     active: int = 0
     passive: int = 0
     skipped: int = 0
+    no_depth: int = 0  # ON frames with nothing measured in range: not completed
     emitter_sources: Counter = field(default_factory=Counter)
     tracker_states: Counter = field(default_factory=Counter)
     landmarks: deque = field(default_factory=lambda: deque(maxlen=_KEEP))
@@ -113,6 +118,8 @@ class PipelineStats:
                              f"{_percentile(v, 99):.0f} ms")
         parts.append(f"drops {self.capture_drops} queue + {self.camera_drops()} camera, "
                      f"skipped {self.skipped}")
+        if self.no_depth:
+            parts.append(f"NO DEPTH {self.no_depth}")
         if self.landmarks:
             parts.append(f"landmarks {np.mean(list(self.landmarks)[-30:]):.0f}")
         if self.stuck is not None:
@@ -127,6 +134,7 @@ class PipelineStats:
             "active": self.active,
             "passive": self.passive,
             "skipped": self.skipped,
+            "no_depth": self.no_depth,
             "emitter_sources": dict(self.emitter_sources),
             "demux": dict(self.demux),
             "metadata_inverted": self.metadata_inverted,
@@ -231,8 +239,13 @@ class Pipeline:
             self._imu_t_last = imu_t_before
         self.stats.landmarks.append(len(landmarks))
         t2 = time.perf_counter()
-        dense = self.runtime.complete(frame.ir_left, frame.depth, landmarks,
-                                      depth_scale=self.calibration.depth_scale)
+        try:
+            dense = self.runtime.complete(frame.ir_left, frame.depth, landmarks,
+                                          depth_scale=self.calibration.depth_scale)
+        except NoDepthError as exc:  # nothing measured: no answer, and the stream goes on
+            self.stats.no_depth += 1
+            log.debug("frame %d not completed: %s", frame.timestamp_ns, exc)
+            return None
         ms = (time.perf_counter() - t2) * 1e3
         self.stats.active += 1  # counted once completed (an interrupt may come before)
         self.stats.latency_ms.append(ms)

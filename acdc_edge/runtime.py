@@ -74,7 +74,15 @@ from typing import Any
 
 import numpy as np
 
-from acdc_edge.frame_checks import check_depth, check_ir, check_landmarks
+from acdc_edge.frame_checks import (  # noqa: F401 - NoDepthError: a public name
+    DEFAULT_DEPTH_SCALE,
+    NoDepthError,
+    check_depth,
+    check_ir,
+    check_landmarks,
+    has_depth_in_range,
+    rows_in_range,
+)
 from acdc_edge.framing import Framing
 from acdc_edge.landmarks import RasteriseStats
 from acdc_edge.session import (  # noqa: F401 - re-exported: the runtime's public names
@@ -102,6 +110,7 @@ log = logging.getLogger(__name__)
 
 DEFAULT_SIZE_MULTIPLE = 32  # ResNet-style encoders stride 32
 DEFAULT_INPUT_SIZE = (480, 832)  # (H, W) warm-up size of a symbolic graph
+DEFAULT_DEPTH_RANGE = (0.3, 20.0)  # metres, the network's (DESIGN): a card without one
 # providers on which binding inputs/outputs avoids host<->device staging per call
 _IO_BINDING_PROVIDERS = {"TensorrtExecutionProvider", "CUDAExecutionProvider"}
 _MAX_FRAMINGS = 8  # caller sizes whose plan and buffers are kept
@@ -188,6 +197,8 @@ class AcdcRuntime:
         self._frame_height = self.model_card.get("frame_height") or (
             self.input_size[0] if self.input_size else None)
         self._use_io_binding = self.providers[0] in _IO_BINDING_PROVIDERS
+        lo, hi = self.model_card.get("depth_range") or DEFAULT_DEPTH_RANGE
+        self._depth_range = (float(lo), float(hi))
         self._timings = StageTimings()
         self._state_lock = threading.Lock()
         self._last_landmark_stats: RasteriseStats | None = None
@@ -195,6 +206,7 @@ class AcdcRuntime:
         self._framings: dict[tuple[int, int], Framing] = {}
         self._zero_inputs: dict[tuple[int, int], np.ndarray] = {}
         self._scale_inputs: dict[float, np.ndarray] = {}
+        self.keeps_sensor_depth = False  # measured by the warm-up
         self._warm_up()
 
     # -- public -----------------------------------------------------------------------
@@ -238,6 +250,8 @@ class AcdcRuntime:
         pred = self._run(feeds)[0, 0]
         t3 = time.perf_counter()
         out = plan.from_window(pred) if self.contract >= 2 else plan.to_caller(pred)
+        if plan.scaled and self.keeps_sensor_depth:
+            self._restore_sensor_depth(out, depth, depth_scale)
         t4 = time.perf_counter()
         self._timings.record(
             (t1 - t0) * 1e3, (t2 - t1) * 1e3, (t3 - t2) * 1e3, (t4 - t3) * 1e3, (t4 - t0) * 1e3
@@ -311,6 +325,19 @@ class AcdcRuntime:
                 f"model {str(self.model_path)!r} failed on a {w}x{h} input: {one_line(exc)}"
             ) from exc
 
+    def _restore_sensor_depth(self, out: np.ndarray, depth: np.ndarray, depth_scale) -> None:
+        """A resized frame's answer came back through two resamplings; where the
+        caller's sensor depth is in the model's range, put the sensor's own value back,
+        as the model itself does at the size it runs at (``keeps_sensor_depth``)."""
+        if depth.dtype == np.uint16:
+            scale = DEFAULT_DEPTH_SCALE if depth_scale is None else depth_scale
+            metres = depth.astype(np.float32)
+            metres *= np.float32(scale)  # as the graph: float32(units) * float32(scale)
+        else:
+            metres = depth
+        lo, hi = (np.float32(x) for x in self._depth_range)
+        np.copyto(out, metres, where=(metres >= lo) & (metres <= hi))
+
     def _framing(self, height: int, width: int) -> Framing:
         key = (height, width)
         plan = self._framings.get(key)
@@ -335,7 +362,8 @@ class AcdcRuntime:
         ir = check_ir(ir)
         height, width = ir.shape
         depth, scale = check_depth(depth, (height, width), depth_scale)
-        rows, sparse = check_landmarks(landmarks, (height, width))
+        rows, sparse, invalid = check_landmarks(landmarks, (height, width))
+        self._check_evidence(depth, scale, rows, sparse)
         plan = self._framing(height, width)
         buffers = self._buffers(plan)
         feeds = {"ir": plan.to_model(plan.resize_ir(ir), buffers["ir"], replicate=True)}
@@ -350,12 +378,31 @@ class AcdcRuntime:
             feeds["depth_scale"] = plan.to_model(depth, buffers["depth_metres"])
         if self.contract >= 2:
             feeds["window"] = plan.window
-        return plan, feeds, rows, sparse
+        return plan, feeds, rows, (sparse, invalid)
 
-    def _sparse_input(self, plan: Framing, rows, sparse):
+    def _check_evidence(self, depth, scale, rows, sparse) -> None:
+        """NoDepthError when no sensor pixel and no landmark lies in the model's depth
+        range: nothing measured reaches any pixel (acdc_edge.frame_checks)."""
+        lo, hi = self._depth_range
+        if has_depth_in_range(depth, scale, lo, hi):
+            return
+        if rows is not None and rows_in_range(rows, depth.shape, lo, hi):
+            return
+        if sparse is not None and has_depth_in_range(sparse, None, lo, hi):
+            return
+        raise NoDepthError(
+            f"the frame has no usable depth: no sensor pixel and no landmark in the model's "
+            f"range {lo:g}-{hi:g} m, so nothing measured reaches any pixel; skip the frame "
+            "(is the emitter on, the lens covered, the scene out of range?)")
+
+    def _sparse_input(self, plan: Framing, rows, image):
         """The sparse feed (rows rasterised straight into this thread's buffer, only the
-        last call's landmark pixels cleared) and the rows' stats (None for an image)."""
+        last call's landmark pixels cleared) and the landmarks' stats (None without
+        landmarks). ``image``: (the checked sparse image or None, its invalid pixels)."""
+        sparse, invalid = image
         stats = None
+        if sparse is not None:
+            stats = RasteriseStats(int(np.count_nonzero(sparse)), 0, invalid, 0)
         if sparse is not None and plan.scaled:  # as rows: resizing would lose landmarks
             v, u = np.nonzero(sparse)
             rows = np.column_stack([u, v, sparse[v, u]]).astype(np.float64)
@@ -373,7 +420,7 @@ class AcdcRuntime:
         if sparse is None:
             return self._zeros(plan.model_size), None
         self._local.sparse_written[plan.caller] = None  # the whole window was written
-        return plan.to_model(sparse, buffers["sparse"]), None
+        return plan.to_model(sparse, buffers["sparse"]), stats
 
     def _buffers(self, plan: Framing) -> _InputBuffers:
         """This thread's input buffers for a caller size: reused across calls (a fresh
@@ -410,17 +457,20 @@ class AcdcRuntime:
         return zeros
 
     def _warm_up(self) -> None:
-        """One run on a plain frame (IR 100, depth 2 m, no landmarks): allocates the
-        arenas, and checks the answer's size and finiteness (contract 2: on a window one
-        pixel in from each side, so a graph that ignores ``window`` is caught)."""
+        """One run on a plain frame (IR 100, a depth pattern of 1-3 m with holes, no
+        landmarks): allocates the arenas, checks the answer's size and finiteness
+        (contract 2: on a window one pixel in from each side, so a graph that ignores
+        ``window`` is caught), and measures whether the model returns the sensor's
+        depth bit for bit where it is in range (``keeps_sensor_depth``)."""
         size = self.input_size or tuple(self.model_card.get("input_size") or DEFAULT_INPUT_SIZE)
+        units = _probe_depth(size)
         if self.contract >= 2:
             inset = [1 if n > 2 else 0 for n in size]
             window = np.array([*inset, *(n - 2 * i for n, i in zip(size, inset, strict=True))],
                               np.int64)
             feeds = {
                 "ir": np.full((1, 1, *size), 100, np.uint8),
-                "depth": np.full((1, 1, *size), 2000, np.uint16),
+                "depth": units[None, None],
                 "depth_scale": np.full((1, 1, 1, 1), 0.001, np.float32),
                 "sparse": np.zeros((1, 1, *size), np.float32),
                 "window": window,
@@ -428,10 +478,12 @@ class AcdcRuntime:
             answer = tuple(int(n) for n in window[2:])
             asked = (f"a {size[1]}x{size[0]} input with window {window.tolist()} "
                      "(top, left, height, width)")
+            t, left = int(window[0]), int(window[1])
+            units = units[t : t + answer[0], left : left + answer[1]]
         else:
             feeds = {
                 "ir": np.full((1, 1, *size), 100.0, np.float32),
-                "depth": np.full((1, 1, *size), 2.0, np.float32),
+                "depth": (units.astype(np.float32) * np.float32(0.001))[None, None],
                 "sparse": np.zeros((1, 1, *size), np.float32),
             }
             answer, asked = size, None
@@ -440,6 +492,17 @@ class AcdcRuntime:
         except RuntimeError as exc:
             raise ValueError(str(exc)) from exc.__cause__
         check_output(self.model_path, out, answer, asked)
+        metres = units.astype(np.float32) * np.float32(0.001)
+        measured = units > 0
+        self.keeps_sensor_depth = bool(np.array_equal(out[0, 0][measured], metres[measured]))
+
+
+def _probe_depth(size: tuple[int, int]) -> np.ndarray:
+    """(H, W) uint16 mm: a pattern of 1-3 m with every fifth pixel a hole (0)."""
+    v, u = np.mgrid[0 : size[0], 0 : size[1]]
+    units = (1000 + (7 * u + 13 * v) % 2000).astype(np.uint16)
+    units[(u + v) % 5 == 0] = 0
+    return units
 
 
 class _InputBuffers(dict):

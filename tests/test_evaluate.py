@@ -91,3 +91,16 @@ def test_eval_rough_edges_name_the_problem(tmp_path, capsys):
     cv2.imwrite(str(png), np.zeros((10, 12), np.uint16))
     with pytest.raises(ValueError, match=r"depth0.*12x10 image.*96x64"):
         seq.depth0(0)
+
+
+def test_the_model_gives_no_prediction_for_a_frame_with_nothing_measured():
+    from acdc_edge.calibration import D435I_848x480
+    from acdc_edge.eval.methods import EvalFrame, build_method
+
+    run = build_method("acdc", D435I_848x480)
+    ir = np.full((480, 848), 90, np.uint8)
+    blind = EvalFrame(ir, None, np.zeros((480, 848), np.float32), None, D435I_848x480)
+    out = run(blind)
+    assert out.shape == (480, 848) and not out.any()  # zeros: counted as not completed
+    seen = EvalFrame(ir, None, np.full((480, 848), 2.0, np.float32), None, D435I_848x480)
+    assert (run(seen) == 2.0).all()  # the sensor's depth, kept where it is in range

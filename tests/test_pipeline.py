@@ -67,6 +67,30 @@ def test_missing_metadata_falls_back_to_the_image(runtime, camera):
     assert pipe.stats.skipped == 1
 
 
+def _blind(frames, blind):
+    """The frames, with the depth of those at ``blind`` indices all zero (a covered
+    projector, a scene out of range)."""
+    for i, f in enumerate(frames):
+        if i in blind:
+            f.depth = np.zeros_like(f.depth)
+        yield f
+
+
+def test_on_frames_with_no_depth_and_no_landmarks_are_counted_and_the_stream_goes_on(
+        runtime, camera):
+    pipe = Pipeline(camera.calibration, runtime, use_landmarks=False)
+    done = []
+    stats = pipe.run(_blind(sim_stream(camera, 8), {2, 4}), [done.append])
+    # ON frames 2, 4, 6 (0 is skipped): 2 and 4 have nothing measured, 6 is completed
+    assert (stats.active, stats.no_depth, stats.passive) == (1, 2, 4)
+    assert [d.frame.frame_number for d in done] == [6]
+    assert stats.summary()["no_depth"] == 2 and "NO DEPTH 2" in stats.status_line()
+    # with the tracker's landmarks the same frames have evidence: they are completed
+    with_landmarks = Pipeline(camera.calibration, runtime)
+    stats = with_landmarks.run(_blind(sim_stream(camera, 8), {2, 4}))
+    assert (stats.active, stats.no_depth) == (3, 0)
+
+
 def test_bad_frame_is_a_clear_error(runtime, camera):
     pipe = Pipeline(camera.calibration, runtime)
     bad = StreamFrame(0, np.zeros((480, 848, 3), np.uint8), np.zeros((480, 848), np.uint8),

@@ -509,12 +509,6 @@ BAD_INPUTS = [
     ((GOOD_IR, GOOD_DEPTH, np.zeros((5, 2)), None), ValueError, "landmarks must be None"),
     ((GOOD_IR, GOOD_DEPTH, np.zeros((H, W, 3), np.float32), None), ValueError, "landmarks must"),
     ((GOOD_IR, GOOD_DEPTH, np.zeros((H, W)), None), TypeError, "landmarks as a sparse image"),
-    ((GOOD_IR, GOOD_DEPTH, _sparse(np.nan), None), ValueError, "landmarks (sparse image) holds"),
-    (
-        (GOOD_IR, GOOD_DEPTH, _sparse(-2.0), None),
-        ValueError,
-        "landmarks (sparse image) holds 1 neg",
-    ),
     ((GOOD_IR, GOOD_DEPTH, np.array([["a", "b", "c"]]), None), TypeError, "landmarks"),
     ((GOOD_IR, GOOD_DEPTH, object(), None), TypeError, "landmarks must be None"),
 ]
@@ -535,6 +529,61 @@ def test_nan_and_outside_landmark_rows_are_not_an_error(static_rt):
     np.testing.assert_array_equal(out, static_rt.complete(ir, depth))
     s = static_rt.last_landmark_stats
     assert (s.written, s.invalid, s.outside) == (0, 3, 2)
+
+
+def test_nan_inf_and_negative_sparse_pixels_are_dropped_and_counted_as_rows_are(static_rt):
+    ir, depth = frame(H, W, seed=9)
+    rows = np.array([[100, 50, 2.5], [200, 60, 1.5], [5, 5, np.nan], [6, 5, np.inf],
+                     [7, 5, -2.0]])
+    clean = np.zeros((H, W), np.float32)
+    clean[50, 100], clean[60, 200] = 2.5, 1.5
+    dirty = clean.copy()
+    dirty[5, 5], dirty[5, 6], dirty[5, 7] = np.nan, np.inf, -2.0
+    from_rows = static_rt.complete(ir, depth, rows)
+    rows_stats = static_rt.last_landmark_stats
+    from_dirty = static_rt.complete(ir, depth, dirty)
+    image_stats = static_rt.last_landmark_stats
+    # one rule: the bad values are no landmark, so both answers are the clean image's
+    np.testing.assert_array_equal(from_dirty, static_rt.complete(ir, depth, clean))
+    np.testing.assert_array_equal(from_dirty, from_rows)
+    assert (rows_stats.written, rows_stats.invalid) == (2, 3)
+    assert (image_stats.written, image_stats.invalid) == (2, 3)
+    assert np.isnan(dirty[5, 5])  # the caller's array is left as it was
+
+
+NO_EVIDENCE = {
+    "no depth": np.zeros((H, W), np.uint16),
+    "25 m everywhere": np.full((H, W), 25000, np.uint16),
+    "0.2 m everywhere": np.full((H, W), 200, np.uint16),
+    "float32 0.29 m": np.full((H, W), 0.29, np.float32),
+}
+
+
+@pytest.mark.parametrize("depth", list(NO_EVIDENCE.values()), ids=list(NO_EVIDENCE))
+def test_a_frame_without_depth_in_range_or_landmarks_is_a_named_error(static_rt, depth):
+    from acdc_edge import NoDepthError
+
+    ir = GOOD_IR
+    far = np.array([[10.0, 10.0, 25.0], [20.0, 20.0, 0.1]])  # outside 0.3-20 m
+    off_frame = np.array([[-50.0, 10.0, 2.0], [10.0, 900.0, 2.0]])
+    for landmarks in (None, np.zeros((0, 3)), far, off_frame, np.zeros((H, W), np.float32)):
+        with pytest.raises(NoDepthError, match="no usable depth.*0.3-20 m") as info:
+            static_rt.complete(ir, depth, landmarks)
+        assert isinstance(info.value, ValueError)
+    # one measured pixel or one landmark in range is evidence: an answer, no error
+    one = depth.copy()
+    one[100, 100] = 2000 if one.dtype == np.uint16 else 2.0
+    assert static_rt.complete(ir, one).shape == (H, W)
+    assert static_rt.complete(ir, depth, np.array([[30.0, 40.0, 2.0]])).shape == (H, W)
+    sparse = np.zeros((H, W), np.float32)
+    sparse[40, 30] = 20.0  # the range's end is in it
+    assert static_rt.complete(ir, depth, sparse).shape == (H, W)
+
+
+def test_the_fixture_graph_does_not_keep_the_sensor_depth(static_rt):
+    # it adds 1e-3 IR to the depth: the warm-up measures that, and a resized frame's
+    # answer is then left as the model gave it
+    assert static_rt.keeps_sensor_depth is False
 
 
 def test_a_file_that_is_not_onnx(tmp_path):
@@ -702,8 +751,14 @@ def test_millimetres_as_metres_or_a_unit_depth_scale_is_implausible(static_rt):
     sparse[5, 5], sparse[9, 9] = 1500.0, 2000.0
     with pytest.raises(ValueError, match=r"landmarks \(sparse image\) are implausible"):
         static_rt.complete(ir, depth, sparse)
-    # a far but real scene (median 30 m, the D435's range ends at 65 m) is not an error
+    # a far but real scene (median 30 m, the D435's range ends at 65 m) is not
+    # implausible; beyond the model's 20 m it is a frame without usable depth
+    from acdc_edge import NoDepthError
+
     far = np.where(depth > 0, 30.0, 0.0).astype(np.float32)
+    with pytest.raises(NoDepthError, match="no usable depth"):
+        static_rt.complete(ir, far)
+    far[0, 0] = 19.0
     assert static_rt.complete(ir, far).shape == (H, W)
 
 

@@ -92,6 +92,47 @@ def test_every_d435_mode_in_the_same_mode_out(rt, mode):
     assert rt.framing(h, w).resized[0] == 480
 
 
+@pytest.fixture(scope="module")
+def sim_frames():
+    """One simulated ON frame per D435 mode (IR with dots, the SGBM sensor's z16 depth)."""
+    from acdc_edge.sim import SimConfig, SimulatedD435i
+
+    out = {}
+    for h, w in MODES:
+        cam = SimulatedD435i(SimConfig(seed=999, width=w, height=h))
+        out[(h, w)] = next(f for f in cam.frames(1) if f.emitter_on)
+    return out
+
+
+MODES = [(720, 1280), (480, 848), (480, 640), (360, 640), (240, 424)]
+
+
+@pytest.mark.parametrize("mode", MODES)
+def test_the_sensors_depth_comes_back_bit_for_bit_at_every_mode(rt, sim_frames, mode):
+    f = sim_frames[mode]
+    out = rt.complete(f.ir_left, f.depth)
+    # the sensor's own pixels, in the model's range (0.3-20 m) as float32 units x scale
+    sensor = f.depth.astype(np.float32) * np.float32(0.001)
+    measured = (sensor >= np.float32(0.3)) & (sensor <= np.float32(20.0))
+    assert measured.mean() > 0.5
+    np.testing.assert_array_equal(out[measured], sensor[measured])
+    assert rt.keeps_sensor_depth
+    # the same frame in float32 metres: the same answer
+    np.testing.assert_array_equal(rt.complete(f.ir_left, sensor), out)
+
+
+@pytest.mark.parametrize("units", [0, 25000, 200], ids=["no depth", "25 m", "0.2 m"])
+def test_a_frame_with_nothing_in_range_gets_no_answer(rt, units):
+    from acdc_edge import NoDepthError
+
+    ir, _, _ = d435_frame(3)
+    depth = np.full(ir.shape, units, np.uint16)
+    with pytest.raises(NoDepthError, match="no usable depth"):
+        rt.complete(ir, depth)
+    with pytest.raises(NoDepthError):
+        rt.complete(ir, depth, np.array([[10.0, 10.0, 25.0]]))  # a landmark out of range
+
+
 def test_the_int8_model_loads_by_name():
     if not shipped_models()["lite-int8"].is_file():
         with pytest.raises(FileNotFoundError, match="lite-int8.*missing from this install"):
@@ -106,7 +147,7 @@ def test_the_int8_model_loads_by_name():
 def test_the_runtime_never_imports_torch():
     code = (
         "import sys, numpy as np; from acdc_edge import AcdcRuntime; rt = AcdcRuntime(); "
-        "rt.complete(np.zeros((480, 848), np.uint8), np.zeros((480, 848), np.uint16)); "
+        "rt.complete(np.zeros((480, 848), np.uint8), np.full((480, 848), 2000, np.uint16)); "
         "assert 'torch' not in sys.modules, 'torch imported'"
     )
     subprocess.run([sys.executable, "-c", code], check=True, timeout=120)

@@ -113,6 +113,20 @@ def check_names(names: list[str] | tuple[str, ...]) -> list[str]:
     return names
 
 
+def _completion(runtime) -> Callable[[EvalFrame], np.ndarray]:
+    """The runtime's answer for a frame; none (zeros, not counted as complete) for a frame
+    with nothing measured in it, as the pipeline gives none."""
+    from acdc_edge.frame_checks import NoDepthError
+
+    def run(f: EvalFrame) -> np.ndarray:
+        try:
+            return runtime.complete(f.ir_left, f.depth, f.landmarks)
+        except NoDepthError:
+            return np.zeros(f.depth.shape, np.float32)
+
+    return run
+
+
 def build_method(name: str, calibration: StereoCalibration,
                  model: str | None = None) -> Method:
     """The method called ``name`` for frames of ``calibration``; RuntimeError when its
@@ -128,6 +142,5 @@ def build_method(name: str, calibration: StereoCalibration,
     if base == "acdc":
         from acdc_edge.runtime import AcdcRuntime
 
-        runtime = AcdcRuntime(arg or model)
-        return Method(name, lambda f: runtime.complete(f.ir_left, f.depth, f.landmarks))
+        return Method(name, _completion(AcdcRuntime(arg or model)))
     raise ValueError(f"unknown method {name!r}; choose from {list(METHODS)}")
