@@ -30,7 +30,7 @@ def command(name: str, help: str):
 
 def _load_commands() -> None:
     # Each module registers its subcommands on import.
-    from acdc_edge import cli_commands, cli_devices, cli_eval  # noqa: F401
+    from acdc_edge import cli_commands, cli_devices, cli_eval, cli_run  # noqa: F401
 
 
 class OneLineErrorParser(argparse.ArgumentParser):

@@ -1,5 +1,4 @@
-"""``acdc-edge devices``, ``acdc-edge record`` and ``run`` on a camera, a recording or a
-dataset (``--device realsense|oak|replay:FILE|dataset:DIR``)."""
+"""``acdc-edge devices`` and ``acdc-edge record``."""
 
 from __future__ import annotations
 
@@ -8,10 +7,10 @@ import json
 import logging
 import os
 import sys
-import threading
 from pathlib import Path
 
 from acdc_edge.cli import command
+from acdc_edge.cli_run import add_mode_argument, limited, mode_kwargs
 
 log = logging.getLogger("acdc_edge.cli")
 
@@ -20,166 +19,17 @@ NO_CAMERA_HINT = ("no camera connected. Without one: 'acdc-edge run --device sim
                   "'acdc-edge run --device replay:sim.db3' plays a recording")
 
 
-# -- run --device realsense | oak | replay:FILE | dataset:DIR --------------------------
-def parse_mode(text: str) -> tuple[int, int, int]:
-    """'848x480@30' -> (848, 480, 30)."""
-    try:
-        size, _, fps = text.lower().partition("@")
-        w, h = size.split("x")
-        mode = int(w), int(h), int(fps or 30)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"--mode must be WIDTHxHEIGHT@FPS (e.g. 848x480@30), "
-                                         f"got {text!r}") from None
-    if min(mode) <= 0:
-        raise argparse.ArgumentTypeError(f"--mode values must be > 0, got {text!r}")
-    return mode
-
-
-def add_mode_argument(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--mode", type=parse_mode, default=None,
-                   help="camera mode WIDTHxHEIGHT@FPS (RealSense default 848x480@30, the "
-                        "D435i's best depth mode; OAK default 640x400@30)")
-
-
-def add_live_arguments(p: argparse.ArgumentParser) -> None:
-    """The options of ``run`` that only a camera, a recording or a dataset uses."""
-    add_mode_argument(p)
-    p.add_argument("--realtime", action="store_true",
-                   help="replay:/dataset: pace frames by their timestamps (default: as fast "
-                        "as possible, none dropped)")
-    p.add_argument("--ply", action="store_true",
-                   help="also write ply/<timestamp>.ply point clouds (every 2nd pixel)")
-    p.add_argument("--show", action="store_true", help="show a window (needs a display)")
-    p.add_argument("--no-depth", action="store_true",
-                   help="do not write depth/<timestamp>.png (16-bit, millimetres)")
-    p.add_argument("--queue", type=int, default=2,
-                   help="frames the capture queue holds (default 2); when the model falls "
-                        "behind, the oldest frame of the newcomer's emitter state is dropped")
-
-
-def _status_printer(stream=None):
-    stream = stream if stream is not None else sys.stderr  # the one in use now
-    tty = stream.isatty()
-    state = {"n": 0}
-
-    def show(stats) -> None:
-        state["n"] += 1
-        if tty:
-            print("\r" + stats.status_line()[:160].ljust(160), end="", file=stream, flush=True)
-        elif state["n"] % 10 == 1:
-            print(stats.status_line(), file=stream, flush=True)
-
-    return show
-
-
-def run_live(args: argparse.Namespace) -> int:
-    """``run`` on any source but sim: capture thread -> pipeline -> sinks."""
-    from acdc_edge.data.writer import ensure_writable_dir
-    from acdc_edge.pipeline import Pipeline
-    from acdc_edge.runtime import AcdcRuntime
-    from acdc_edge.sinks import DepthPngSink, PlySink, PreviewSink, WindowSink
-    from acdc_edge.sources import open_source
-    from acdc_edge.sources.capture import CaptureThread
-
-    if args.queue < 1:
-        raise ValueError(f"--queue must be >= 1, got {args.queue}")
-    out = ensure_writable_dir(args.out, "--out")
-    providers = [p.strip() for p in args.providers.split(",")] if "," in args.providers \
-        else args.providers
-    runtime = AcdcRuntime(args.model, providers=providers, threads=args.threads,
-                          spin=args.spin)
-    source = open_source(args.device, realtime=args.realtime, **_mode_kwargs(args))
-    stop = threading.Event()
-    sinks: list = []
-    capture = None
-    stopped_by_user = False
-    error: BaseException | None = None
-    try:
-        print(f"device {source.describe()}")
-        print(f"model {runtime.model_path.name} on {runtime.providers[0]}")
-        c = source.calibration
-        pipe = Pipeline(c, runtime, use_landmarks=not args.no_landmarks)
-        if not args.no_depth:
-            sinks.append(DepthPngSink(out))
-        sinks.append(PreviewSink(out, c.depth_scale, args.device))
-        if args.ply:
-            sinks.append(PlySink(out, c))
-        if args.show:
-            sinks.append(WindowSink(stop=stop))
-        lossless = not source.realtime
-        capture = CaptureThread(_limited(source, args.frames), maxsize=args.queue,
-                                lossless=lossless)
-        try:
-            pipe.run(capture, sinks, stop=stop, on_status=_status_printer())
-        except KeyboardInterrupt:
-            stopped_by_user = True
-        except Exception as exc:  # reported after the outputs are closed
-            error = exc
-    finally:
-        if capture is not None:
-            capture.stop()
-        for sink in sinks:
-            try:
-                sink.close()
-            except Exception as exc:  # noqa: BLE001 - one failing sink must not hide the rest
-                log.warning("closing %s: %s", type(sink).__name__, exc)
-        source.close()
-    if sys.stderr.isatty():
-        print(file=sys.stderr)
-    stats = pipe.stats
-    summary = stats.summary()
-    summary["device"] = {"spec": args.device, "name": source.info.name,
-                         "serial": source.info.serial, "firmware": source.info.firmware}
-    summary["calibration"] = source.calibration.to_dict()
-    summary["model"] = {"name": runtime.model_name, "file": runtime.model_path.name}
-    summary["providers"] = runtime.providers
-    summary["stopped"] = "ctrl-c" if stopped_by_user else ("error" if error else "end")
-    summary["depth_pngs"] = 0 if args.no_depth else sinks[0].written
-    if error is not None:
-        summary["errors"].append(str(error))
-    from acdc_edge.cli import json_safe
-
-    (out / "summary.json").write_text(json.dumps(json_safe(summary), indent=2, allow_nan=False))
-    d = stats.demux
-    print(f"frames {stats.frames}: {stats.active} ON completed, {stats.passive} OFF tracked, "
-          f"{stats.skipped} skipped; emitter from {dict(stats.emitter_sources)}")
-    print(f"drops: capture queue {stats.capture_drops}, camera {stats.camera_drops()}; "
-          f"duplicates "
-          f"{d.get('duplicate', 0)}, reordered {d.get('reordered', 0)}, conflicts "
-          f"{d.get('conflict', 0)}" + (", metadata INVERTED" if stats.metadata_inverted else "")
-          + (f", emitter STUCK {'ON' if stats.stuck else 'OFF'}" if stats.stuck is not None
-             else "")
-          + (f"; no alternation seen in the image {d['flat_episodes']} time(s) (emitter stuck "
-             "or dots not visible)" if d.get("flat_episodes") else ""))
-    s = summary["stage_ms"]
-    stages = ", ".join(f"{k} {v['p50']:.1f}/{v['p99']:.1f}" for k, v in s.items())
-    print(f"{summary['completed_per_s']:.1f} ON frames/s over {stats.wall_s:.1f} s; "
-          f"landmarks per ON frame {summary['landmarks_per_active_frame']:.0f}; "
-          f"ms p50/p99: {stages}")
-    written = f"{sinks[0].written} depth PNGs in {out / 'depth'}, " if not args.no_depth else ""
-    print(f"wrote {written}preview {out / 'preview.png'}, summary {out / 'summary.json'}")
-    if stopped_by_user:
-        print("stopped (Ctrl-C)")
-    if error is not None:
-        raise error
-    return 0
-
-
-def _mode_kwargs(args: argparse.Namespace) -> dict:
-    if getattr(args, "mode", None) is None:
-        return {}
-    w, h, fps = args.mode
-    return {"width": w, "height": h, "fps": fps}
-
-
-def _limited(source, n: int | None):
-    for i, frame in enumerate(source):
-        yield frame
-        if n is not None and i + 1 >= n:
-            return
-
-
 # -- record -----------------------------------------------------------------------------
+def check_new_recording(path: Path, overwrite: bool) -> None:
+    """A recording is never replaced without ``--overwrite`` (a robot's session may be
+    the only copy); a folder at the path is never replaced."""
+    if path.is_dir():
+        raise ValueError(f"--out {path} is a folder; name the .db3 file to write")
+    if path.exists() and not overwrite:
+        raise ValueError(f"--out {path} exists ({path.stat().st_size / 1e6:.1f} MB): pass "
+                         "--overwrite to replace it, or choose another name")
+
+
 @command("record", "record a camera (or the simulator, a dataset) to a librealsense .db3")
 def add_record(p: argparse.ArgumentParser):
     p.add_argument("--device", default="sim",
@@ -188,7 +38,10 @@ def add_record(p: argparse.ArgumentParser):
     p.add_argument("--out", required=True, type=Path, help="the .db3 file to write")
     p.add_argument("--frames", type=int, default=None,
                    help="frames to record (sim: default 60; others: until the end or Ctrl-C)")
-    p.add_argument("--seed", type=int, default=0, help="random seed of the simulated device")
+    p.add_argument("--seed", type=int, default=0,
+                   help="random seed of the simulated device (default 0)")
+    p.add_argument("--overwrite", action="store_true",
+                   help="replace a recording already at --out (default: refuse)")
     add_mode_argument(p)
 
     def run(args: argparse.Namespace) -> int:
@@ -200,8 +53,11 @@ def add_record(p: argparse.ArgumentParser):
         if args.out.suffix != ".db3":
             raise ValueError(f"--out must end in .db3 (librealsense 2.59 writes rosbag2 / "
                              f"SQLite), got {args.out.name!r}")
-        args.out.parent.mkdir(parents=True, exist_ok=True)
         kind, arg = parse_device(args.device)
+        if kind == "replay" and Path(arg).resolve() == args.out.resolve():
+            raise ValueError(f"--out {args.out} is the recording being read (--device)")
+        check_new_recording(args.out, args.overwrite)
+        args.out.parent.mkdir(parents=True, exist_ok=True)
         counts = {"on": 0, "off": 0, "none": 0, "imu": 0}
 
         def count(frame) -> None:
@@ -216,14 +72,14 @@ def add_record(p: argparse.ArgumentParser):
         if kind == "realsense":
             from acdc_edge.sources.realsense import RealSenseSource
 
-            src = RealSenseSource(arg, record_to=args.out, **_mode_kwargs(args))
+            src = RealSenseSource(arg, record_to=args.out, **mode_kwargs(args))
         else:
             src = open_source(args.device, frames=args.frames or 60, seed=args.seed,
-                              **_mode_kwargs(args))
+                              **mode_kwargs(args))
         print(f"device {src.describe()}")
         try:
             if kind == "realsense":
-                for frame in _limited(src, args.frames):
+                for frame in limited(src, args.frames):
                     count(frame)
             else:
                 record_frames(args.out, src, src.calibration, src.info, args.frames, count)
@@ -290,11 +146,16 @@ def add_devices(p: argparse.ArgumentParser):
         usb = list_usb_cameras()
         sdk_serials = {d["serial"] for d in rs_list + oak_list}
         unopened = [u for u in (usb or []) if u.serial not in sdk_serials or u.problems()]
+        notes = [n for n in (rs_note, oak_note) if n]
+        if usb is None:
+            notes.append("the USB bus cannot be read here (no /sys/bus/usb, no pyusb)")
+        if not rs_list and not oak_list and not unopened:
+            notes.append(NO_CAMERA_HINT)
         if args.json:
             print(json.dumps({"cameras": rs_list + oak_list,
                               "usb": [dict(u.__dict__, problems=u.problems())
                                       for u in (usb or [])],
-                              "notes": [n for n in (rs_note, oak_note) if n]}, indent=2))
+                              "notes": notes}, indent=2))
             return 0
         for d in rs_list + oak_list:
             usb_txt = f"USB {d['usb']}" if d["sdk"] == "realsense" else d["usb"]
@@ -309,13 +170,8 @@ def add_devices(p: argparse.ArgumentParser):
                   + ("" if u.serial in sdk_serials else ": the SDK cannot open it"))
             for problem in u.problems():
                 print(f"          {problem}")
-        for note in (rs_note, oak_note):
-            if note:
-                print(f"note: {note}")
-        if usb is None:
-            print("note: the USB bus cannot be read here (no /sys/bus/usb, no pyusb)")
-        if not rs_list and not oak_list and not unopened:
-            print(NO_CAMERA_HINT)
+        for note in notes:
+            print(note if note == NO_CAMERA_HINT else f"note: {note}")
         return 0
 
     return run

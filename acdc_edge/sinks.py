@@ -1,7 +1,8 @@
 """Where completed frames go: 16-bit depth PNGs, a colourised preview, PLY point clouds,
-a window. Each sink is a callable taking a :class:`~acdc_edge.pipeline.CompletedFrame`
-with a ``close()``; what a sink has written is complete on disk after each call, so a
-run that stops (Ctrl-C, a pulled cable) leaves every frame before it intact.
+a window, the metrics against the ground truth (for sources that have one). Each sink
+is a callable taking a :class:`~acdc_edge.pipeline.CompletedFrame` with a ``close()``;
+what a sink has written is complete on disk after each call, so a run that stops
+(Ctrl-C, a pulled cable) leaves every frame before it intact.
 """
 
 from __future__ import annotations
@@ -94,6 +95,35 @@ class PreviewSink:
     def close(self) -> None:
         if self._last is not None:
             self._write()
+
+
+class MetricsSink:
+    """The paper's metrics (acdc_edge.eval.metrics) of the completed depth and of the
+    sensor's own depth against the ground truth, over the frames that carry one (the
+    simulator, a dataset with ground truth); nothing for the others."""
+
+    def __init__(self, depth_scale: float):
+        from acdc_edge.eval.metrics import DepthMetrics
+
+        self.depth_scale = depth_scale
+        self.metrics = {"sensor": DepthMetrics(), "acdc-edge": DepthMetrics()}
+
+    def __call__(self, done: CompletedFrame) -> None:
+        gt = done.frame.gt_depth
+        if gt is None:
+            return
+        sensor = done.frame.depth.astype(np.float32) * np.float32(self.depth_scale)
+        self.metrics["sensor"].add(sensor, gt, sensor)
+        self.metrics["acdc-edge"].add(done.dense, gt, sensor)
+
+    def means(self) -> dict | None:
+        """{method: {split: {metric: mean}}}, or None without a frame with ground truth."""
+        if not self.metrics["sensor"].images:
+            return None
+        return {name: m.mean() for name, m in self.metrics.items()}
+
+    def close(self) -> None:
+        pass
 
 
 def write_ply(path: Path, depth_m: np.ndarray, calibration: StereoCalibration,

@@ -105,7 +105,7 @@ def test_bad_frame_is_a_clear_error(runtime, camera):
 
 def test_run_command_writes_preview_and_summary(tmp_path, capsys):
     assert main(["run", "--device", "sim", "--out", str(tmp_path), "--frames", "6",
-                 "--threads", "1", "--save-depth"]) == 0
+                 "--threads", "1"]) == 0
     text = (tmp_path / "summary.json").read_text()
     # standard JSON (no NaN: a split without pixels is null) naming the model it ran
     summary = json.loads(text, parse_constant=lambda c: pytest.fail(f"non-standard {c}"))
@@ -114,7 +114,8 @@ def test_run_command_writes_preview_and_summary(tmp_path, capsys):
     assert (tmp_path / "preview.png").stat().st_size > 10_000
     assert len(list((tmp_path / "depth").glob("*.png"))) == 2
     assert summary["metrics"]["acdc-edge"]["all"]["completeness"] == 1.0
-    assert "complete() p50" in capsys.readouterr().out
+    out = capsys.readouterr().out
+    assert "complete " in out and "acdc-edge: abs_rel" in out
 
 
 def test_run_unknown_device(tmp_path, capsys):

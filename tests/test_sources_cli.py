@@ -135,6 +135,7 @@ def test_no_realsense_camera(tmp_path, device, message):
         assert res.returncode == 1
         lines = [x for x in res.stderr.splitlines() if "error" in x]
         assert len(lines) == 1 and message in lines[0], res.stderr
+    assert not (tmp_path / "o").exists()  # a run that cannot start leaves no folder
 
 
 def test_no_oak_device(tmp_path):
@@ -155,11 +156,84 @@ def test_devices_without_a_camera_says_how_to_go_on():
     res = acdc("devices", "--json", timeout=60)
     data = json.loads(res.stdout)
     assert set(data) == {"cameras", "usb", "notes"}
+    # the notes the table prints are in the JSON too
+    text_notes = [x.removeprefix("note: ") for x in acdc("devices", timeout=60).stdout
+                  .splitlines() if x.startswith(("note: ", "no camera connected"))]
+    assert text_notes and data["notes"] == text_notes
 
 
 def test_record_rejects_other_formats(tmp_path, capsys):
     assert main(["record", "--device", "sim", "--out", str(tmp_path / "x.bag")]) == 1
     assert ".db3" in capsys.readouterr().err
+
+
+def test_record_never_replaces_a_recording_without_overwrite(tmp_path, capsys):
+    import hashlib
+
+    from acdc_edge.sources.realsense import ReplaySource
+
+    path = tmp_path / "robot.db3"
+    args = ["record", "--device", "sim", "--mode", "212x120@30", "--frames", "3", "--out",
+            str(path)]
+    assert main(args) == 0
+    before = hashlib.sha256(path.read_bytes()).hexdigest()
+    capsys.readouterr()
+    assert main([*args, "--seed", "5"]) == 1
+    err = capsys.readouterr().err
+    assert len(err.splitlines()) == 1 and "exists" in err and "--overwrite" in err
+    assert hashlib.sha256(path.read_bytes()).hexdigest() == before  # the file on disk
+    assert main(["record", "--device", f"replay:{path}", "--out", str(path),
+                 "--overwrite"]) == 1
+    assert "is the recording being read" in capsys.readouterr().err
+    assert hashlib.sha256(path.read_bytes()).hexdigest() == before
+    assert main([*args, "--frames", "4", "--seed", "5", "--overwrite"]) == 0
+    with ReplaySource(path) as replay:
+        assert len(list(replay)) == 4  # the new recording replaced the old one
+
+
+def test_a_mode_a_recording_cannot_play_is_an_error(tmp_path, sim_recording, capsys):
+    out = tmp_path / "o"
+    assert main(["run", "--device", f"replay:{sim_recording}", "--mode", "1280x720",
+                 "--out", str(out)]) == 1
+    err = capsys.readouterr().err
+    assert len(err.splitlines()) == 1 and "plays at the mode it was made at" in err
+    assert not out.exists()
+
+
+def test_a_folder_given_as_a_recording_is_named(tmp_path, capsys):
+    assert main(["run", "--device", f"replay:{tmp_path}", "--out", str(tmp_path / "o")]) == 1
+    err = capsys.readouterr().err
+    assert "is a folder, not a recording" in err and "dataset:DIR" in err
+    assert not (tmp_path / "o").exists()
+
+
+def test_the_simulator_takes_the_same_path_as_every_source(tmp_path, capsys):
+    out = tmp_path / "sim"
+    assert main(["run", "--device", "sim", "--mode", "212x120@30", "--frames", "6", "--ply",
+                 "--realtime", "--out", str(out), "--threads", "1"]) == 0
+    printed = capsys.readouterr().out
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["active"] == 2 and summary["stopped"] == "end"
+    # depth PNGs without any option, as on every device, and the --ply clouds
+    pngs = sorted((out / "depth").glob("*.png"))
+    assert len(pngs) == len(list((out / "ply").glob("*.ply"))) == summary["depth_pngs"] == 2
+    cam = SimulatedD435i(SimConfig(seed=0, width=212, height=120))  # the same frames
+    times = {cam.timestamp_ns(i): i for i in range(6)}
+    for png in pngs:
+        f = cam.frame(times[int(png.stem)])
+        mm = cv2.imread(str(png), cv2.IMREAD_UNCHANGED)
+        ok = (f.gt_depth > 0.3) & (f.gt_depth < 10)
+        assert mm.shape == (120, 212)
+        assert np.mean(np.abs(mm[ok] / 1e3 - f.gt_depth[ok]) / f.gt_depth[ok]) < 0.25
+        measured = (f.depth >= 300) & (f.depth <= 20000)  # the sensor's own millimetres
+        np.testing.assert_array_equal(mm[measured], f.depth[measured])
+    # the ground truth's metrics; the sensor has no pixels in its holes: '-', never nan
+    assert summary["metrics"]["acdc-edge"]["all"]["completeness"] == 1.0
+    assert "holes: abs_rel -" in printed and "nan" not in printed
+    assert "wrote 2 depth PNGs" in printed
+    assert main(["run", "--device", "sim", "--mode", "212x120@30", "--frames", "4",
+                 "--no-depth", "--out", str(tmp_path / "bare"), "--threads", "1"]) == 0
+    assert not (tmp_path / "bare" / "depth").exists()
 
 
 def _interruptible() -> None:
@@ -213,6 +287,34 @@ def test_ctrl_c_stops_cleanly_and_flushes(tmp_path):
     assert summary["active"] - 1 <= len(pngs) <= summary["active"]
     assert not list((out / "depth").glob("*.tmp*"))
     assert all(cv2.imread(str(p), cv2.IMREAD_UNCHANGED) is not None for p in pngs)
+
+
+def test_ctrl_c_on_the_simulator_flushes_like_every_source(tmp_path):
+    import signal
+
+    out = tmp_path / "run"
+    proc = subprocess.Popen([sys.executable, "-m", "acdc_edge", "run", "--device", "sim",
+                             "--mode", "212x120@30", "--frames", "400", "--out", str(out),
+                             "--threads", "1"], stdout=subprocess.PIPE,
+                            stderr=subprocess.PIPE, text=True, preexec_fn=_interruptible)
+    try:
+        deadline = time.monotonic() + 90
+        while not _final_pngs(out) and time.monotonic() < deadline:
+            time.sleep(0.02)
+        proc.send_signal(signal.SIGINT)
+        rest, err = proc.communicate(timeout=60)
+    finally:
+        proc.kill()
+    assert proc.returncode == 0, err
+    assert "stopped (Ctrl-C)" in rest
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["stopped"] == "ctrl-c" and summary["frames"] < 400
+    pngs = _final_pngs(out)
+    assert len(pngs) == summary["depth_pngs"] >= 1
+    listed = (out / "depth" / "data.csv").read_text().splitlines()[1:]
+    assert sorted(line.split(",")[1] for line in listed) == sorted(p.name for p in pngs)
+    assert all(cv2.imread(str(p), cv2.IMREAD_UNCHANGED) is not None for p in pngs)
+    assert (out / "preview.png").stat().st_size > 0
 
 
 def test_ctrl_c_during_record_leaves_a_playable_file(tmp_path):

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import logging
+import os
 from pathlib import Path
 from typing import Protocol
 
@@ -47,6 +48,21 @@ def ensure_writable_dir(path: Path, what: str = "directory") -> Path:
         probe.unlink()
     except OSError as exc:
         raise OSError(f"{what} {path} is not writable: {exc.strerror or exc}") from exc
+    return path
+
+
+def check_writable_dir(path: Path, what: str = "directory") -> Path:
+    """Check, without creating anything, that ``path`` is a folder or can be made one
+    and written: it is a folder or absent, and its nearest existing parent is a
+    writable folder. Raises OSError naming ``what``."""
+    path = Path(path)
+    if path.exists() and not path.is_dir():
+        raise OSError(f"{what} {path} is a file, not a folder")
+    parent = path
+    while not parent.exists():
+        parent = parent.parent
+    if not parent.is_dir() or not os.access(parent, os.W_OK | os.X_OK):
+        raise OSError(f"{what} {path} is not writable: {parent} is not a writable folder")
     return path
 
 

@@ -43,13 +43,21 @@ def open_source(spec: str, *, frames: int | None = None, realtime: bool = False,
     """The source named by ``spec`` (see the module docstring), opened and streaming.
 
     ``frames`` bounds the simulator (it has no endless mode; default 40); ``realtime``
-    paces a recording or a dataset by its timestamps; ``width``/``height``/``fps`` pick a
-    live camera's mode (RealSense default 848x480 at 30, OAK 640x400 at 30)."""
+    paces the simulator, a recording or a dataset by its timestamps;
+    ``width``/``height``/``fps`` pick a camera's or the simulator's mode (RealSense and sim
+    default 848x480 at 30, OAK 640x400 at 30). A recording or a dataset plays at the mode
+    it was made at: a mode given for one is a ValueError, never ignored."""
     kind, arg = parse_device(spec)
+    mode = {k: v for k, v in (("width", width), ("height", height), ("fps", fps)) if v}
+    if mode and kind in ("replay", "dataset"):
+        raise ValueError(f"--mode picks the mode of a camera or of the simulator; {kind}:"
+                         f"{arg} plays at the mode it was made at (leave --mode out)")
     if kind == "sim":
+        from acdc_edge.sim import SimConfig
         from acdc_edge.sources.sim import SimSource
 
-        return SimSource(frames or 40, seed=seed)
+        config = SimConfig(seed=seed, **mode)
+        return SimSource(frames or 40, config=config, realtime=realtime)
     if kind == "replay":
         from acdc_edge.sources.realsense import ReplaySource
 

@@ -4,7 +4,8 @@ with the calibration it was captured with, and one error type for what can go wr
 from __future__ import annotations
 
 import logging
-from collections.abc import Iterator
+import time
+from collections.abc import Iterable, Iterator
 from dataclasses import dataclass, field
 
 from acdc_edge.calibration import StereoCalibration
@@ -29,6 +30,22 @@ class DeviceInfo:
     firmware: str = ""
     usb: str = ""  # the USB type the SDK reports ("3.2", "2.1"), "" when not USB
     extra: dict = field(default_factory=dict)
+
+
+def paced(frames: Iterable[StreamFrame]) -> Iterator[StreamFrame]:
+    """The frames of a recording, a dataset or the simulator at the pace of their
+    timestamps, as the camera delivered them: each is held until its time after the first
+    one comes, and arrives (``arrival_s``, ``time.perf_counter()``) then."""
+    t0 = wall0 = None
+    for frame in frames:
+        now = time.perf_counter()
+        if t0 is None:
+            t0, wall0 = frame.timestamp_ns, now
+        due = wall0 + (frame.timestamp_ns - t0) * 1e-9
+        if due > now:
+            time.sleep(due - now)
+        frame.arrival_s = max(now, due)
+        yield frame
 
 
 class FrameSource:

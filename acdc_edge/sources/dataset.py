@@ -3,7 +3,6 @@ and the released ACDC D435i data alike, through :class:`~acdc_edge.data.reader.S
 
 from __future__ import annotations
 
-import time
 from collections.abc import Iterator
 from pathlib import Path
 
@@ -12,7 +11,7 @@ import numpy as np
 from acdc_edge.data.csvfile import DatasetError
 from acdc_edge.data.reader import Sequence, list_sequences
 from acdc_edge.pipeline import StreamFrame
-from acdc_edge.sources.base import DeviceInfo, FrameSource, SourceError
+from acdc_edge.sources.base import DeviceInfo, FrameSource, SourceError, paced
 
 
 def _open_sequence(path: Path) -> Sequence:
@@ -56,10 +55,12 @@ class DatasetSource(FrameSource):
                                extra={"frames": len(self.sequence)})
 
     def _frames(self) -> Iterator[StreamFrame]:
+        return paced(self._read()) if self.realtime else self._read()
+
+    def _read(self) -> Iterator[StreamFrame]:
         seq = self.sequence
         imu = seq.imu
         prev_t = None
-        wall0 = None
         for i, t in enumerate(seq.timestamps.tolist()):
             try:
                 ir0, ir1, depth = seq.ir0(i), seq.ir1(i), seq.depth0(i)
@@ -70,12 +71,6 @@ class DatasetSource(FrameSource):
             if imu is not None and prev_t is not None:
                 rows = imu[(imu[:, 0] >= prev_t) & (imu[:, 0] < t)]
             prev_t = t
-            if self.realtime:
-                now = time.perf_counter()
-                wall0 = now if wall0 is None else wall0
-                due = wall0 + (t - int(seq.timestamps[0])) * 1e-9
-                if due > now:
-                    time.sleep(due - now)
             yield StreamFrame(int(t), ir0, ir1, depth, bool(seq.emitter_on[i]),
                               None if rows is None else np.ascontiguousarray(rows), gt,
                               frame_number=i)

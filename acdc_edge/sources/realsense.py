@@ -29,7 +29,7 @@ import numpy as np
 
 from acdc_edge.calibration import StereoCalibration
 from acdc_edge.pipeline import StreamFrame
-from acdc_edge.sources.base import DeviceInfo, FrameSource, SourceError
+from acdc_edge.sources.base import DeviceInfo, FrameSource, SourceError, paced
 
 log = logging.getLogger(__name__)
 
@@ -418,6 +418,9 @@ class ReplaySource(_SensorStreams):
     def __init__(self, path: str | Path, realtime: bool = False, imu: bool = True):
         rs = import_rs()
         self.path = Path(path)
+        if self.path.is_dir():
+            raise SourceError(f"{self.path} is a folder, not a recording: name the .db3 "
+                              "(or .bag) file, or use dataset:DIR for a dataset folder")
         if not self.path.is_file():
             raise SourceError(f"{self.path}: recording not found")
         if self.path.suffix not in (".db3", ".bag"):
@@ -461,18 +464,11 @@ class ReplaySource(_SensorStreams):
                 f"corrupt recording?)")
 
     def _frames(self) -> Iterator[StreamFrame]:
-        t0 = wall0 = None
+        if self.realtime:  # each "arrives" when the camera would give it
+            yield from paced(super()._frames())
+            return
         for frame in super()._frames():
-            if self.realtime:
-                now = time.perf_counter()
-                if t0 is None:
-                    t0, wall0 = frame.timestamp_ns, now
-                due = wall0 + (frame.timestamp_ns - t0) * 1e-9
-                if due > now:
-                    time.sleep(due - now)
-                frame.arrival_s = max(now, due)  # it "arrives" when the camera would give it
-            else:
-                frame.arrival_s = time.perf_counter()
+            frame.arrival_s = time.perf_counter()
             yield frame
 
     def close(self) -> None:

@@ -5,7 +5,7 @@ from __future__ import annotations
 from collections.abc import Iterator
 
 from acdc_edge.pipeline import StreamFrame, sim_stream
-from acdc_edge.sources.base import DeviceInfo, FrameSource
+from acdc_edge.sources.base import DeviceInfo, FrameSource, paced
 
 
 class SimSource(FrameSource):
@@ -15,11 +15,12 @@ class SimSource(FrameSource):
     Args:
         frames: how many frames (the simulator renders each; there is no endless mode).
         camera: a SimulatedD435i; None makes one from ``config`` / ``seed``.
+        realtime: pace the frames by their timestamps (the simulator renders slower than
+            30 fps on a CPU, so this only holds back frames that come early).
     """
 
-    realtime = False
-
-    def __init__(self, frames: int, camera=None, seed: int = 0, config=None):
+    def __init__(self, frames: int, camera=None, seed: int = 0, config=None,
+                 realtime: bool = False):
         from acdc_edge.sim import SimConfig, SimulatedD435i
 
         if frames < 1:
@@ -27,10 +28,12 @@ class SimSource(FrameSource):
         self.camera = camera if camera is not None else SimulatedD435i(
             config if config is not None else SimConfig(seed=seed))
         self.frames = int(frames)
+        self.realtime = bool(realtime)
         self.calibration = self.camera.calibration
         cfg = self.camera.config
         self.info = DeviceInfo("sim", "acdc-edge simulated D435i", f"SIM{cfg.seed:06d}",
                                extra={"fps": cfg.fps, "imu_rate_hz": cfg.imu_rate_hz})
 
     def _frames(self) -> Iterator[StreamFrame]:
-        return iter(sim_stream(self.camera, self.frames))
+        frames = sim_stream(self.camera, self.frames)
+        return paced(frames) if self.realtime else iter(frames)
