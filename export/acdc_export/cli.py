@@ -1,4 +1,4 @@
-"""The ``acdc-export`` command line: train, onnx, quantize.
+"""The ``acdc-export`` command line: train, curves, onnx, quantize.
 
 Each subcommand lives in the module that implements it, as ``add_cli(subparsers)``;
 this file only wires them, so the torch side imports lazily per command.
@@ -11,8 +11,12 @@ import importlib
 import sys
 from collections.abc import Sequence
 
-from acdc_edge.cli import run_parsed
+from acdc_edge.cli import add_verbose, run_parsed
 from acdc_export import __version__
+
+DESCRIPTION = ("The torch side of acdc-edge: train ACDC-Net self-supervised (train), plot "
+               "its curves (curves), export it to the runtime's ONNX contract (onnx) and "
+               "quantise that to int8 (quantize).")
 
 # subcommand modules, each defining add_cli(subparsers) that registers its parser
 # with set_defaults(_run=callable(args) -> int)
@@ -21,9 +25,9 @@ COMMAND_MODULES = ("acdc_export.train", "acdc_export.onnx_export", "acdc_export.
 
 
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(prog="acdc-export", description=__doc__.splitlines()[0])
+    parser = argparse.ArgumentParser(prog="acdc-export", description=DESCRIPTION)
     parser.add_argument("--version", action="version", version=f"acdc-export {__version__}")
-    parser.add_argument("-v", "--verbose", action="count", default=0)
+    add_verbose(parser, top=True)
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
     for name in COMMAND_MODULES:
         try:
@@ -33,6 +37,9 @@ def build_parser() -> argparse.ArgumentParser:
                 raise
             continue
         module.add_cli(sub)
+    for p in sub.choices.values():  # -v after the command too, as before it
+        if not any("-v" in a.option_strings for a in p._actions):
+            add_verbose(p, top=False)
     return parser
 
 

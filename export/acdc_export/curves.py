@@ -107,7 +107,9 @@ def run(args: argparse.Namespace) -> int:
 
 def add_cli(subparsers) -> None:
     p = subparsers.add_parser("curves", help="plot training / validation curves of runs",
-                              description=__doc__.splitlines()[0])
+                              description="Plot the training loss terms and the validation "
+                              "metrics of training runs (their TensorBoard files) into one "
+                              "PNG.")
     p.add_argument("runs", nargs="+", help="run folders (acdc-export train --out)")
     p.add_argument("--out", required=True, help="PNG to write")
     p.add_argument("--ref", action="append", metavar="NAME=VALUE",

@@ -90,10 +90,26 @@ def set_card(proto: onnx.ModelProto, card: dict[str, Any]) -> None:
         entry.value = json.dumps(value, sort_keys=True)
 
 
+def load_onnx(path: str | Path, load_external_data: bool = True) -> onnx.ModelProto:
+    """``onnx.load``, with a file that is not ONNX (protobuf's DecodeError, an empty or
+    truncated file) as one ValueError naming it; a missing file stays FileNotFoundError."""
+    path = Path(path)
+    if not path.is_file():
+        raise FileNotFoundError(f"{path}: no such ONNX file")
+    try:
+        proto = onnx.load(str(path), load_external_data=load_external_data)
+    except Exception as exc:  # noqa: BLE001 - protobuf raises its own DecodeError
+        raise ValueError(f"{path} is not an ONNX model ({type(exc).__name__}: "
+                         f"{str(exc).splitlines()[0] if str(exc) else 'unreadable'})") from exc
+    if not proto.graph.node:
+        raise ValueError(f"{path} is not an ONNX model (no graph in it)")
+    return proto
+
+
 def read_card(proto_or_path: onnx.ModelProto | str | Path) -> dict[str, Any]:
     proto = proto_or_path
     if not isinstance(proto, onnx.ModelProto):
-        proto = onnx.load(str(proto_or_path), load_external_data=False)
+        proto = load_onnx(proto_or_path, load_external_data=False)
     return {
         p.key[len("acdc.") :]: json.loads(p.value)
         for p in proto.metadata_props
@@ -103,7 +119,7 @@ def read_card(proto_or_path: onnx.ModelProto | str | Path) -> dict[str, Any]:
 
 def write_card(path: str | Path, card: dict[str, Any]) -> None:
     """Replace the card of the ONNX file at ``path``."""
-    proto = onnx.load(str(path))
+    proto = load_onnx(path)
     set_card(proto, card)
     onnx.checker.check_model(proto)
     onnx.save(proto, str(path))

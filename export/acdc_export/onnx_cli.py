@@ -67,7 +67,11 @@ def _run(args: argparse.Namespace) -> int:
 
 
 def add_cli(subparsers: argparse._SubParsersAction) -> None:
-    p = subparsers.add_parser("onnx", help="export a checkpoint to ONNX (the runtime's contract)")
+    p = subparsers.add_parser(
+        "onnx", help="export a checkpoint to ONNX (the runtime's contract)",
+        description="Export an AcdcNet checkpoint to ONNX in the runtime's graph contract "
+        "(acdc_edge.runtime), check it against torch on parity frames and write its model "
+        "card into the graph; with --eval-data also measure it on held-out frames.")
     p.add_argument("--checkpoint", required=True, help="an AcdcNet checkpoint (.pt)")
     p.add_argument("--out", required=True, help="the .onnx file to write")
     p.add_argument("--dynamic", action="store_true", help="symbolic H and W (multiples of 32)")
@@ -93,12 +97,14 @@ def add_cli(subparsers: argparse._SubParsersAction) -> None:
     )
     p.add_argument("--data", help="dataset root for parity frames (default: synthetic frames)")
     p.add_argument("--split", default=None, help="split of --data (e.g. train)")
-    p.add_argument("--parity-frames", type=int, default=2)
+    p.add_argument("--parity-frames", type=int, default=2,
+                   help="frames the export is checked on against torch (default 2)")
     p.add_argument("--card-json", help="JSON file of card fields to add (e.g. notes)")
     p.add_argument(
         "--eval-data",
         help="dataset root of held-out test frames: their measured metrics go into the card",
     )
-    p.add_argument("--eval-frames", type=int, default=20)
+    p.add_argument("--eval-frames", type=int, default=20,
+                   help="held-out frames of --eval-data measured into the card (default 20)")
     p.add_argument("--eval-split", default=None, help="split of --eval-data (e.g. test)")
     p.set_defaults(_run=_run)

@@ -32,6 +32,7 @@ from __future__ import annotations
 import copy
 import logging
 import tempfile
+import warnings
 from collections.abc import Iterable
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -121,7 +122,12 @@ def to_onnx(
     axes = {n: {2: "H", 3: "W"} for n in (*NETWORK_INPUTS, OUTPUT_NAME)} if dynamic else None
     with tempfile.TemporaryDirectory() as tmp:
         raw = Path(tmp) / "raw.onnx"
-        with torch.no_grad():
+        with torch.no_grad(), warnings.catch_warnings():
+            # the TorchScript exporter warns three times that it does not constant-fold
+            # a Slice with a step (strided indexing); the graph's answers do not depend
+            # on it (the parity check below), and onnxslim simplifies the graph after
+            warnings.filterwarnings("ignore", message="Constant folding - Only steps=1",
+                                    category=UserWarning)
             torch.onnx.export(
                 frozen,
                 args,

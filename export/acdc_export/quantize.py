@@ -226,12 +226,18 @@ def _run(args: argparse.Namespace) -> int:
 
 
 def add_cli(subparsers: argparse._SubParsersAction) -> None:
-    p = subparsers.add_parser("quantize", help="int8 static QDQ quantisation of an fp32 ONNX")
+    p = subparsers.add_parser(
+        "quantize", help="int8 static QDQ quantisation of an fp32 ONNX",
+        description="Quantise an fp32 model of the runtime's contract to int8 (static QDQ, "
+        "calibrated on simulator frames), measure its accuracy drop on held-out frames and "
+        "its latency against fp32, and write it with its card.")
     p.add_argument("--model", required=True, help="the fp32 .onnx (from `acdc-export onnx`)")
     p.add_argument("--out", required=True, help="the int8 .onnx to write")
     p.add_argument("--data", help="dataset root of simulator frames (default: synthetic)")
-    p.add_argument("--calib-frames", type=int, default=16)
-    p.add_argument("--eval-frames", type=int, default=20, help="held-out frames for the drop")
+    p.add_argument("--calib-frames", type=int, default=16,
+                   help="frames the activations are calibrated on (default 16)")
+    p.add_argument("--eval-frames", type=int, default=20,
+                   help="held-out frames the accuracy drop is measured on (default 20)")
     p.add_argument(
         "--eval-data",
         help="dataset root of the held-out frames (default: --data, "

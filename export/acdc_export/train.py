@@ -327,7 +327,9 @@ def run(args: argparse.Namespace) -> int:
 
 def add_cli(subparsers) -> None:
     p = subparsers.add_parser("train", help="train ACDC-Net on a dataset of sequences",
-                              description=__doc__.splitlines()[0])
+                              description="Train ACDC-Net self-supervised on a dataset of "
+                              "sequences with the paper's losses (no ground truth); resumes "
+                              "from OUT/last.pt.")
     p.add_argument("--data", required=True, help="folder of sequences (<seq>/ir0/data.csv)")
     p.add_argument("--config", help="JSON/YAML file merged over acdc_export.config.default_conf")
     p.add_argument("--out", help="checkpoint / TensorBoard folder (default runs/<backbone>)")
