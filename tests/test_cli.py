@@ -183,3 +183,14 @@ def test_json_safe_writes_standard_json():
     text = json.dumps(json_safe(obj), allow_nan=False)
     assert json.loads(text) == {"a": None, "b": [1.5, None], "c": [1, 2],
                                 "d": {"e": 2.5, "f": None, "g": "x"}, "3": [None, -1]}
+
+
+def test_synth_leaks_no_numpy_warnings(tmp_path):
+    import warnings
+
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        assert main(["synth", "--out", str(tmp_path / "d"), "--sequences", "6", "--frames",
+                     "3", "--landmarks", "none"]) == 0
+    assert [f"{w.filename}:{w.lineno}: {w.message}" for w in caught
+            if issubclass(w.category, RuntimeWarning)] == []

@@ -190,7 +190,8 @@ class SimulatedD435i:
         z_seen = cv2.remap(
             left.z, u_proj, rows, cv2.INTER_NEAREST, borderMode=cv2.BORDER_CONSTANT, borderValue=0.0
         )
-        lit = np.abs(z_seen - right.z) <= np.float32(0.01) + np.float32(0.01) * right.z
+        with np.errstate(invalid="ignore"):  # inf - inf (a ray to nothing) is NaN: unlit
+            lit = np.abs(z_seen - right.z) <= np.float32(0.01) + np.float32(0.01) * right.z
         lit &= u_proj <= np.float32(self.calibration.width - 1)
         return np.where(lit, dots, np.float32(0.0))
 

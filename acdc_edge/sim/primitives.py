@@ -341,8 +341,10 @@ class Room:
                 if not m.any():
                     continue
                 other = 1 - op.axis
-                p_other = F32(o[other]) + t * D[other]
-                p_z = F32(o[2]) + t * D[2]
+                with np.errstate(invalid="ignore"):  # t = inf along a ray parallel to an
+                    # axis: inf * 0 is NaN, which no opening's bounds hold
+                    p_other = F32(o[other]) + t * D[other]
+                    p_z = F32(o[2]) + t * D[2]
                 m &= (p_other >= op.a0) & (p_other <= op.a1) & (p_z >= op.z0) & (p_z <= op.z1)
                 through |= m
             if through.any():
