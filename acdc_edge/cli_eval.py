@@ -102,9 +102,10 @@ def add_eval(p: argparse.ArgumentParser):
     p.add_argument("--model", type=Path, default=None, help="ONNX model of 'acdc' (default: "
                    "shipped)")
     p.add_argument("--max-frames", type=_positive_int("--max-frames", 1), default=None,
-                   help="active frames per sequence at most")
+                   help="active frames per sequence at most (default: all)")
     p.add_argument("--out", type=Path, default=None,
-                   help="write table.md, table.csv, per_image.csv, results.json here")
+                   help="write table.md, table.csv, per_image.csv, results.json here "
+                   "(default: none; the table is only printed)")
     p.add_argument("--json", type=Path, default=None, help="also write results.json here")
     p.add_argument("--figure", type=Path, default=None,
                    help="write the qualitative comparison here (.png/.jpg)")
@@ -187,10 +188,12 @@ def add_map(p: argparse.ArgumentParser):
     p.add_argument("--data", required=True, type=Path, help="dataset folder")
     p.add_argument("--sequence", default=None,
                    help="sequence name (default: the first of --split)")
-    p.add_argument("--split", default="test", help="split to take the sequence from, or 'all'")
+    p.add_argument("--split", default="test",
+                   help="split to take the sequence from, or 'all' (default test)")
     p.add_argument("--methods", default="sensor,acdc",
                    help="comma-separated eval methods to map (default sensor,acdc)")
-    p.add_argument("--model", type=Path, default=None, help="ONNX model of 'acdc'")
+    p.add_argument("--model", type=Path, default=None,
+                   help="ONNX model of 'acdc' (default: shipped)")
     p.add_argument("--poses", choices=("tracker", "gt"), default="tracker",
                    help="poses to fuse with (default: the tracker's, position_ssw/)")
     p.add_argument("--voxel", type=_positive_float("--voxel"), default=0.02,
@@ -198,7 +201,7 @@ def add_map(p: argparse.ArgumentParser):
     p.add_argument("--depth-max", type=_positive_float("--depth-max"), default=3.0,
                    help="fuse depth up to this many metres (default 3, the D435i's ideal range)")
     p.add_argument("--max-frames", type=_positive_int("--max-frames", 1), default=None,
-                   help="active frames to fuse at most")
+                   help="active frames to fuse at most (default: all)")
     p.add_argument("--out", required=True, type=Path,
                    help="write <method>.ply, gt.ply, map.md, map.json, map.png here")
 
@@ -209,7 +212,7 @@ def add_map(p: argparse.ArgumentParser):
         from tqdm import tqdm
 
         from acdc_edge.data import Sequence
-        from acdc_edge.data.writer import ensure_writable_dir
+        from acdc_edge.data.writer import check_writable_dir, ensure_writable_dir
         from acdc_edge.eval.evaluate import split_sequences
         from acdc_edge.mapping.compare import compare_maps, markdown_map_table
         from acdc_edge.mapping.tsdf import TsdfConfig, import_open3d
@@ -224,11 +227,12 @@ def add_map(p: argparse.ArgumentParser):
                 raise ValueError(f"split {args.split!r} of {args.data} has no sequence")
             seq_dir = seqs[0]
         n = len(Sequence.open(seq_dir).active_indices[:args.max_frames])
-        out = ensure_writable_dir(args.out, "--out")
+        check_writable_dir(args.out, "--out")  # made once there is something to write
         cfg = TsdfConfig(voxel_size=args.voxel, depth_max=args.depth_max)
         with tqdm(total=n, unit="frame", desc="map") as bar:
             cmp = compare_maps(seq_dir, methods, None if args.model is None else str(args.model),
                                cfg, args.poses, args.max_frames, on_frame=lambda: bar.update(1))
+        out = ensure_writable_dir(args.out, "--out")
         for name, mesh in cmp.meshes.items():
             mesh.write_ply(out / f"{name.replace(':', '-').replace('/', '-')}.ply")
         cmp.reference.write_ply(out / "gt.ply")

@@ -194,3 +194,17 @@ def test_synth_leaks_no_numpy_warnings(tmp_path):
                      "3", "--landmarks", "none"]) == 0
     assert [f"{w.filename}:{w.lineno}: {w.message}" for w in caught
             if issubclass(w.category, RuntimeWarning)] == []
+
+
+def test_every_option_with_a_default_states_it_in_its_help():
+    import argparse
+
+    from acdc_edge.cli import build_parser
+
+    sub = next(a for a in build_parser()._actions if isinstance(a, argparse._SubParsersAction))
+    silent = [(name, a.option_strings or [a.dest]) for name, p in sub.choices.items()
+              for a in p._actions
+              if not isinstance(a, (argparse._HelpAction, argparse._CountAction))
+              and a.default not in (None, False, argparse.SUPPRESS)
+              and "default" not in (a.help or "")]
+    assert not silent
