@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import sys
 
 import pytest
 
@@ -208,3 +209,53 @@ def test_every_option_with_a_default_states_it_in_its_help():
               and a.default not in (None, False, argparse.SUPPRESS)
               and "default" not in (a.help or "")]
     assert not silent
+
+
+def _terminal(columns: int):
+    """A real terminal (a pty) of ``columns`` columns: (the file the program writes to,
+    the descriptor its screen is read from)."""
+    import fcntl
+    import os
+    import struct
+    import termios
+
+    screen, tty = os.openpty()
+    fcntl.ioctl(tty, termios.TIOCSWINSZ, struct.pack("HHHH", 24, columns, 0, 0))
+    return os.fdopen(tty, "w"), screen
+
+
+def _screen(fd) -> str:
+    import os
+
+    os.set_blocking(fd, False)
+    try:
+        return os.read(fd, 1 << 16).decode()
+    except BlockingIOError:
+        return ""
+
+
+@pytest.mark.parametrize("stdout_on_terminal", [True, False])
+def test_the_status_line_is_rewritten_in_place_only_on_a_terminal(monkeypatch, tmp_path,
+                                                                   stdout_on_terminal):
+    import io
+
+    from acdc_edge.cli_run import end_status_line, status_printer
+    from acdc_edge.pipeline import PipelineStats
+
+    err, screen = _terminal(columns=80)
+    out, out_screen = _terminal(columns=80) if stdout_on_terminal else (io.StringIO(), None)
+    monkeypatch.setattr(sys, "stderr", err)
+    monkeypatch.setattr(sys, "stdout", out)
+    monkeypatch.setenv("COLUMNS", "80")
+    show = status_printer(every=2)
+    stats = PipelineStats(frames=1000, active=480, skipped=1)
+    for _ in range(6):
+        show(stats)
+    end_status_line()
+    err.flush()
+    text = _screen(screen).replace("\r\n", "\n")  # the terminal's own newline
+    if stdout_on_terminal:  # one line, rewritten, never wider than the terminal
+        assert text.count("\r") == 6 and all(len(p.rstrip("\n")) <= 80
+                                              for p in text.split("\r"))
+    else:  # the report goes to a file: whole lines, every 2nd status, no carriage return
+        assert "\r" not in text and len(text.splitlines()) == 3
