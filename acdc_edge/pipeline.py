@@ -22,7 +22,7 @@ from __future__ import annotations
 import logging
 import threading
 import time
-from collections import Counter, deque
+from collections import Counter
 from collections.abc import Callable, Iterable
 from dataclasses import dataclass, field
 
@@ -37,7 +37,7 @@ log = logging.getLogger(__name__)
 
 # end_to_end: frame arrival -> sinks done; to_depth: frame arrival -> complete() returned
 STAGES = ("demux", "track", "complete", "sinks", "to_depth", "end_to_end")
-_KEEP = 100_000  # timings kept per stage for the percentiles (bounded memory)
+RECENT = 10_000  # values kept per series for the percentiles: the last 5 min at 30 fps
 
 
 @dataclass
@@ -73,8 +73,39 @@ class CompletedFrame:
     tracker_state: str
 
 
-def _percentile(values, q: float) -> float:
-    return float(np.percentile(np.asarray(values), q)) if len(values) else float("nan")
+def _percentile(values: Recent | np.ndarray, q: float) -> float:
+    if isinstance(values, Recent):
+        values = values.values()
+    return float(np.percentile(values, q)) if len(values) else float("nan")
+
+
+class Recent:
+    """The last ``size`` values of a series (milliseconds, counts) in a ring taken once,
+    up front, so a run of hours does not grow; with the count and the mean of all the
+    values of the run."""
+
+    def __init__(self, size: int = RECENT) -> None:
+        self._ring = np.full(size, np.nan)  # written now: its pages are resident from here
+        self.count = 0
+        self._sum = 0.0
+
+    def append(self, value: float) -> None:
+        self._ring[self.count % len(self._ring)] = value
+        self.count += 1
+        self._sum += value
+
+    def __len__(self) -> int:
+        return min(self.count, len(self._ring))
+
+    def values(self, last: int | None = None) -> np.ndarray:
+        """The last ``last`` (default: all kept) values, oldest first (a copy)."""
+        n = len(self) if last is None else min(last, len(self))
+        end = self.count % len(self._ring)
+        return np.roll(self._ring, -end)[len(self._ring) - n:] if n else np.zeros(0)
+
+    def mean(self) -> float:
+        """The mean of every value of the run (not only those kept); NaN before any."""
+        return self._sum / self.count if self.count else float("nan")
 
 
 @dataclass
@@ -88,9 +119,9 @@ class PipelineStats:
     no_depth: int = 0  # ON frames with nothing measured in range: not completed
     emitter_sources: Counter = field(default_factory=Counter)
     tracker_states: Counter = field(default_factory=Counter)
-    landmarks: deque = field(default_factory=lambda: deque(maxlen=_KEEP))
-    latency_ms: deque = field(default_factory=lambda: deque(maxlen=_KEEP))
-    stage_ms: dict = field(default_factory=lambda: {s: deque(maxlen=_KEEP) for s in STAGES})
+    landmarks: Recent = field(default_factory=Recent)
+    latency_ms: Recent = field(default_factory=Recent)
+    stage_ms: dict = field(default_factory=lambda: {s: Recent() for s in STAGES})
     imu_late: int = 0  # IMU rows not after the last one passed on (dropped)
     capture_drops: int = 0  # frames the capture queue dropped (a slow consumer)
     demux: dict = field(default_factory=dict)  # the demultiplexer's counts
@@ -112,16 +143,16 @@ class PipelineStats:
         """One line: completed fps, p50/p99 of the stages, drops, landmarks per frame."""
         parts = [f"{self.frames} frames", f"{self.active} ON at {self.completed_fps():.1f}/s"]
         for stage in ("complete", "to_depth"):
-            v = list(self.stage_ms[stage])[-300:]
-            if v:
+            v = self.stage_ms[stage].values(300)
+            if len(v):
                 parts.append(f"{stage} p50 {_percentile(v, 50):.0f} p99 "
                              f"{_percentile(v, 99):.0f} ms")
         parts.append(f"drops {self.capture_drops} queue + {self.camera_drops()} camera, "
                      f"skipped {self.skipped}")
         if self.no_depth:
             parts.append(f"NO DEPTH {self.no_depth}")
-        if self.landmarks:
-            parts.append(f"landmarks {np.mean(list(self.landmarks)[-30:]):.0f}")
+        if len(self.landmarks):
+            parts.append(f"landmarks {np.mean(self.landmarks.values(30)):.0f}")
         if self.stuck is not None:
             parts.append(f"EMITTER STUCK {'ON' if self.stuck else 'OFF'}")
         elif self.flat:
@@ -140,12 +171,13 @@ class PipelineStats:
             "metadata_inverted": self.metadata_inverted,
             "emitter_stuck": None if self.stuck is None else ("on" if self.stuck else "off"),
             "tracker_states": dict(self.tracker_states),
-            "landmarks_per_active_frame": float(np.mean(self.landmarks)) if self.landmarks
+            "landmarks_per_active_frame": self.landmarks.mean() if len(self.landmarks)
             else 0.0,
             "complete_ms_p50": _percentile(self.latency_ms, 50),
             "complete_ms_p99": _percentile(self.latency_ms, 99),
             "stage_ms": {s: {"p50": _percentile(v, 50), "p99": _percentile(v, 99)}
                          for s, v in self.stage_ms.items() if len(v)},
+            "percentiles_over": f"the last {RECENT} values of each stage",
             "capture_drops": self.capture_drops,
             "camera_drops": self.camera_drops(),
             "imu_late_rows": self.imu_late,

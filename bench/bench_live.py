@@ -30,6 +30,7 @@ import psutil
 from acdc_edge.pipeline import Pipeline
 from acdc_edge.runtime import AcdcRuntime
 from acdc_edge.sinks import DepthPngSink
+from acdc_edge.sources.base import paced
 from acdc_edge.sources.capture import CaptureThread
 from acdc_edge.sources.realsense import ReplaySource
 from acdc_edge.sources.recording import record_frames
@@ -46,13 +47,17 @@ def make_recording(path: Path, frames: int, seed: int) -> None:
           f"{time.perf_counter() - t0:.0f} s")
 
 
-def paced_loop(path: Path, total: int):
+def looped(path: Path, total: int, realtime: bool = True):
     """The recording's frames, looped to ``total`` (timestamps, IMU times and frame
-    numbers shifted per loop), each released at its time on one continuous timeline (as
-    a camera would); ``arrival_s`` is that moment."""
+    numbers shifted per loop); with ``realtime`` each is released at its time on one
+    continuous timeline (as a camera would), ``arrival_s`` being that moment."""
+    frames = _shifted_loops(path, total)
+    return paced(frames) if realtime else frames
+
+
+def _shifted_loops(path: Path, total: int):
     done, loop = 0, 0
     span_ns = count = None
-    wall0 = t0 = None
     while done < total:
         with ReplaySource(path) as replay:
             first = last = None
@@ -67,13 +72,7 @@ def paced_loop(path: Path, total: int):
                     f.imu = f.imu.copy()
                     f.imu[:, 0] += shift
                 f.frame_number += loop * (count or 0)
-                now = time.perf_counter()
-                if t0 is None:
-                    t0, wall0 = f.timestamp_ns, now
-                due = wall0 + (f.timestamp_ns - t0) * 1e-9
-                if due > now:
-                    time.sleep(due - now)
-                f.arrival_s = max(now, due)
+                f.arrival_s = None
                 yield f
                 done += 1
                 if done >= total:
@@ -112,7 +111,7 @@ def main(argv: list[str] | None = None) -> int:
         rss.append((stats.frames, proc.memory_info().rss / 2**20))
         print("\r" + stats.status_line()[:150].ljust(150), end="", flush=True)
 
-    capture = CaptureThread(paced_loop(rec, args.frames), maxsize=args.queue)
+    capture = CaptureThread(looped(rec, args.frames), maxsize=args.queue)
     t0 = time.perf_counter()
     stats = pipe.run(capture, [sink], on_status=status)
     wall = time.perf_counter() - t0

@@ -127,8 +127,9 @@ def test_cli_eval_writes_table_figure_and_clouds(dataset, tmp_path, capsys):
     out = capsys.readouterr().out
     assert "| acdc |" in out and "figure:" in out
     fig = cv2.imread(str(tmp_path / "fig.png"))
-    # 2 frames x 2 rows of 96 * 320/160 px, a 4 px gap; IR, sensor, nearest, acdc, GT
-    assert fig.shape == (2 * 2 * 192 + 4, 5 * 320, 3)
+    # 2 frames x (2 rows of 96 * 320/160 px under a 22 px caption each, a 44 px colour
+    # bar), a 4 px gap; IR, sensor, nearest, acdc, GT
+    assert fig.shape == (2 * (2 * (192 + 22) + 44) + 4, 5 * 320, 3)
     plys = sorted(p.name for p in (tmp_path / "ply").iterdir())
     assert len(plys) == 2 * 5  # input, gt, sensor, nearest, acdc per frame
     name = next(p for p in plys if p.endswith("_acdc.ply"))
@@ -161,3 +162,58 @@ def test_released_layout_split_folders_without_splits_json(dataset, tmp_path):
     a = report.as_dict()["methods"]["sensor"]["metrics"]["all"]
     b = same.as_dict()["methods"]["sensor"]["metrics"]["all"]
     assert (a["abs_rel"], a["completeness"]) == (b["abs_rel"], b["completeness"])
+
+
+def _room_with_a_far_doorway(h=120, w=160):
+    """Ground truth rising 1 -> 4 m across the columns (uniform over the pixels), with a
+    doorway onto a hall 32 m away over a sixth of the image; the sensor sees the room."""
+    gt = np.tile(np.linspace(1.0, 4.0, w, dtype=np.float32), (h, 1))
+    door = gt.copy()
+    door[20:100, 60:100] = 32.0
+    sensor = np.where(door < 10, door, 0).astype(np.float32)
+    return gt, door, sensor
+
+
+def test_the_figure_scale_spans_the_room_not_the_far_doorway():
+    from acdc_edge.calibration import D435I_848x480
+    from acdc_edge.eval.evaluate import KeptFrame
+    from acdc_edge.eval.figure import frame_rows
+    from acdc_edge.eval.methods import EvalFrame
+    from acdc_edge.sim.preview import CAPTION_BAND, colourise_depth, depth_colour_range
+
+    gt, door, sensor = _room_with_a_far_doorway()
+    near, far = depth_colour_range(door, sensor)
+    # the room's own 2nd / 98th percentiles: 1 + 3 * 0.02 and 1 + 3 * 0.98 (uniform)
+    room = door[door < 10]
+    assert (near, far) == pytest.approx(tuple(np.percentile(room, [2, 98])), abs=1e-4)
+    assert near == pytest.approx(1.06, abs=0.03) and far == pytest.approx(3.94, abs=0.03)
+    frame = EvalFrame(np.full(gt.shape, 80, np.uint8), None, sensor, None, D435I_848x480)
+    kept = KeptFrame("room", 0, frame, door, {"nearest": gt})
+    rows = frame_rows(kept, ["sensor", "nearest"], tile_width=160)
+    tile = rows[CAPTION_BAND:CAPTION_BAND + 120, 2 * 160:3 * 160].astype(int)  # nearest
+    # 1.5 m and 3.5 m are far apart on the scale, not one blue
+    assert np.abs(tile[60, 27] - tile[60, 133]).sum() > 200
+    # the colour bar under the rows maps metres to the tiles' colours
+    bar = rows[-44:]
+    for metres in (1.5, 2.0, 3.5):
+        x = int(round((metres - near) / (far - near) * (rows.shape[1] - 1)))
+        ref = colourise_depth(np.array([[metres]], np.float32), far, near)[0, 0]
+        assert np.abs(bar[5, x].astype(int) - ref).max() <= 12
+    # captions at a size read at 100 %: letters at least 9 px tall in the band
+    band = rows[:CAPTION_BAND, 160:320].max(axis=2)
+    lit_rows = np.nonzero((band > 128).any(axis=1))[0]
+    assert lit_rows.max() - lit_rows.min() + 1 >= 9
+
+
+def test_the_run_preview_has_a_colour_bar_in_metres():
+    from acdc_edge.sim.preview import colour_bar, completion_sheet, depth_colour_range
+
+    gt, door, sensor = _room_with_a_far_doorway()
+    ir = np.full(gt.shape, 80, np.uint8)
+    sheet = completion_sheet(ir, sensor, gt, None)  # a replay: no ground truth
+    near, far = depth_colour_range(None, sensor)  # the sensor's own depths set the scale
+    assert near == pytest.approx(1.06, abs=0.03) and far == pytest.approx(3.94, abs=0.03)
+    bar = colour_bar(sheet.shape[1], near, far)
+    np.testing.assert_array_equal(sheet[-bar.shape[0]:], bar)
+    labels = bar[bar.shape[0] // 2:].max(axis=2)
+    assert (labels > 200).sum() > 100  # the tick labels in metres, white on black

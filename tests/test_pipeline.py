@@ -122,3 +122,20 @@ def test_run_unknown_device(tmp_path, capsys):
     assert main(["run", "--device", "kinect", "--out", str(tmp_path)]) == 1
     err = capsys.readouterr().err
     assert "--device 'kinect'" in err and "replay:FILE" in err and len(err.splitlines()) == 1
+
+
+def test_the_stats_keep_a_fixed_window_of_recent_values_and_the_runs_mean():
+    from acdc_edge.pipeline import RECENT, Recent
+
+    series = np.random.default_rng(3).exponential(20.0, 3 * RECENT + 123)
+    kept = Recent()
+    before = kept._ring.nbytes
+    for i, v in enumerate(series):
+        kept.append(v)
+        if i == 5:  # before the ring is full: what came, in order
+            np.testing.assert_array_equal(kept.values(), series[:6])
+            np.testing.assert_array_equal(kept.values(4), series[2:6])
+    assert len(kept) == RECENT and kept._ring.nbytes == before  # no growth
+    np.testing.assert_array_equal(kept.values(), series[-RECENT:])
+    np.testing.assert_array_equal(kept.values(300), series[-300:])
+    assert kept.mean() == pytest.approx(series.mean(), rel=1e-12)  # the whole run's
