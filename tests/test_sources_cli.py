@@ -250,7 +250,6 @@ def _final_pngs(out):
 
 
 def test_ctrl_c_stops_cleanly_and_flushes(tmp_path):
-    import signal
 
     from acdc_edge.sources.recording import record_frames
     from acdc_edge.sources.sim import SimSource
@@ -260,42 +259,36 @@ def test_ctrl_c_stops_cleanly_and_flushes(tmp_path):
     src = SimSource(300, camera=cam)  # 10 s at 30 fps, replayed in real time: the interrupt
     # lands mid-stream even on a loaded machine
     record_frames(rec, src, src.calibration, src.info)
-    out = tmp_path / "run"
-    proc = subprocess.Popen([sys.executable, "-m", "acdc_edge", "run", "--device",
-                             f"replay:{rec}", "--realtime", "--out", str(out), "--threads",
-                             "1"], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
-                            preexec_fn=_interruptible)
-    try:
-        for line in proc.stdout:  # wait until it streams
-            if line.startswith("model "):
-                break
-        deadline = time.monotonic() + 60
-        # a PNG under its final name (the sink writes <ts>.tmp.png, then renames it)
-        while not _final_pngs(out) and time.monotonic() < deadline:
-            time.sleep(0.02)
-        proc.send_signal(signal.SIGINT)
-        rest, err = proc.communicate(timeout=60)
-    finally:
-        proc.kill()
-    assert proc.returncode == 0, err
-    assert "stopped (Ctrl-C)" in rest
-    summary = json.loads((out / "summary.json").read_text())
-    assert summary["stopped"] == "ctrl-c" and summary["frames"] < 300
-    pngs = _final_pngs(out)
+    summary, pngs = _interrupted_run(["--device", f"replay:{rec}", "--realtime"],
+                                     tmp_path / "run")
+    assert summary["frames"] < 300
     # the interrupt may land between a completion and its PNG, never inside a PNG
     assert len(pngs) == summary["depth_pngs"] >= 1
     assert summary["active"] - 1 <= len(pngs) <= summary["active"]
-    assert not list((out / "depth").glob("*.tmp*"))
+    assert not list((tmp_path / "run" / "depth").glob("*.tmp*"))
     assert all(cv2.imread(str(p), cv2.IMREAD_UNCHANGED) is not None for p in pngs)
 
 
 def test_ctrl_c_on_the_simulator_flushes_like_every_source(tmp_path):
+    out = tmp_path / "run"
+    summary, pngs = _interrupted_run(["--device", "sim", "--mode", "212x120@30", "--frames",
+                                      "400"], out)
+    assert summary["frames"] < 400
+    assert len(pngs) == summary["depth_pngs"] >= 1
+    listed = (out / "depth" / "data.csv").read_text().splitlines()[1:]
+    assert sorted(line.split(",")[1] for line in listed) == sorted(p.name for p in pngs)
+    assert all(cv2.imread(str(p), cv2.IMREAD_UNCHANGED) is not None for p in pngs)
+    assert (out / "preview.png").stat().st_size > 0
+
+
+def _interrupted_run(args: list[str], out) -> tuple[dict, list]:
+    """``acdc-edge run ARGS --out OUT`` in a subprocess, Ctrl-C once a PNG is written
+    under its final name (the sink writes <ts>.tmp.png, then renames it); it must stop
+    cleanly. Returns the summary and the PNGs on disk."""
     import signal
 
-    out = tmp_path / "run"
-    proc = subprocess.Popen([sys.executable, "-m", "acdc_edge", "run", "--device", "sim",
-                             "--mode", "212x120@30", "--frames", "400", "--out", str(out),
-                             "--threads", "1"], stdout=subprocess.PIPE,
+    proc = subprocess.Popen([sys.executable, "-m", "acdc_edge", "run", *args, "--out",
+                             str(out), "--threads", "1"], stdout=subprocess.PIPE,
                             stderr=subprocess.PIPE, text=True, preexec_fn=_interruptible)
     try:
         deadline = time.monotonic() + 90
@@ -308,13 +301,8 @@ def test_ctrl_c_on_the_simulator_flushes_like_every_source(tmp_path):
     assert proc.returncode == 0, err
     assert "stopped (Ctrl-C)" in rest
     summary = json.loads((out / "summary.json").read_text())
-    assert summary["stopped"] == "ctrl-c" and summary["frames"] < 400
-    pngs = _final_pngs(out)
-    assert len(pngs) == summary["depth_pngs"] >= 1
-    listed = (out / "depth" / "data.csv").read_text().splitlines()[1:]
-    assert sorted(line.split(",")[1] for line in listed) == sorted(p.name for p in pngs)
-    assert all(cv2.imread(str(p), cv2.IMREAD_UNCHANGED) is not None for p in pngs)
-    assert (out / "preview.png").stat().st_size > 0
+    assert summary["stopped"] == "ctrl-c"
+    return summary, _final_pngs(out)
 
 
 def test_ctrl_c_during_record_leaves_a_playable_file(tmp_path):
