@@ -142,6 +142,7 @@ class _Run:
         self.pngs = None
         self.metrics = None
         self.pipe = None
+        self.sinks_opened = False
 
     def stream(self, frames: int | None) -> None:
         """Frames through the pipeline into the sinks until the end, Ctrl-C or an error
@@ -184,6 +185,7 @@ class _Run:
             self.sinks.append(PlySink(self.out, c))
         self.metrics = MetricsSink(c.depth_scale)
         self.sinks.append(self.metrics)
+        self.sinks_opened = True
 
     def _close_sinks(self) -> None:
         for sink in self.sinks:
@@ -211,12 +213,11 @@ class _Run:
 
     def report(self) -> None:
         """summary.json (standard JSON: a metric without pixels is null) and the console."""
-        if self.pipe is None:
-            return
+        if self.pipe is None or not self.sinks_opened:
+            return  # it stopped before anything was written: nothing to report
         summary = self.summary()
-        if self.out.is_dir():
-            (self.out / "summary.json").write_text(
-                json.dumps(json_safe(summary), indent=2, allow_nan=False))
+        (self.out / "summary.json").write_text(
+            json.dumps(json_safe(summary), indent=2, allow_nan=False))
         for line in report_lines(self.pipe.stats, summary, self.out):
             print(line)
 
@@ -246,9 +247,8 @@ def report_lines(stats, summary: dict, out: Path) -> list[str]:
     lines += metric_lines(summary.get("metrics"))
     written = f"{summary['depth_pngs']} depth PNGs in {out / 'depth'}, " \
         if (out / "depth").is_dir() else ""
-    if out.is_dir():
-        lines.append(f"wrote {written}preview {out / 'preview.png'}, summary "
-                     f"{out / 'summary.json'}")
+    preview = f"preview {out / 'preview.png'}, " if (out / "preview.png").is_file() else ""
+    lines.append(f"wrote {written}{preview}summary {out / 'summary.json'}")
     if summary["stopped"] == "ctrl-c":
         lines.append("stopped (Ctrl-C)")
     return lines

@@ -269,6 +269,17 @@ def test_ctrl_c_stops_cleanly_and_flushes(tmp_path):
     assert all(cv2.imread(str(p), cv2.IMREAD_UNCHANGED) is not None for p in pngs)
 
 
+def test_show_on_the_simulator_is_honoured_not_ignored(tmp_path, capsys, monkeypatch):
+    monkeypatch.delenv("DISPLAY", raising=False)
+    monkeypatch.delenv("WAYLAND_DISPLAY", raising=False)
+    out = tmp_path / "o"
+    assert main(["run", "--device", "sim", "--mode", "212x120@30", "--frames", "4", "--show",
+                 "--out", str(out), "--threads", "1"]) == 1
+    err = [x for x in capsys.readouterr().err.splitlines() if "error" in x]
+    assert len(err) == 1 and "--show needs a display" in err[0]
+    assert not out.exists()  # nothing was written: no folder
+
+
 def test_ctrl_c_on_the_simulator_flushes_like_every_source(tmp_path):
     out = tmp_path / "run"
     summary, pngs = _interrupted_run(["--device", "sim", "--mode", "212x120@30", "--frames",
