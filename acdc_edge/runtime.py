@@ -57,7 +57,10 @@ Camera modes and sizes the model does not take
 ----------------------------------------------
 Every D435 mode (1280x720, 848x480, 640x480, 640x360, 424x240) is completed whole: the
 frame is resized to the pixel scale the network was trained at (height 480), padded to
-the model's size, and the answer brought back to the caller's size. The rule, with the
+the model's size, and the answer brought back to the caller's size. A model that keeps
+the sensor's in-range depth bit for bit (measured by the warm-up:
+``keeps_sensor_depth``) keeps it at every mode: after a resize the sensor's own pixels
+are put back, since two resamplings would move them. The rule, with the
 crop / pad of sizes a fixed graph does not take, is in :mod:`acdc_edge.framing`.
 
 Thread spinning and the rest of the session's options: :mod:`acdc_edge.session`.
@@ -228,18 +231,24 @@ class AcdcRuntime:
             landmarks: None; an (N, 3) array of (u px, v px, z metres) rows in the IR
                 frame (points outside the image, with z <= 0 or non-finite values are
                 dropped and counted in ``last_landmark_stats``); or an HxW float32
-                sparse depth image in metres (0 = none).
+                sparse depth image in metres (0 = none; a non-finite or negative pixel
+                is no landmark either, dropped and counted the same way).
             depth_scale: metres per depth unit for uint16 ``depth`` (default 0.001, the
                 D435i's); must not be given with float32 depth.
 
         Returns:
             HxW float32 depth in metres, the caller's size (every D435 mode whole; see
-            :mod:`acdc_edge.framing` for how a frame is fed).
+            :mod:`acdc_edge.framing` for how a frame is fed). Where the sensor's depth is
+            in the model's range and the model keeps it (``keeps_sensor_depth``, the
+            shipped one does), it is the sensor's own value, bit for bit, at every mode.
 
         Raises:
             TypeError: an argument that is not a numpy array or has the wrong dtype.
             ValueError: wrong shape, a colour image, NaN / inf, negative or implausible
                 depth, a bad ``depth_scale``, or a frame the model cannot take whole.
+            NoDepthError: (a ValueError) the frame has no usable depth: no sensor pixel
+                and no landmark in the model's depth range (the card's, 0.3-20 m), so
+                nothing measured reaches any pixel and there is no answer to give.
             RuntimeError: onnxruntime failed while running the model.
         """
         t0 = time.perf_counter()
@@ -295,9 +304,10 @@ class AcdcRuntime:
 
     @property
     def last_landmark_stats(self) -> RasteriseStats | None:
-        """What happened to the landmark rows of the latest call that gave rows (written,
-        outside, invalid, occluded, dropped); None before any. With a resized frame
-        (acdc_edge.framing) the counts are at the resized size."""
+        """What happened to the landmarks of the latest call that gave any, rows or a
+        sparse image (written, outside, invalid, occluded, dropped); None before any.
+        With a resized frame (acdc_edge.framing) the counts of rows are at the resized
+        size."""
         with self._state_lock:
             return self._last_landmark_stats
 
