@@ -224,14 +224,16 @@ def _terminal(columns: int):
     return os.fdopen(tty, "w"), screen
 
 
-def _screen(fd) -> str:
+def _screen(fd, until: str) -> str:
+    """What the terminal showed, up to the marker ``until`` (the pty hands it over in
+    pieces, later on a loaded machine)."""
     import os
+    import select
 
-    os.set_blocking(fd, False)
-    try:
-        return os.read(fd, 1 << 16).decode()
-    except BlockingIOError:
-        return ""
+    text = ""
+    while until not in text and select.select([fd], [], [], 10)[0]:
+        text += os.read(fd, 1 << 16).decode()
+    return text.split(until)[0]
 
 
 @pytest.mark.parametrize("stdout_on_terminal", [True, False])
@@ -252,8 +254,8 @@ def test_the_status_line_is_rewritten_in_place_only_on_a_terminal(monkeypatch, t
     for _ in range(6):
         show(stats)
     end_status_line()
-    err.flush()
-    text = _screen(screen).replace("\r\n", "\n")  # the terminal's own newline
+    print("END", file=err, flush=True)
+    text = _screen(screen, "END").replace("\r\n", "\n")  # the terminal's own newline
     if stdout_on_terminal:  # one line, rewritten, never wider than the terminal
         assert text.count("\r") == 6 and all(len(p.rstrip("\n")) <= 80
                                               for p in text.split("\r"))
