@@ -34,11 +34,6 @@ def add_ros_arguments(p: argparse.ArgumentParser) -> None:
                         "<out>/run.rrd")
 
 
-def wants_live_path(args: argparse.Namespace) -> bool:
-    """Whether ``run --device sim`` must take the live path for these outputs."""
-    return getattr(args, "out_bag", None) is not None or getattr(args, "rerun", None) is not None
-
-
 def check_ros_arguments(args: argparse.Namespace) -> None:
     """Fail before anything starts: a missing extra, an --out-bag that exists."""
     if getattr(args, "out_bag", None) is not None:

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import sys
 
 import pytest
 
@@ -183,3 +184,80 @@ def test_json_safe_writes_standard_json():
     text = json.dumps(json_safe(obj), allow_nan=False)
     assert json.loads(text) == {"a": None, "b": [1.5, None], "c": [1, 2],
                                 "d": {"e": 2.5, "f": None, "g": "x"}, "3": [None, -1]}
+
+
+def test_synth_leaks_no_numpy_warnings(tmp_path):
+    import warnings
+
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        assert main(["synth", "--out", str(tmp_path / "d"), "--sequences", "6", "--frames",
+                     "3", "--landmarks", "none"]) == 0
+    assert [f"{w.filename}:{w.lineno}: {w.message}" for w in caught
+            if issubclass(w.category, RuntimeWarning)] == []
+
+
+def test_every_option_with_a_default_states_it_in_its_help():
+    import argparse
+
+    from acdc_edge.cli import build_parser
+
+    sub = next(a for a in build_parser()._actions if isinstance(a, argparse._SubParsersAction))
+    silent = [(name, a.option_strings or [a.dest]) for name, p in sub.choices.items()
+              for a in p._actions
+              if not isinstance(a, (argparse._HelpAction, argparse._CountAction))
+              and a.default not in (None, False, argparse.SUPPRESS)
+              and "default" not in (a.help or "")]
+    assert not silent
+
+
+def _terminal(columns: int):
+    """A real terminal (a pty) of ``columns`` columns: (the file the program writes to,
+    the descriptor its screen is read from)."""
+    import fcntl
+    import os
+    import struct
+    import termios
+
+    screen, tty = os.openpty()
+    fcntl.ioctl(tty, termios.TIOCSWINSZ, struct.pack("HHHH", 24, columns, 0, 0))
+    return os.fdopen(tty, "w"), screen
+
+
+def _screen(fd, until: str) -> str:
+    """What the terminal showed, up to the marker ``until`` (the pty hands it over in
+    pieces, later on a loaded machine)."""
+    import os
+    import select
+
+    text = ""
+    while until not in text and select.select([fd], [], [], 10)[0]:
+        text += os.read(fd, 1 << 16).decode()
+    return text.split(until)[0]
+
+
+@pytest.mark.parametrize("stdout_on_terminal", [True, False])
+def test_the_status_line_is_rewritten_in_place_only_on_a_terminal(monkeypatch, tmp_path,
+                                                                   stdout_on_terminal):
+    import io
+
+    from acdc_edge.cli_run import end_status_line, status_printer
+    from acdc_edge.pipeline import PipelineStats
+
+    err, screen = _terminal(columns=80)
+    out, out_screen = _terminal(columns=80) if stdout_on_terminal else (io.StringIO(), None)
+    monkeypatch.setattr(sys, "stderr", err)
+    monkeypatch.setattr(sys, "stdout", out)
+    monkeypatch.setenv("COLUMNS", "80")
+    show = status_printer(every=2)
+    stats = PipelineStats(frames=1000, active=480, skipped=1)
+    for _ in range(6):
+        show(stats)
+    end_status_line()
+    print("END", file=err, flush=True)
+    text = _screen(screen, "END").replace("\r\n", "\n")  # the terminal's own newline
+    if stdout_on_terminal:  # one line, rewritten, never wider than the terminal
+        assert text.count("\r") == 6 and all(len(p.rstrip("\n")) <= 80
+                                              for p in text.split("\r"))
+    else:  # the report goes to a file: whole lines, every 2nd status, no carriage return
+        assert "\r" not in text and len(text.splitlines()) == 3

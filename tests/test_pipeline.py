@@ -67,6 +67,30 @@ def test_missing_metadata_falls_back_to_the_image(runtime, camera):
     assert pipe.stats.skipped == 1
 
 
+def _blind(frames, blind):
+    """The frames, with the depth of those at ``blind`` indices all zero (a covered
+    projector, a scene out of range)."""
+    for i, f in enumerate(frames):
+        if i in blind:
+            f.depth = np.zeros_like(f.depth)
+        yield f
+
+
+def test_on_frames_with_no_depth_and_no_landmarks_are_counted_and_the_stream_goes_on(
+        runtime, camera):
+    pipe = Pipeline(camera.calibration, runtime, use_landmarks=False)
+    done = []
+    stats = pipe.run(_blind(sim_stream(camera, 8), {2, 4}), [done.append])
+    # ON frames 2, 4, 6 (0 is skipped): 2 and 4 have nothing measured, 6 is completed
+    assert (stats.active, stats.no_depth, stats.passive) == (1, 2, 4)
+    assert [d.frame.frame_number for d in done] == [6]
+    assert stats.summary()["no_depth"] == 2 and "NO DEPTH 2" in stats.status_line()
+    # with the tracker's landmarks the same frames have evidence: they are completed
+    with_landmarks = Pipeline(camera.calibration, runtime)
+    stats = with_landmarks.run(_blind(sim_stream(camera, 8), {2, 4}))
+    assert (stats.active, stats.no_depth) == (3, 0)
+
+
 def test_bad_frame_is_a_clear_error(runtime, camera):
     pipe = Pipeline(camera.calibration, runtime)
     bad = StreamFrame(0, np.zeros((480, 848, 3), np.uint8), np.zeros((480, 848), np.uint8),
@@ -81,7 +105,7 @@ def test_bad_frame_is_a_clear_error(runtime, camera):
 
 def test_run_command_writes_preview_and_summary(tmp_path, capsys):
     assert main(["run", "--device", "sim", "--out", str(tmp_path), "--frames", "6",
-                 "--threads", "1", "--save-depth"]) == 0
+                 "--threads", "1"]) == 0
     text = (tmp_path / "summary.json").read_text()
     # standard JSON (no NaN: a split without pixels is null) naming the model it ran
     summary = json.loads(text, parse_constant=lambda c: pytest.fail(f"non-standard {c}"))
@@ -90,10 +114,28 @@ def test_run_command_writes_preview_and_summary(tmp_path, capsys):
     assert (tmp_path / "preview.png").stat().st_size > 10_000
     assert len(list((tmp_path / "depth").glob("*.png"))) == 2
     assert summary["metrics"]["acdc-edge"]["all"]["completeness"] == 1.0
-    assert "complete() p50" in capsys.readouterr().out
+    out = capsys.readouterr().out
+    assert "complete " in out and "acdc-edge: abs_rel" in out
 
 
 def test_run_unknown_device(tmp_path, capsys):
     assert main(["run", "--device", "kinect", "--out", str(tmp_path)]) == 1
     err = capsys.readouterr().err
     assert "--device 'kinect'" in err and "replay:PATH" in err and len(err.splitlines()) == 1
+
+
+def test_the_stats_keep_a_fixed_window_of_recent_values_and_the_runs_mean():
+    from acdc_edge.pipeline import RECENT, Recent
+
+    series = np.random.default_rng(3).exponential(20.0, 3 * RECENT + 123)
+    kept = Recent()
+    before = kept._ring.nbytes
+    for i, v in enumerate(series):
+        kept.append(v)
+        if i == 5:  # before the ring is full: what came, in order
+            np.testing.assert_array_equal(kept.values(), series[:6])
+            np.testing.assert_array_equal(kept.values(4), series[2:6])
+    assert len(kept) == RECENT and kept._ring.nbytes == before  # no growth
+    np.testing.assert_array_equal(kept.values(), series[-RECENT:])
+    np.testing.assert_array_equal(kept.values(300), series[-300:])
+    assert kept.mean() == pytest.approx(series.mean(), rel=1e-12)  # the whole run's

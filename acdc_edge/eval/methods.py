@@ -101,7 +101,9 @@ class _Elas(Method):
 
 class _Acdc(Method):
     """The model through AcdcRuntime; with a confidence output, the frame's confidence
-    is kept in ``last_confidence`` (the eval's confidence split reads it)."""
+    is kept in ``last_confidence`` (the eval's confidence split reads it). A frame with
+    nothing measured in it gets no answer (zeros, not counted as complete), as the
+    pipeline gives none."""
 
     def __init__(self, name: str, runtime):
         self.name = name
@@ -109,11 +111,17 @@ class _Acdc(Method):
         self.last_confidence: np.ndarray | None = None
 
     def __call__(self, frame: EvalFrame) -> np.ndarray:
-        if not self.runtime.has_confidence:
-            return self.runtime.complete(frame.ir_left, frame.depth, frame.landmarks)
-        depth, self.last_confidence = self.runtime.complete(
-            frame.ir_left, frame.depth, frame.landmarks, return_confidence=True)
-        return depth
+        from acdc_edge.frame_checks import NoDepthError
+
+        self.last_confidence = None
+        try:
+            if not self.runtime.has_confidence:
+                return self.runtime.complete(frame.ir_left, frame.depth, frame.landmarks)
+            depth, self.last_confidence = self.runtime.complete(
+                frame.ir_left, frame.depth, frame.landmarks, return_confidence=True)
+            return depth
+        except NoDepthError:
+            return np.zeros(frame.depth.shape, np.float32)
 
 
 def check_names(names: list[str] | tuple[str, ...]) -> list[str]:

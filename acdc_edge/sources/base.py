@@ -75,9 +75,10 @@ class FrameSource:
 
 
 def paced(frames: Iterable[StreamFrame], realtime: bool) -> Iterator[StreamFrame]:
-    """``frames`` of a file, each stamped with ``arrival_s``: with ``realtime`` released
-    at its own timestamp (as the camera delivered it; it "arrives" then), else as fast
-    as they come."""
+    """``frames`` of a recording, a dataset or the simulator, each stamped with
+    ``arrival_s`` (``time.perf_counter()``): with ``realtime`` each is held until its time
+    after the first one comes, as the camera delivered it (it "arrives" then), else as
+    fast as they come."""
     t0 = wall0 = None
     for frame in frames:
         now = time.perf_counter()

@@ -429,6 +429,9 @@ class ReplaySource(_SensorStreams):
     def __init__(self, path: str | Path, realtime: bool = False, imu: bool = True):
         rs = import_rs()
         self.path = Path(path)
+        if self.path.is_dir():
+            raise SourceError(f"{self.path} is a folder, not a recording: name the .db3 "
+                              "(or .bag) file, or use dataset:DIR for a dataset folder")
         if not self.path.is_file():
             raise SourceError(f"{self.path}: recording not found")
         if self.path.suffix not in (".db3", ".bag"):
