@@ -4,29 +4,13 @@ from __future__ import annotations
 
 import argparse
 import logging
-import math
 import sys
-from collections.abc import Callable, Sequence
-from typing import Any
+from collections.abc import Sequence
 
 from acdc_edge import __version__
+from acdc_edge.cli_common import COMMANDS
 
 log = logging.getLogger("acdc_edge.cli")
-
-# name -> (help, add): `add(parser)` fills the subcommand's parser and returns its runner.
-Runner = Callable[[argparse.Namespace], int]
-COMMANDS: dict[str, tuple[str, Callable[[argparse.ArgumentParser], Runner]]] = {}
-
-
-def command(name: str, help: str):
-    """Register a subcommand: decorate a function `add(parser)` that returns `run(args)`."""
-
-    def wrap(add: Callable[[argparse.ArgumentParser], Runner]):
-        COMMANDS[name] = (help, add)
-        return add
-
-    return wrap
-
 
 def _load_commands() -> None:
     # Each module registers its subcommands on import.
@@ -61,21 +45,6 @@ def add_verbose(parser: argparse.ArgumentParser, top: bool) -> None:
         default=0 if top else argparse.SUPPRESS,
         help="more logging (-v info, -vv debug)",
     )
-
-
-def json_safe(obj: Any) -> Any:
-    """``obj`` with every NaN / inf float (numpy's too) replaced by None, numpy scalars
-    and arrays by Python numbers and lists: what ``json.dumps(..., allow_nan=False)``
-    accepts, so the files the CLI writes are standard JSON (``NaN`` is not)."""
-    if isinstance(obj, dict):
-        return {str(k): json_safe(v) for k, v in obj.items()}
-    if isinstance(obj, (list, tuple)):
-        return [json_safe(v) for v in obj]
-    if hasattr(obj, "tolist") and not isinstance(obj, (str, bytes)):  # numpy
-        return json_safe(obj.tolist())
-    if isinstance(obj, float) and not math.isfinite(obj):
-        return None
-    return obj
 
 
 def build_parser() -> argparse.ArgumentParser:

@@ -6,22 +6,9 @@ import argparse
 import logging
 from pathlib import Path
 
-from acdc_edge.cli import command
+from acdc_edge.cli_common import command, positive_int
 
 log = logging.getLogger("acdc_edge.cli")
-
-
-def _positive_int(name: str, minimum: int):
-    def parse(text: str) -> int:
-        try:
-            value = int(text)
-        except ValueError:
-            raise argparse.ArgumentTypeError(f"{name} must be an integer, got {text!r}") from None
-        if value < minimum:
-            raise argparse.ArgumentTypeError(f"{name} must be >= {minimum}, got {value}")
-        return value
-
-    return parse
 
 
 @command("synth", "simulate an interleaved D435i dataset (EuRoC-style, with splits)")
@@ -29,32 +16,32 @@ def add_synth(p: argparse.ArgumentParser):
     p.add_argument("--out", required=True, type=Path, help="dataset folder to write")
     p.add_argument(
         "--sequences",
-        type=_positive_int("--sequences", 1),
+        type=positive_int("--sequences", 1),
         default=6,
         help="number of sequences (default 6: three rooms, one each for train, val, test)",
     )
     p.add_argument(
         "--frames",
-        type=_positive_int("--frames", 3),
+        type=positive_int("--frames", 3),
         default=60,
         help="frames per sequence, >= 3 (default 60; 30 fps, emitter ON/OFF)",
     )
     p.add_argument("--seed", type=int, default=0, help="random seed (same seed, same bytes)")
     p.add_argument(
         "--width",
-        type=_positive_int("--width", 16),
+        type=positive_int("--width", 16),
         default=848,
         help="image width in px (default 848)",
     )
     p.add_argument(
         "--height",
-        type=_positive_int("--height", 16),
+        type=positive_int("--height", 16),
         default=480,
         help="image height in px (default 480)",
     )
     p.add_argument(
         "--per-scene",
-        type=_positive_int("--per-scene", 1),
+        type=positive_int("--per-scene", 1),
         default=2,
         help="sequences per procedural room (default 2: hand-held and robot)",
     )

@@ -9,7 +9,7 @@ import os
 import sys
 from pathlib import Path
 
-from acdc_edge.cli import command
+from acdc_edge.cli_common import command
 from acdc_edge.cli_run import add_mode_argument, limited, mode_kwargs
 
 log = logging.getLogger("acdc_edge.cli")

@@ -5,21 +5,7 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from acdc_edge.cli import command
-from acdc_edge.cli_commands import _positive_int
-
-
-def _positive_float(name: str):
-    def parse(text: str) -> float:
-        try:
-            value = float(text)
-        except ValueError:
-            raise argparse.ArgumentTypeError(f"{name} must be a number, got {text!r}") from None
-        if not value > 0:
-            raise argparse.ArgumentTypeError(f"{name} must be > 0, got {value}")
-        return value
-
-    return parse
+from acdc_edge.cli_common import command, positive_float, positive_int
 
 
 @command("make-middlebury", "build an Active Middlebury dataset (D435i dots, SGBM depth, "
@@ -27,24 +13,24 @@ def _positive_float(name: str):
 def add_make_middlebury(p: argparse.ArgumentParser):
     p.add_argument("src", type=Path, help="a Middlebury scene folder, or a folder of them")
     p.add_argument("out", type=Path, help="dataset folder to write (our dataset layout)")
-    p.add_argument("--width", type=_positive_int("--width", 32), default=848,
+    p.add_argument("--width", type=positive_int("--width", 32), default=848,
                    help="image width in px (default 848, the D435i's)")
-    p.add_argument("--height", type=_positive_int("--height", 32), default=480,
+    p.add_argument("--height", type=positive_int("--height", 32), default=480,
                    help="image height in px (default 480)")
-    p.add_argument("--crops", type=_positive_int("--crops", 1), default=3,
+    p.add_argument("--crops", type=positive_int("--crops", 1), default=3,
                    help="16:9 crops per scene, top to bottom (default 3)")
     p.add_argument("--no-flip", action="store_true",
                    help="do not also write each crop mirrored left-right")
-    p.add_argument("--near", type=_positive_float("--near"), default=0.6,
+    p.add_argument("--near", type=positive_float("--near"), default=0.6,
                    help="metres of the scene's nearest disparity percentile (default 0.6)")
-    p.add_argument("--far", type=_positive_float("--far"), default=2.5,
+    p.add_argument("--far", type=positive_float("--far"), default=2.5,
                    help="metres of the scene's farthest disparity percentile (default 2.5)")
     p.add_argument("--projector-offset", type=float, default=0.0,
                    help="projector position beside the left camera along +x, m "
                    "(default 0: at the left camera, as the simulator)")
-    p.add_argument("--dark-patches", type=_positive_int("--dark-patches", 0), default=2,
+    p.add_argument("--dark-patches", type=positive_int("--dark-patches", 0), default=2,
                    help="IR-absorbing patches per frame (default 2)")
-    p.add_argument("--shiny-patches", type=_positive_int("--shiny-patches", 0), default=2,
+    p.add_argument("--shiny-patches", type=positive_int("--shiny-patches", 0), default=2,
                    help="glossy highlight patches per frame (default 2)")
     p.add_argument("--seed", type=int, default=0, help="random seed (same seed, same bytes)")
 
@@ -103,7 +89,7 @@ def add_eval(p: argparse.ArgumentParser):
                    "model (default: all whose optional dependency is installed)")
     p.add_argument("--model", type=Path, default=None, help="ONNX model of 'acdc' (default: "
                    "shipped)")
-    p.add_argument("--max-frames", type=_positive_int("--max-frames", 1), default=None,
+    p.add_argument("--max-frames", type=positive_int("--max-frames", 1), default=None,
                    help="active frames per sequence at most (default: all)")
     p.add_argument("--out", type=Path, default=None,
                    help="write table.md, table.csv, per_image.csv, results.json here "
@@ -111,12 +97,12 @@ def add_eval(p: argparse.ArgumentParser):
     p.add_argument("--json", type=Path, default=None, help="also write results.json here")
     p.add_argument("--figure", type=Path, default=None,
                    help="write the qualitative comparison here (.png/.jpg)")
-    p.add_argument("--figure-frames", type=_positive_int("--figure-frames", 1), default=3,
+    p.add_argument("--figure-frames", type=positive_int("--figure-frames", 1), default=3,
                    help="frames in the figure and point clouds (default 3, spread over the set)")
     p.add_argument("--ply", type=Path, default=None,
                    help="write coloured point clouds (sensor and each method) here")
     p.add_argument("--title", default=None, help="title line of the Markdown table")
-    p.add_argument("--draws", type=_positive_int("--draws", 1), default=20,
+    p.add_argument("--draws", type=positive_int("--draws", 1), default=20,
                    help="for a folder of one real frame (ir_on_left.png, depth_on.png): "
                    "draws of held-out blocks, half across depth edges (default 20)")
 
@@ -126,7 +112,8 @@ def add_eval(p: argparse.ArgumentParser):
         from tqdm import tqdm
 
         from acdc_edge.eval.evaluate import run_evaluation, total_frames
-        from acdc_edge.eval.report import _json_safe, markdown_table, write_report
+        from acdc_edge.eval.report import markdown_table, write_report
+        from acdc_edge.jsonsafe import json_safe
 
         replay = str(args.data).startswith("replay:")
         data = Path(str(args.data)[len("replay:"):] if replay else args.data)
@@ -165,7 +152,7 @@ def add_eval(p: argparse.ArgumentParser):
                 print(f"{what}: {path}")
         if args.json:
             args.json.parent.mkdir(parents=True, exist_ok=True)
-            args.json.write_text(json.dumps(_json_safe(result), indent=1) + "\n")
+            args.json.write_text(json.dumps(json_safe(result), indent=1) + "\n")
         if args.figure:
             from acdc_edge.eval.figure import write_figure
 
@@ -207,11 +194,11 @@ def add_map(p: argparse.ArgumentParser):
                    help="ONNX model of 'acdc' (default: shipped)")
     p.add_argument("--poses", choices=("tracker", "gt"), default="tracker",
                    help="poses to fuse with (default: the tracker's, position_ssw/)")
-    p.add_argument("--voxel", type=_positive_float("--voxel"), default=0.02,
+    p.add_argument("--voxel", type=positive_float("--voxel"), default=0.02,
                    help="TSDF voxel size in metres (default 0.02)")
-    p.add_argument("--depth-max", type=_positive_float("--depth-max"), default=3.0,
+    p.add_argument("--depth-max", type=positive_float("--depth-max"), default=3.0,
                    help="fuse depth up to this many metres (default 3, the D435i's ideal range)")
-    p.add_argument("--max-frames", type=_positive_int("--max-frames", 1), default=None,
+    p.add_argument("--max-frames", type=positive_int("--max-frames", 1), default=None,
                    help="active frames to fuse at most (default: all)")
     p.add_argument("--out", required=True, type=Path,
                    help="write <method>.ply, gt.ply, map.md, map.json, map.png here")

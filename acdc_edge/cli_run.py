@@ -21,9 +21,9 @@ import sys
 import threading
 from pathlib import Path
 
-from acdc_edge.cli import command, json_safe
-from acdc_edge.cli_commands import _positive_int
+from acdc_edge.cli_common import command, positive_int
 from acdc_edge.cli_ros import add_ros_arguments, check_ros_arguments, report_ros_sinks, ros_sinks
+from acdc_edge.jsonsafe import json_safe
 
 log = logging.getLogger("acdc_edge.cli")
 
@@ -76,14 +76,14 @@ def add_run(p: argparse.ArgumentParser):
                    "rosbag2 folder, .mcap, .db3, ROS 1 .bag) or dataset:DIR")
     p.add_argument("--out", type=Path, default=Path("out/run"),
                    help="output folder (default out/run)")
-    p.add_argument("--frames", type=_positive_int("--frames", 3), default=None,
+    p.add_argument("--frames", type=positive_int("--frames", 3), default=None,
                    help=f"frames to stream (sim: default {SIM_FRAMES}, half emitter ON; others: "
                    "until the end or Ctrl-C)")
     p.add_argument("--seed", type=int, default=0,
                    help="random seed of the simulated device (default 0)")
     p.add_argument("--model", type=Path, default=None, help="ONNX model (default: shipped)")
     p.add_argument("--providers", default="auto", help="onnxruntime providers (default auto)")
-    p.add_argument("--threads", type=_positive_int("--threads", 1), default=None,
+    p.add_argument("--threads", type=positive_int("--threads", 1), default=None,
                    help="onnxruntime intra-op threads (default: onnxruntime's)")
     p.add_argument("--spin", action="store_true",
                    help="let onnxruntime's threads busy-wait (faster only when the model has "
@@ -98,7 +98,7 @@ def add_run(p: argparse.ArgumentParser):
     p.add_argument("--show", action="store_true", help="show a window (needs a display)")
     p.add_argument("--no-depth", action="store_true",
                    help="do not write depth/<timestamp>.png (16-bit, millimetres)")
-    p.add_argument("--queue", type=_positive_int("--queue", 1), default=2,
+    p.add_argument("--queue", type=positive_int("--queue", 1), default=2,
                    help="frames the capture queue holds (default 2); when the model falls "
                         "behind, the oldest queued frame of the same emitter state as the "
                         "arriving one is dropped")

@@ -80,9 +80,6 @@ class Axis:
     def model_slice(self) -> slice:
         return slice(self.model, self.model + self.length)
 
-    def model_pad(self) -> tuple[int, int]:
-        return self.model, self.target - self.model - self.length
-
     def caller_border(self) -> tuple[int, int]:
         return self.caller, self.size - self.caller - self.length
 

@@ -88,15 +88,11 @@ from acdc_edge.frame_checks import (  # noqa: F401 - NoDepthError: a public name
 )
 from acdc_edge.framing import Framing
 from acdc_edge.landmarks import RasteriseStats
-from acdc_edge.session import (  # noqa: F401 - re-exported: the runtime's public names
+from acdc_edge.session import (
     CONFIDENCE_NAME,
-    CONTRACT_INPUTS,
     CONTRACT_VERSION,
-    DEFAULT_MODEL,
-    INPUT_NAMES,
     ORT_ERRORS,
     OUTPUT_NAME,
-    SHIPPED_MODELS,
     check_contract,
     check_fixed_size,
     check_output,
@@ -106,9 +102,8 @@ from acdc_edge.session import (  # noqa: F401 - re-exported: the runtime's publi
     resolve_model,
     resolve_providers,
     session_options,
-    shipped_models,
 )
-from acdc_edge.timings import STAGES, StageTimings  # noqa: F401
+from acdc_edge.timings import StageTimings
 
 log = logging.getLogger(__name__)
 

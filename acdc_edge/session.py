@@ -38,7 +38,9 @@ from acdc_edge.contract import (  # noqa: F401 - INPUT_NAMES: the runtime's publ
 log = logging.getLogger("acdc_edge.runtime")
 
 
-# the shipped models, in acdc_edge/models/ (installed with the wheel)
+# the models the build can ship, in acdc_edge/models/ (installed with the wheel); int8 is
+# shipped only where it runs faster than fp32 (models/build_shipped.sh), so a name counts
+# as shipped only when its file is in this install (shipped_models)
 SHIPPED_MODELS = {"lite": "acdc-lite.onnx", "lite-int8": "acdc-lite-int8.onnx"}
 DEFAULT_MODEL = "lite"
 
@@ -67,9 +69,11 @@ ORT_ERRORS = tuple(
 
 
 def shipped_models() -> dict[str, Path]:
-    """Names of the models shipped inside the package and their paths (advanced)."""
+    """Names of the models shipped inside this install and their paths (advanced)."""
     root = resources.files("acdc_edge") / "models"
-    return {name: Path(str(root / fname)) for name, fname in SHIPPED_MODELS.items()}
+    paths = {name: Path(str(root / fname)) for name, fname in SHIPPED_MODELS.items()}
+    return {name: path for name, path in paths.items()
+            if path.is_file() or name == DEFAULT_MODEL}
 
 
 def resolve_model(model: str | os.PathLike[str] | None) -> Path:
@@ -81,8 +85,9 @@ def resolve_model(model: str | os.PathLike[str] | None) -> Path:
             f"got {type(model).__name__}"
         )
     # a shipped name, also as a Path (argparse's type=Path) when no such file exists
-    if str(model) in SHIPPED_MODELS and (isinstance(model, str) or not Path(model).exists()):
-        path = shipped_models()[str(model)]
+    shipped = shipped_models()
+    if str(model) in shipped and (isinstance(model, str) or not Path(model).exists()):
+        path = shipped[str(model)]
         if not path.is_file():
             raise FileNotFoundError(
                 f"model {model!r}: the shipped file {path} is missing from this install"
@@ -92,7 +97,7 @@ def resolve_model(model: str | os.PathLike[str] | None) -> Path:
     if not path.is_file():
         raise FileNotFoundError(
             f"model {str(model)!r} is neither a file nor a shipped model "
-            f"({', '.join(SHIPPED_MODELS)})"
+            f"({', '.join(shipped)})"
         )
     if path.stat().st_size == 0:
         raise ValueError(f"model {str(path)!r} is not a loadable ONNX file: it is empty (0 bytes)")

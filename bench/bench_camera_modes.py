@@ -31,7 +31,8 @@ import numpy as np
 
 from acdc_edge.data import Sequence, list_sequences
 from acdc_edge.eval.metrics import DepthMetrics
-from acdc_edge.runtime import AcdcRuntime, shipped_models
+from acdc_edge.runtime import AcdcRuntime
+from acdc_edge.session import shipped_models
 from acdc_edge.sim.dataset import make_dataset
 
 HERE = Path(__file__).resolve().parent

@@ -57,7 +57,7 @@ def main(argv: list[str] | None = None) -> int:
     from acdc_edge.session import shipped_models
 
     cases = {"import only (baseline)": "none", "lite fp32": "lite"}
-    if shipped_models()["lite-int8"].is_file():  # int8 ships only where it is faster
+    if "lite-int8" in shipped_models():  # int8 ships only where it is faster
         cases["lite int8"] = "lite-int8"
     results = {
         "date_utc": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),

@@ -177,7 +177,7 @@ def test_json_safe_writes_standard_json():
 
     import numpy as np
 
-    from acdc_edge.cli import json_safe
+    from acdc_edge.jsonsafe import json_safe
 
     obj = {"a": float("nan"), "b": [1.5, np.float32(np.inf)], "c": np.array([1, 2]),
            "d": {"e": np.float64(2.5), "f": None, "g": "x"}, 3: (math.inf, -1)}

@@ -12,7 +12,8 @@ import pytest
 from concurrency import assert_threads_match_serial
 
 import acdc_edge
-from acdc_edge.runtime import AcdcRuntime, shipped_models
+from acdc_edge.runtime import AcdcRuntime
+from acdc_edge.session import shipped_models
 
 
 @pytest.fixture(scope="module")
@@ -134,8 +135,10 @@ def test_a_frame_with_nothing_in_range_gets_no_answer(rt, units):
 
 
 def test_the_int8_model_loads_by_name():
-    if not shipped_models()["lite-int8"].is_file():
-        with pytest.raises(FileNotFoundError, match="lite-int8.*missing from this install"):
+    if "lite-int8" not in shipped_models():
+        # a name this install does not ship is no shipped model, not a broken install
+        with pytest.raises(FileNotFoundError,
+                           match=r"neither a file nor a shipped model \(lite\)"):
             AcdcRuntime("lite-int8")
         pytest.skip("int8 is not shipped (not faster than fp32 on the CPU provider)")
     rt8 = AcdcRuntime("lite-int8", threads=1)

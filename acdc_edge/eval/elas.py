@@ -19,14 +19,6 @@ INSTALL_HINT = ("CPPFLAGS=\"-I$(python -c 'import numpy; print(numpy.get_include
                 "pip install --no-build-isolation pyelas")
 
 
-def elas_available() -> bool:
-    try:
-        import elas  # noqa: F401
-    except ImportError:
-        return False
-    return True
-
-
 class ElasStereo:
     """Depth from a rectified IR pair by ELAS with the robotics preset.
 

@@ -14,6 +14,7 @@ from pathlib import Path
 from typing import Any
 
 from acdc_edge.eval.metrics import METRIC_NAMES, SPLITS
+from acdc_edge.jsonsafe import json_safe
 
 # (header, split, metric, scale, decimals)
 TABLE1 = (
@@ -126,16 +127,7 @@ def write_report(report: dict[str, Any], out_dir: str | Path,
     paths["markdown"].write_text(markdown_table(report, title))
     write_csv_table(paths["csv"], report)
     write_per_image_csv(paths["per_image"], report)
-    paths["json"].write_text(json.dumps(_json_safe(report), indent=1) + "\n")
+    paths["json"].write_text(json.dumps(json_safe(report), indent=1) + "\n")
     return paths
 
 
-def _json_safe(value: Any) -> Any:
-    """NaN and infinities become null (strict JSON has no NaN)."""
-    if isinstance(value, float):
-        return value if math.isfinite(value) else None
-    if isinstance(value, dict):
-        return {k: _json_safe(v) for k, v in value.items()}
-    if isinstance(value, (list, tuple)):
-        return [_json_safe(v) for v in value]
-    return value

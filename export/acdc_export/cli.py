@@ -30,13 +30,7 @@ def build_parser() -> argparse.ArgumentParser:
     add_verbose(parser, top=True)
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
     for name in COMMAND_MODULES:
-        try:
-            module = importlib.import_module(name)
-        except ModuleNotFoundError as exc:  # a module not written yet; never a user error
-            if exc.name != name:
-                raise
-            continue
-        module.add_cli(sub)
+        importlib.import_module(name).add_cli(sub)
     for p in sub.choices.values():  # -v after the command too, as before it
         if not any("-v" in a.option_strings for a in p._actions):
             add_verbose(p, top=False)

@@ -15,7 +15,6 @@ from __future__ import annotations
 import dataclasses
 import hashlib
 import logging
-import math
 import os
 from dataclasses import dataclass
 from pathlib import Path
@@ -26,6 +25,7 @@ import torch
 import torch.nn.functional as F
 from torch.utils.data import Dataset
 
+from acdc_edge.data.poses import rotation_angle_deg
 from acdc_export.config import default_conf
 
 log = logging.getLogger(__name__)
@@ -68,8 +68,7 @@ def split_sequences(root: str | Path, val_sequences: int) -> tuple[list[Path], l
 def motion_between(T_a: np.ndarray, T_b: np.ndarray) -> tuple[float, float]:
     """(baseline metres, rotation degrees) between two T_world_cam poses."""
     rel = np.linalg.inv(T_a) @ T_b
-    cos = np.clip((np.trace(rel[:3, :3]) - 1.0) / 2.0, -1.0, 1.0)
-    return float(np.linalg.norm(rel[:3, 3])), math.degrees(math.acos(cos))
+    return float(np.linalg.norm(rel[:3, 3])), rotation_angle_deg(T_a[:3, :3], T_b[:3, :3])
 
 
 def select_neighbour(poses, t: int, candidates, min_b: float, max_b: float, min_rot: float):
