@@ -36,7 +36,7 @@ every D435 mode whole) or symbolic; a symbolic graph accepts multiples of
 the card's ``input_size``; the warm-up answer must have the window's size and be finite,
 or the model is refused at load.
 
-Version 1 (models exported before issue 10's last step) is still run: inputs ``ir``,
+Version 1 (the float32 inputs of lite_v2 and older models) is still run: inputs ``ir``,
 ``depth``, ``sparse``, all float32 (1, 1, H, W) (raw IR 0..255, metres, metres), output
 (1, 1, H, W) at the model's size; the runtime then converts each frame in numpy (slower:
 bench/bench_runtime.py times complete() through both). A card that names a newer
@@ -48,8 +48,8 @@ refused at load.
 ``acdc.fusion``, ``acdc.input_size`` ([H, W] or null), ``acdc.size_multiple``,
 ``acdc.depth_range`` ([min, max] metres), ``acdc.trained`` (bool), ``acdc.training``
 (data, seed, epochs...), ``acdc.metrics`` (measured, with the frames they came from),
-``acdc.precision`` ("fp32" | "fp16" | "int8"), ``acdc.notes``; since issue 10 also
-``acdc.graph`` ("fast" | "reference"), ``acdc.prior``, ``acdc.net_scale``,
+``acdc.precision`` ("fp32" | "fp16" | "int8"), ``acdc.notes``; newer cards also
+hold ``acdc.graph`` ("fast" | "reference"), ``acdc.prior``, ``acdc.net_scale``,
 ``acdc.residual_gate`` and ``acdc.frame_height`` (the camera frame height the model was
 trained at; frames are resized to it, :mod:`acdc_edge.framing`).
 

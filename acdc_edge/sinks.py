@@ -30,26 +30,35 @@ def depth_to_mm(depth_m: np.ndarray) -> np.ndarray:
     return mm.astype(np.uint16)
 
 
-class DepthPngSink:
-    """``<out>/depth/<timestamp_ns>.png``: the dense depth as 16-bit PNG in millimetres
-    (the RealSense z16 convention at the default depth unit), listed in
-    ``<out>/depth/data.csv`` (``#timestamp [ns],filename``, EuRoC-style), one line
+class PngSeriesSink:
+    """``<out>/<folder>/<timestamp_ns>.png`` per completed frame, the image ``image(done)``
+    gives (None: the frame is skipped and counted in ``missing``), listed in
+    ``<out>/<folder>/data.csv`` (``#timestamp [ns],filename``, EuRoC-style), one line
     written and flushed per frame."""
 
+    folder_name = "images"
+
     def __init__(self, out: Path):
-        self.folder = Path(out) / "depth"
+        self.folder = Path(out) / self.folder_name
         self.folder.mkdir(parents=True, exist_ok=True)
         self._csv = open(self.folder / "data.csv", "w", encoding="utf-8")  # noqa: SIM115
         self._csv.write("#timestamp [ns],filename\n")
         self._csv.flush()
-        self.written = 0
+        self.written = self.missing = 0
+
+    def image(self, done: CompletedFrame) -> np.ndarray | None:
+        raise NotImplementedError
 
     def __call__(self, done: CompletedFrame) -> None:
+        img = self.image(done)
+        if img is None:
+            self.missing += 1
+            return
         name = f"{int(done.frame.timestamp_ns)}.png"
         path = self.folder / name
         tmp = path.with_name(name + ".tmp.png")
         try:
-            if not cv2.imwrite(str(tmp), depth_to_mm(done.dense)):
+            if not cv2.imwrite(str(tmp), img):
                 raise OSError(f"could not write {path}")
             os.replace(tmp, path)  # never a half-written PNG under the final name
         finally:
@@ -67,43 +76,29 @@ class DepthPngSink:
             self._csv.close()
 
 
-class ConfidencePngSink:
+class DepthPngSink(PngSeriesSink):
+    """``<out>/depth/<timestamp_ns>.png``: the dense depth as 16-bit PNG in millimetres
+    (the RealSense z16 convention at the default depth unit), listed in
+    ``<out>/depth/data.csv``."""
+
+    folder_name = "depth"
+
+    def image(self, done: CompletedFrame) -> np.ndarray:
+        return depth_to_mm(done.dense)
+
+
+class ConfidencePngSink(PngSeriesSink):
     """``<out>/confidence/<timestamp_ns>.png``: the model's confidence as an 8-bit PNG,
     round(255 c) (255 where the sensor's depth is kept), listed in
-    ``<out>/confidence/data.csv`` like the depth PNGs; frames without a confidence (a
-    model without one) are counted in ``missing``."""
+    ``<out>/confidence/data.csv``; frames without a confidence (a model without one) are
+    counted in ``missing``."""
 
-    def __init__(self, out: Path):
-        self.folder = Path(out) / "confidence"
-        self.folder.mkdir(parents=True, exist_ok=True)
-        self._csv = open(self.folder / "data.csv", "w", encoding="utf-8")  # noqa: SIM115
-        self._csv.write("#timestamp [ns],filename\n")
-        self._csv.flush()
-        self.written = self.missing = 0
+    folder_name = "confidence"
 
-    def __call__(self, done: CompletedFrame) -> None:
+    def image(self, done: CompletedFrame) -> np.ndarray | None:
         if done.confidence is None:
-            self.missing += 1
-            return
-        name = f"{int(done.frame.timestamp_ns)}.png"
-        path = self.folder / name
-        tmp = path.with_name(name + ".tmp.png")
-        grey = np.round(np.clip(done.confidence, 0.0, 1.0) * 255.0).astype(np.uint8)
-        try:
-            if not cv2.imwrite(str(tmp), grey):
-                raise OSError(f"could not write {path}")
-            os.replace(tmp, path)
-        finally:
-            if tmp.exists():
-                tmp.unlink()
-            elif path.exists():
-                self._csv.write(f"{int(done.frame.timestamp_ns)},{name}\n")
-                self._csv.flush()
-                self.written += 1
-
-    def close(self) -> None:
-        if not self._csv.closed:
-            self._csv.close()
+            return None
+        return np.round(np.clip(done.confidence, 0.0, 1.0) * 255.0).astype(np.uint8)
 
 
 class PreviewSink:

@@ -7,7 +7,7 @@ ground-truth landmarks), and each model completes its active frames through
 to the model). Metrics (acdc_edge.eval.metrics, GT in 0.3..10 m, per-image mean) on the
 WHOLE frame, against the sensor depth alone on the same pixels.
 
-Models: the shipped lite model, and the untrained lite architecture of issue 10 (push-pull
+Models: the shipped lite model, and the untrained lite architecture of lite_v2 (push-pull
 prior, net_scale 0.5; its zero heads answer the prior itself) exported twice: fixed
 864x480 (what the runtime resizes into) and with dynamic H, W and no frame height (every
 mode run at its own size), to show what resizing costs.

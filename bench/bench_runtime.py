@@ -15,7 +15,7 @@ less than wall time when other processes share the cores).
    contract 2 the session's inputs are the raw uint8 / uint16 arrays and the bare run
    includes their conversion and the crop, so 3. below also times ``complete()`` itself
    through both contracts.
-2. graphs (bare ``session.run``, 832x480): the model shipped before issue 10
+2. graphs (bare ``session.run``, 832x480): the model shipped before lite_v2
    (acdc_edge/models/acdc-lite.onnx), the same network as the new lite model
    (AcdcNet lite, push-pull prior, net_scale 0.5, residual gate "holes") through the
    reference graph (the training layout) and through the fast graph, fp32 and int8.
@@ -295,7 +295,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--warmup", type=int, default=10)
     ap.add_argument("--checkpoint", help="a lite AcdcNet checkpoint (default: untrained)")
     ap.add_argument("--before", help="an older 480x832 model to time beside (e.g. the one "
-                    "shipped before issue 10, from git history)")
+                    "shipped before lite_v2, from git history)")
     ap.add_argument("--out", default=str(HERE / "results" / "runtime.json"))
     ap.add_argument("--only", help="comma-separated parts to run (overhead, graphs, "
                     "contracts, spinning); default all (a partial run prints, and writes "
@@ -337,7 +337,7 @@ def main(argv: list[str] | None = None) -> int:
                     AcdcRuntime(paths[f"fast_864{suffix}"], providers="cpu"), 848, args.calls,
                     args.warmup)
         if "graphs" in parts:
-            # the model shipped before issue 10 (832x480, network at full resolution), when
+            # the model shipped before lite_v2 (832x480, network at full resolution), when
             # given: `git show 9c49dd8:acdc_edge/models/acdc-lite.onnx > before.onnx`
             shipped = {"shipped_before": Path(args.before)} if args.before else {}
             results["graphs_bare_832"] = graphs(

@@ -4,7 +4,7 @@ One step = forward in train mode + the loss + backward + Adam, on synthetic batc
 the dataset's keys; each case is timed part by part (forward, loss, backward + step),
 medians over ``--iters`` steps after one warm-up step. The cases:
 
-- ``before``: the lite prior model as it trained before issue 9 (network at 416x240 on
+- ``before``: the lite prior model as it trained before lite_v2 (network at 416x240 on
   416x240 frames, photometric term at all four scales) with the kernels it had then
   (``F.avg_pool2d`` SSIM, NCHW ``F.max_pool2d`` in the CRP blocks and DropBlock);
 - ``kernels``: the same model and loss with today's kernels (separable SSIM sums,
@@ -71,7 +71,7 @@ def synthetic_batch(batch: int, width: int, height: int) -> dict[str, torch.Tens
 
 @contextlib.contextmanager
 def legacy_kernels():
-    """The kernels as they were before issue 9, patched in for the 'before' case only."""
+    """The kernels as they were before lite_v2, patched in for the 'before' case only."""
     saved = (losses.box3, refinenet_decoder.max_pool5, resnet_encoder.max_pool_same)
     losses.box3 = lambda x: F.avg_pool2d(x, 3, 1)
     refinenet_decoder.max_pool5 = lambda x: F.max_pool2d(x, 5, 1, 2)

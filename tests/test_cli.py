@@ -94,7 +94,7 @@ def test_synth_default_stores_the_trackers_landmarks(tmp_path):
     assert np.median(np.concatenate(errors)) < 0.03
 
 
-# -- argument handling (issue 10) ---------------------------------------------------------
+# -- argument handling --------------------------------------------------------------------
 
 SMALL = ["--frames", "3", "--width", "64", "--height", "48", "--landmarks", "none"]
 

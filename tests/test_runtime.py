@@ -223,7 +223,7 @@ def test_dynamic_model_pads_up_to_multiples_of_32_and_completes_the_whole_frame(
         np.testing.assert_allclose(out, ref, atol=3e-6)
 
 
-# -- graph contract 2: raw inputs, the crop in the graph (issue 10) --------------------
+# -- graph contract 2: raw inputs, the crop in the graph -------------------------------
 
 
 def _fed(rt, monkeypatch):
@@ -673,7 +673,7 @@ def test_explicit_providers_override_and_skip_what_is_not_installed(graphs, capl
     assert AcdcRuntime(graphs["static"], providers="cpu").providers == ["CPUExecutionProvider"]
 
 
-# -- broken models and implausible inputs (issue 10) -----------------------------------
+# -- broken models and implausible inputs ----------------------------------------------
 
 
 def _graph(path: Path, nodes, inits=(), in_dims=(1, 1, "H", "W"), out_dims=(1, 1, "H", "W"),

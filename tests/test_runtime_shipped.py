@@ -48,7 +48,7 @@ def test_default_model_card(rt):
     assert rt.model_path == shipped_models()["lite"]
     # graph contract 2: raw uint8 IR and uint16 depth in, the crop in the graph
     assert card["contract"] == 2 and rt.contract == 2 and card["backbone"] == "lite"
-    # 832x480 (the paper's crop; before issue 10) or 864x480 (every D435 mode whole)
+    # 832x480 (the paper's crop; before lite_v2) or 864x480 (every D435 mode whole)
     assert card["input_size"] in ([480, 832], [480, 864])
     assert rt.input_size == tuple(card["input_size"])
     assert card["depth_range"] == [0.3, 20.0]

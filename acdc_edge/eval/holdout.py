@@ -113,6 +113,19 @@ def _crosses_edge(depth: np.ndarray, jump: float) -> bool:
     return bool(hi > jump * lo)
 
 
+def score_methods(runners: dict, ev: EvalFrame, truth: np.ndarray, results: dict) -> dict:
+    """Each method's answer for ``ev``, timed and scored against ``truth`` (the held-out
+    depth, 0 elsewhere) into ``results[name]``; returns {name: answer}."""
+    preds = {}
+    for name, method in runners.items():
+        t0 = time.perf_counter()
+        pred = method(ev)
+        results[name].ms.append((time.perf_counter() - t0) * 1e3)
+        results[name].metrics.add(pred, truth, sensor_depth=ev.depth)
+        preds[name] = pred
+    return preds
+
+
 class _NoCompletion:
     """The pipeline's runtime while scoring: the methods run on the frame afterwards."""
 
@@ -169,13 +182,7 @@ def run_replay_holdout(
                 truth = np.where(held, depth.astype(np.float32) * scale, np.float32(0))
                 ev = EvalFrame(frame.ir_left, frame.ir_right if needs_right else None, masked,
                                np.asarray(done.landmarks, np.float32), calib)
-                preds = {}
-                for name, method in runners.items():
-                    t0 = time.perf_counter()
-                    pred = method(ev)
-                    results[name].ms.append((time.perf_counter() - t0) * 1e3)
-                    results[name].metrics.add(pred, truth, sensor_depth=masked)
-                    preds[name] = pred
+                preds = score_methods(runners, ev, truth, results)
                 ids.append((path.name, int(frame.timestamp_ns)))
                 if len(kept) < keep:
                     kept.append(KeptFrame(path.name, int(frame.timestamp_ns), ev, truth, preds))
@@ -277,15 +284,10 @@ def run_frame_holdout(
         masked = np.where(held, np.float32(0), depth_m)
         truth = np.where(held, depth_m, np.float32(0))
         ev = EvalFrame(ir, right, masked, None, calib)
-        preds = {}
-        for name, method in runners.items():
-            t0 = time.perf_counter()
-            pred = method(ev)
-            results[name].ms.append((time.perf_counter() - t0) * 1e3)
-            results[name].metrics.add(pred, truth, sensor_depth=masked)
+        preds = score_methods(runners, ev, truth, results)
+        for name, pred in preds.items():
             results[name + EDGE_SUFFIX].metrics.add(pred, np.where(edges, truth, 0),
                                                     sensor_depth=masked)
-            preds[name] = pred
         ids.append((path.name, i))
         if len(kept) < keep:
             kept.append(KeptFrame(path.name, i, ev, truth, preds))

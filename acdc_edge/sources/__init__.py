@@ -65,8 +65,16 @@ def open_source(spec: str, *, frames: int | None = None, realtime: bool = False,
         config = SimConfig(seed=seed, **mode)
         return SimSource(frames or 40, config=config, realtime=realtime)
     if kind == "replay":
-        from acdc_edge.sources.rosbag import RosbagSource, is_librealsense_recording
+        from acdc_edge.sources.rosbag import (
+            RosbagSource,
+            is_librealsense_recording,
+            is_rosbag_folder,
+        )
 
+        if Path(arg).is_dir() and not is_rosbag_folder(Path(arg)):
+            raise SourceError(f"{arg} is a folder, not a recording nor a rosbag2 folder (no "
+                              "metadata.yaml, .mcap or .db3 in it): name the recording "
+                              "file, or use dataset:DIR for a dataset folder")
         if not is_librealsense_recording(Path(arg)):
             return RosbagSource(Path(arg), realtime=realtime, imu=imu, topics=topics)
         if topics:

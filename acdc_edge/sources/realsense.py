@@ -480,7 +480,7 @@ class ReplaySource(_SensorStreams):
     def close(self) -> None:
         # pause the playback's reader thread before its sensors stop and the device goes:
         # librealsense's playback sensors can race that thread at stop and at destruction
-        # (librealsense issues 9446 and 2187; a playback paused first did not crash), and
+        # (librealsense GitHub #9446 and #2187; a playback paused first did not crash), and
         # a test process crashed here once in a CI run with both cores busy
         playback = getattr(self, "_playback", None)
         if playback is not None:

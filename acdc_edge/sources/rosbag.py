@@ -100,6 +100,14 @@ def _topics_of(path: Path) -> list[str] | None:
         return None
 
 
+def is_rosbag_folder(path: str | Path) -> bool:
+    """Whether the folder ``path`` holds a rosbag2: its metadata.yaml, or an .mcap or
+    .db3 storage file (a bag whose metadata was lost)."""
+    path = Path(path)
+    return (path / "metadata.yaml").is_file() or any(
+        p.suffix in (".mcap", ".db3") for p in path.iterdir())
+
+
 def is_librealsense_recording(path: str | Path) -> bool:
     """Whether ``replay:PATH`` is one of librealsense's own recordings (by its topics),
     not a bag of ROS topics. A folder or an ``.mcap`` never is; a ``.db3`` or ``.bag``

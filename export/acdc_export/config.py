@@ -46,7 +46,7 @@ default_conf: dict[str, Any] = {
         # no depth, so the sensor's measurements pass through (ours; pushpull prior only)
         "prior_resolution": "full",  # pushpull: 'full' (the prior and residual at the
         # caller's size) | 'net' (at the network's size, then one blend with the sensor's
-        # depth at full size: issue 10's graph; networks/depth_prior.py)
+        # depth at full size: the graph of lite_v4 and later; networks/depth_prior.py)
         "prior_input": False,  # concat + pushpull: the prior's depth as a 4th input channel
         "head_init_std": 0.0,  # pushpull: std of the heads' initial weights (0: zero heads)
         "init_depth": None,  # metres: heads biased to answer this untrained (None: d = 0.5)

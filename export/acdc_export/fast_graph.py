@@ -3,7 +3,7 @@
 Training keeps the three branches as ONE batch of 3B with a per-branch BatchNorm
 (``networks/exchange.py``): the right shape for the optimiser, the wrong one for
 onnxruntime, where every per-branch BN becomes Reshape(5D)-Mul-Add-Reshape and breaks the
-CPU provider's blocked layout after every convolution (issue 10's profile). Once the
+CPU provider's blocked layout after every convolution (as profiled). Once the
 weights are fixed, :class:`FastAcdcNet` computes the same function as the trained
 AcdcNet's eval forward with:
 
@@ -25,7 +25,7 @@ AcdcNet's eval forward with:
 - for a fixed export size, the head's bilinear upsampling to full size (x8 for the lite
   model) as two MatMuls with the interpolation matrices (:func:`interpolation_matrix`,
   the same weights as ``F.interpolate``): onnxruntime's Resize runs it on one thread at
-  about twice the time (issue 10);
+  about twice the time;
 - with ``prior_resolution = "net"`` the prior, the residual and the tail all run at the
   network's size (the head upsampled x4 by matrices), and the full-size part is the
   in-range mask, the k x k pooling, one Resize of the inverse depth, a Reciprocal and

@@ -5,7 +5,7 @@ The network (:mod:`acdc_export.fast_graph`, exported at a fixed H x W or with sy
 H, W) takes float32 IR 0..255 and depth in metres. Converting a camera frame into such
 buffers in numpy costs the runtime two full-frame passes with a dtype change a call (the
 slow kind of numpy loop, on caches the network has just emptied), and cropping the
-answer back to an 848-wide frame a third, into fresh memory (issue 10: ~1 ms of the
+answer back to an 848-wide frame a third, into fresh memory (measured: ~1 ms of the
 runtime's overhead). :func:`raw_input_graph` puts the conversions and the crop in the
 graph, where onnxruntime runs them beside the first and last layers:
 

@@ -6,7 +6,7 @@
 - ``"reference"`` (:func:`freeze_for_export`): the training graph's layout (the branches
   as one batch of 3B) with each per-branch BN as ONE affine over an (M, B, C, H, W)
   view and the exchange as a ``Where`` on a constant mask. The graph shipped before
-  issue 10; kept for fusion='concat', for comparison (bench/bench_runtime.py) and as a
+  lite_v2; kept for fusion='concat', for comparison (bench/bench_runtime.py) and as a
   second, independent export path the tests compare the fast graph with.
 """
 

@@ -106,7 +106,7 @@ def to_onnx(
     """Rewrite (``graph``: "fast" or "reference", see :mod:`acdc_export.graph_rewrites`),
     export (opset 17), simplify and, for ``contract`` 2, add the raw-input stage
     (:mod:`acdc_export.graph_framing`; 1: the network graph with float32 inputs, as
-    exported before issue 10); no card, no checks."""
+    exported up to lite_v2); no card, no checks."""
     if contract not in (1, 2):
         raise ValueError(f"contract must be 1 or 2, got {contract!r}")
     import onnxslim
@@ -248,7 +248,7 @@ def export_onnx(
     confidence: bool | None = None,
 ) -> ExportReport:
     """Export ``model`` to ``out`` following the runtime's graph contract (``contract``:
-    2, or 1 for the float32 inputs of models exported before issue 10, for comparison).
+    2, or 1 for the float32 inputs of models up to lite_v2, for comparison).
 
     ``confidence``: also the ``confidence_out`` output (None: wherever the model can give
     it, a model with the prior at the network's resolution).

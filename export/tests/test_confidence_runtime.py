@@ -78,7 +78,7 @@ def test_the_confidence_sink_writes_what_the_runtime_returned(models, tmp_path):
     frame = StreamFrame(timestamp_ns=123, ir_left=ir, ir_right=ir, depth=depth,
                         emitter_on=True, frame_number=1)
     sink = ConfidencePngSink(tmp_path)
-    sink(CompletedFrame(frame, dense, np.zeros((0, 3)), 1.0, "ok", conf))
+    sink(CompletedFrame(frame, dense, np.zeros((0, 3)), 1.0, "ok", confidence=conf))
     sink(CompletedFrame(frame, dense, np.zeros((0, 3)), 1.0, "ok"))  # no confidence
     sink.close()
     png = cv2.imread(str(tmp_path / "confidence" / "123.png"), cv2.IMREAD_UNCHANGED)

@@ -233,7 +233,7 @@ def test_cli_exports_a_checkpoint(tmp_path):
     assert E.read_card(out)["training"]["data"] == {"root": "d"}
 
 
-# -- the fast graph (issue 10) -----------------------------------------------------------
+# -- the fast graph ----------------------------------------------------------------------
 
 LITE = {"prior": "pushpull", "net_scale": 0.5}
 
@@ -393,7 +393,7 @@ def test_fast_graph_with_the_relaxed_prior_holds_parity():
     assert ort_vs_torch(model, proto, frame) <= E.PARITY_TOL_M
 
 
-# -- graph contract 2: raw inputs and the window (issue 10) ------------------------------
+# -- graph contract 2: raw inputs and the window -----------------------------------------
 
 
 def _units_frame(size, seed, scale=0.00025):

@@ -1,4 +1,4 @@
-"""The training recipe's parts (issue 9): the network at half resolution beside a
+"""The training recipe's parts (lite_v2 and later): the network at half resolution beside a
 full-resolution prior, the residual gated to the sensor's holes, the hold-out loss, random
 crops with shifted intrinsics, the decoded-frame cache, and the fast SSIM / max-pool
 kernels against the operators they replace."""

@@ -201,7 +201,7 @@ class DepthPrior(nn.Module):
     def inverse_depth(self, depth: torch.Tensor, sparse: torch.Tensor) -> torch.Tensor:
         """The filled inverse depth (1 / m) before the sigmoid space: (B, 1, H, W)."""
         # masks as 0/1 arithmetic, not Where: onnxruntime runs a full-size Where with a
-        # scalar branch several times slower than a Mul (issue 10); same values exactly
+        # scalar branch several times slower than a Mul (profiled); same values exactly
         s_ok, d_ok = self.in_range(sparse), self.in_range(depth)
         # landmarks win over the sensor: tracked and refined over several views, they are
         # the more reliable depth (the paper's reason for the sparse input), and the
