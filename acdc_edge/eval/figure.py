@@ -82,6 +82,8 @@ def write_figure(path: str | Path, kept: Sequence[KeptFrame], methods: Sequence[
     """Write :func:`comparison_figure` as an image (PNG or JPEG by the suffix)."""
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    if not cv2.imwrite(str(path), comparison_figure(kept, methods, tile_width)):
+    # written once: PNG's strongest compression halves the file against OpenCV's default
+    params = [cv2.IMWRITE_PNG_COMPRESSION, 9] if path.suffix.lower() == ".png" else []
+    if not cv2.imwrite(str(path), comparison_figure(kept, methods, tile_width), params):
         raise OSError(f"could not write the figure {path} (a .png or .jpg name?)")
     return path
