@@ -37,6 +37,7 @@ import numpy as np
 from acdc_edge.data import Sequence
 from acdc_edge.eval.evaluate import split_sequences
 from acdc_edge.eval.metrics import DepthMetrics
+from acdc_edge.frame_checks import NoDepthError
 from acdc_edge.runtime import AcdcRuntime
 
 HERE = Path(__file__).resolve().parent
@@ -111,7 +112,11 @@ def main() -> int:
             rows = None if pts is None else np.asarray(pts)[:, :3]
             rng = np.random.default_rng(int(i))
             for name, ir_in, depth_in, rows_in in variants(seq.ir0(t), raw, rows, rng):
-                pred = runtimes["model"].complete(ir_in, depth_in, rows_in, depth_scale=scale)
+                try:
+                    pred = runtimes["model"].complete(ir_in, depth_in, rows_in,
+                                                      depth_scale=scale)
+                except NoDepthError:  # nothing measured reaches any pixel: no answer
+                    pred = np.zeros(raw.shape, np.float32)
                 acc.setdefault(name, DepthMetrics()).add(pred, gt, sensor_depth=sensor)
             if "prior" in runtimes:
                 pred = runtimes["prior"].complete(seq.ir0(t), raw, rows, depth_scale=scale)

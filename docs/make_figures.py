@@ -2,10 +2,11 @@
 
     .venv/bin/python docs/make_figures.py [--shared ../shared/data]
 
-- run_preview.png: what `make run` writes (the simulated D435i, tracker, completion);
+- run_preview.png: what `acdc-edge run --device sim --confidence` writes (the simulated
+  D435i, tracker, completion, confidence);
 - comparison.png: one simulated ON frame completed by each method, with its error;
 - d435_real.png: the real D435 capture of ../shared/data/d435 (when present), resized to
-  848x480 and completed without landmarks.
+  848x480 and completed without landmarks, with the confidence.
 """
 
 from __future__ import annotations
@@ -30,7 +31,8 @@ OUT = HERE / "images"
 
 def run_preview() -> None:
     with tempfile.TemporaryDirectory() as tmp:
-        assert cli(["run", "--device", "sim", "--out", tmp, "--frames", "12"]) == 0
+        assert cli(["run", "--device", "sim", "--out", tmp, "--frames", "12",
+                    "--confidence"]) == 0
         img = cv2.imread(str(Path(tmp) / "preview.png"))
     cv2.imwrite(str(OUT / "run_preview.png"), cv2.resize(img, None, fx=0.5, fy=0.5,
                                                          interpolation=cv2.INTER_AREA))
@@ -68,9 +70,9 @@ def d435_real(runtime: AcdcRuntime, shared: Path) -> None:
     depth = cv2.imread(str(folder / "depth_on.png"), cv2.IMREAD_UNCHANGED)
     ir = cv2.resize(ir, (848, 480), interpolation=cv2.INTER_AREA)
     depth = cv2.resize(depth, (848, 480), interpolation=cv2.INTER_NEAREST)
-    dense = runtime.complete(ir, depth)
+    dense, conf = runtime.complete(ir, depth, return_confidence=True)
     sheet = completion_sheet(ir, depth.astype(np.float32) / 1000, dense, None, None,
-                             "real D435")
+                             "real D435", conf)
     cv2.imwrite(str(OUT / "d435_real.png"), cv2.resize(sheet, None, fx=0.5, fy=0.5,
                                                        interpolation=cv2.INTER_AREA))
 
