@@ -87,7 +87,10 @@ def test_confidence_is_one_at_samples_falls_with_distance_and_is_zero_without_ev
 
     pushpull_fill(v, w, 5, premultiplied=True, densities=densities)
     conf = evidence_confidence(densities)[0, 0]
-    assert conf[0, 0] == pytest.approx(1.0, abs=1e-3) or conf[0, 0] > 0.8
+    # the sample's own cell is the most confident (its coarser cells, shared with empty
+    # ones, pull it under 1 at the network's resolution; the graph sets 1 at the
+    # sensor's pixels at full size)
+    assert conf[0, 0] == conf.max() and conf[0, 0] > 0.8
     along = conf[0, [1, 4, 12, 30]]
     assert (along[1:] < along[:-1]).all(), along
     densities = []
@@ -171,11 +174,14 @@ def test_edge_holdout_hides_squares_across_the_sensors_depth_edges():
             edge_holdout(depth, bad, g)
 
 
-def test_guided_model_and_confidence_hold_parity_in_torch_the_fast_graph_and_onnxruntime():
+@pytest.mark.parametrize("full", [0, 3])
+def test_guided_model_and_confidence_hold_parity_in_torch_the_fast_graph_and_onnxruntime(full):
+    """With ``full`` > 0 the guided steps at full resolution run too (and move the
+    answer: checked against the same weights without them)."""
     from acdc_export.fast_graph import FastAcdcNet
 
     torch.manual_seed(0)
-    model = AcdcNet({**LITE_NET, "guide": GUIDE}).eval()
+    model = AcdcNet({**LITE_NET, "guide": {**GUIDE, "full": full}}).eval()
     with torch.no_grad():  # a guide head that depends on the image
         model.guide_head.conv.weight.normal_(0, 0.1)
     model.with_confidence = True
@@ -194,3 +200,11 @@ def test_guided_model_and_confidence_hold_parity_in_torch_the_fast_graph_and_onn
     got = sess.run(None, frame.feeds())
     for g, r in zip(got, ref, strict=True):
         assert float(np.max(np.abs(g - frame.in_window(r.numpy())))) <= E.PARITY_TOL_M
+    if full:
+        plain = AcdcNet({**LITE_NET, "guide": GUIDE}).eval()
+        plain.load_state_dict(model.state_dict())
+        with torch.no_grad():
+            without = plain(*frame.tensors())
+        holes = ~torch.from_numpy(ok)
+        assert float((ref[0][0, 0] - without[0, 0]).abs()[holes].max()) > 1e-4
+        torch.testing.assert_close(ref[0][0, 0][~holes], without[0, 0][~holes])
