@@ -215,6 +215,7 @@ class Pipeline:
             raise ValueError("confidence: the model has no confidence output; run without "
                              "it or with a model exported with one")
         self.confidence = bool(confidence)
+        self._complete_kwargs = {"return_confidence": True} if self.confidence else {}
         self.calibration = calibration
         self.runtime = runtime
         self.tracker = tracker if tracker is not None else LandmarkTracker(calibration)
@@ -286,10 +287,10 @@ class Pipeline:
             self._imu_t_last = imu_t_before
         self.stats.landmarks.append(len(landmarks))
         t2 = time.perf_counter()
-        extra = {"return_confidence": True} if self.confidence else {}
         try:
             dense = self.runtime.complete(frame.ir_left, frame.depth, landmarks,
-                                          depth_scale=self.calibration.depth_scale, **extra)
+                                          depth_scale=self.calibration.depth_scale,
+                                          **self._complete_kwargs)
         except NoDepthError as exc:  # nothing measured: no answer, and the stream goes on
             self.stats.no_depth += 1
             log.debug("frame %d not completed: %s", frame.timestamp_ns, exc)

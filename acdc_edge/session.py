@@ -26,12 +26,11 @@ import numpy as np
 import onnxruntime as ort
 from onnxruntime.capi import onnxruntime_pybind11_state as ort_errors
 
-from acdc_edge.contract import (  # noqa: F401 - INPUT_NAMES: the runtime's public names
+from acdc_edge.contract import (
     CARD_PREFIX,
     CONFIDENCE_NAME,
     CONTRACT_INPUTS,
     CONTRACT_VERSION,
-    INPUT_NAMES,
     OUTPUT_NAME,
 )
 

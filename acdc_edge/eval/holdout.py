@@ -22,7 +22,7 @@ from __future__ import annotations
 import logging
 import time
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 
 import numpy as np
@@ -147,7 +147,6 @@ def run_replay_holdout(
     blocks of its sensor depth (see the module docstring). ``max_frames`` caps the active
     frames; ``keep`` keeps the first frames for a figure (their "ground truth" is the
     held-out depth)."""
-    from dataclasses import replace
 
     from acdc_edge.eval.evaluate import EvalReport, KeptFrame, MethodResult
     from acdc_edge.eval.metrics import DepthMetrics
@@ -278,7 +277,7 @@ def run_frame_holdout(
                for part in ("", EDGE_SUFFIX)}
     kept, ids = [], []
     for i in range(int(draws)):
-        held, edges = holdout_blocks(raw > 0, depth_m, replace_seed(cfg, cfg.seed + i), 0)
+        held, edges = holdout_blocks(raw > 0, depth_m, replace(cfg, seed=cfg.seed + i), 0)
         if not held.any():
             continue
         masked = np.where(held, np.float32(0), depth_m)
@@ -299,8 +298,3 @@ def run_frame_holdout(
             "own depth, scored against it; '(edge blocks)' rows score those blocks alone")
     return EvalReport(str(path), None, results, len(ids), 0, kept, ids, note)
 
-
-def replace_seed(config: HoldoutConfig, seed: int) -> HoldoutConfig:
-    from dataclasses import replace
-
-    return replace(config, seed=int(seed))

@@ -22,6 +22,8 @@ METRIC_NAMES = ("abs_rel", "sq_rel", "rmse", "rmse_log", "delta1", "delta2", "de
 SPLITS = ("all", "with_initial", "without_initial")
 
 
+GT_RANGE = (0.3, 10.0)  # metres: the ground truth the metrics score (official code)
+
 def depth_errors(pred: np.ndarray, gt: np.ndarray) -> dict[str, float]:
     """The error metrics over matching 1-D arrays of positive depths (metres)."""
     pred = np.asarray(pred, dtype=np.float64)
@@ -43,8 +45,8 @@ def image_metrics(
     pred: np.ndarray,
     gt: np.ndarray,
     sensor_depth: np.ndarray | None = None,
-    min_depth: float = 0.3,
-    max_depth: float = 10.0,
+    min_depth: float = GT_RANGE[0],
+    max_depth: float = GT_RANGE[1],
 ) -> dict[str, dict[str, float]]:
     """Metrics of one HxW prediction (metres, 0 = none) against HxW ground truth.
 
@@ -78,7 +80,7 @@ def image_metrics(
 class DepthMetrics:
     """Accumulates per-image metrics and averages them (the official protocol)."""
 
-    def __init__(self, min_depth: float = 0.3, max_depth: float = 10.0):
+    def __init__(self, min_depth: float = GT_RANGE[0], max_depth: float = GT_RANGE[1]):
         self.min_depth, self.max_depth = min_depth, max_depth
         self.images: list[dict[str, dict[str, float]]] = []
 

@@ -18,7 +18,9 @@ from __future__ import annotations
 
 import numpy as np
 
-MIN_DEPTH, MAX_DEPTH = 0.3, 10.0  # the metrics' ground-truth range (official code)
+from acdc_edge.eval.metrics import GT_RANGE
+
+MIN_DEPTH, MAX_DEPTH = GT_RANGE
 
 
 class ConfidenceSplit:

@@ -71,6 +71,7 @@ from acdc_export.model_card import (  # noqa: F401
     set_card,
     write_card,
 )
+from acdc_export.networks.guided_fill import SPREAD_SCALE
 
 log = logging.getLogger(__name__)
 
@@ -158,8 +159,8 @@ CONFIDENCE_CARD = (
     "per-pixel confidence in [0, 1]: 1 where the sensor's depth is kept; elsewhere the "
     "reach of the measured evidence (the push pyramid's sample densities: falls with the "
     "distance to the nearest sample, 0 where none reaches) times its agreement "
-    "(exp(-spread / 0.05), the relative spread of the evidence's inverse depth around "
-    "the pixel)")
+    f"(exp(-spread / {SPREAD_SCALE}), the relative spread of the evidence's inverse depth "
+    "around the pixel)")
 
 
 def output_names(module: nn.Module) -> tuple[str, ...]:

@@ -121,8 +121,11 @@ def exponent_pyramid(ex: torch.Tensor, ey: torch.Tensor, levels: int
     return out
 
 
+SPREAD_SCALE = 0.05  # relative spread of the evidence at which the agreement is 1/e
+
+
 def evidence_confidence(densities: list[torch.Tensor], spread: torch.Tensor | None = None,
-                        spread_scale: float = 0.05) -> torch.Tensor:
+                        spread_scale: float = SPREAD_SCALE) -> torch.Tensor:
     """Confidence in [0, 1] at the finest density's size, a product of two measured
     factors:
 
