@@ -40,6 +40,9 @@ default_conf: dict[str, Any] = {
         "guide": None,  # {"iterations": [n per level, finest first], "floor": f, "init": a}:
         # the prior's finest levels at the network's resolution relax with learned
         # IR-edge conductances (networks/guided_fill.py; None: the plain harmonic fill)
+        "select": None,  # {"steps": n, "kernel": k, "hidden": c, "init": l}: a learned
+        # per-pixel choice between the harmonic, foreground and background fills
+        # (networks/select_fill.py; None: the harmonic fill alone)
         "net_scale": 1.0,  # the network runs on inputs resized by this (0.5: 832x480 -> 416x240);
         # the prior and the output stay at the input size (ours: the 20 ms budget)
         "residual_gate": "none",  # 'none' | 'holes': the residual only where the sensor has
@@ -101,6 +104,8 @@ default_conf: dict[str, Any] = {
         "dropblock_ramp_epochs": 1,  # ... linearly over this many epochs
         "seed": 0,
         "workers": 0,
+        "train_only": None,  # a list of the model's part names (e.g. ["select_head"]):
+        # only those train, the rest keep their weights and BatchNorm statistics
         "threads": None,  # torch.set_num_threads; None: 1 (safe beside other processes)
         "val_max_samples": None,  # validate on this many evenly spaced samples (None: all)
         "log_images_every": 1,  # epochs between TensorBoard image grids

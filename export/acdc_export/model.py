@@ -39,6 +39,7 @@ from acdc_export.networks.guided_fill import (
 )
 from acdc_export.networks.refinenet_decoder import RefineNetDecoder
 from acdc_export.networks.resnet_encoder import ResNetEncoder, load_imagenet_weights
+from acdc_export.networks.select_fill import SelectHead, check_select, one_sided_fills
 
 DECODER_CHANNELS = {  # per level, finest first
     "lite": [16, 24, 32, 48],
@@ -133,6 +134,11 @@ def check_model_conf(conf: dict[str, Any]) -> dict | None:
         raise ValueError("guide needs prior='pushpull', prior_resolution='net' and "
                          "fusion='branches' (it guides the prior's relaxation at the "
                          "network's resolution)")
+    if check_select(conf["select"]) is not None and (conf["prior_resolution"] != "net"
+                                                     or conf["fusion"] != "branches"):
+        raise ValueError("select needs prior='pushpull', prior_resolution='net' and "
+                         "fusion='branches' (it chooses between fills at the network's "
+                         "resolution)")
     return guide
 
 
@@ -174,7 +180,11 @@ class AcdcNet(nn.Module):
         self.guide = check_model_conf(conf)
         self.guide_head = (None if self.guide is None
                            else GuideHead(channels[0], self.guide["init"]))
+        self.select = check_select(conf["select"])
+        self.select_head = (None if self.select is None else
+                            SelectHead(channels[0], self.select["hidden"], self.select["init"]))
         self.with_confidence = False  # eval: (depth, confidence) instead of depth
+        self.frozen: list[str] = []  # parts kept in eval mode in training (train.train_only)
         self.prior = None
         if conf["prior"] == "pushpull":
             # residual on a classical fill (not in the paper; see networks/depth_prior.py)
@@ -289,6 +299,8 @@ class AcdcNet(nn.Module):
         guide = None if a is None else guide_levels(a, net_ir, self.guide["iterations"])
         densities = [] if self.with_confidence and not self.training else None
         inv = self.prior.fill_net(value, weight, k, guide, densities)
+        if self.select_head is not None:
+            inv = self.select_fill(feats, value, weight, inv, net_ir, net_size)
         prior = self.prior.logit(inv)
         scales = logits[:1] if not self.training else logits
         dmin, dmax = 1.0 / hi, 1.0 / lo
@@ -309,6 +321,22 @@ class AcdcNet(nn.Module):
                                                    k, size)
         return {"disp": [(1.0 / d - dmin) / (dmax - dmin) for d in depths], "depth": depths}
 
+    def train(self, mode: bool = True) -> AcdcNet:
+        """nn.Module.train, with the ``frozen`` parts kept in eval mode."""
+        super().train(mode)
+        for name in self.frozen:
+            getattr(self, name).eval()
+        return self
+
+    def select_fill(self, feats, value, weight, harmonic, net_ir, net_size):
+        """The select head's choice between the harmonic fill ``harmonic`` and the one-sided
+        fills of the prior's samples (networks/select_fill.py), as inverse depth."""
+        near, far = one_sided_fills(value, weight, self.select["levels"], self.select["steps"],
+                                    harmonic)
+        reduced = upsample(self.combine(self.select_head.reduce(feats)), net_size)
+        ir_norm = (net_ir - self.ir_stats[0]) / self.ir_stats[1]
+        return self.select_head(reduced, harmonic, near, far, ir_norm)
+
     def switch_off_learning(self) -> AcdcNet:
         """The learned part off, in place: the residual heads zeroed and the guide (if any)
         switched off, so the model answers its in-graph classical prior alone (what the
@@ -319,6 +347,8 @@ class AcdcNet(nn.Module):
                 head.bias.zero_()
         if self.guide_head is not None:
             self.guide_head.switch_off()
+        if self.select_head is not None:
+            self.select_head.switch_off()
         return self
 
     def bn_layers(self) -> dict[str, BranchBatchNorm2d]:

@@ -194,7 +194,9 @@ def train(conf: dict, data_dir, out_dir: str, resume: bool = True) -> dict:
                           if torch.cuda.is_available() else "cpu")
     train_loader, val_loader, sampler, data_info = make_loaders(conf, data_dir, rank, world)
     model = AcdcNet(conf["model"]).to(device).train()
-    optim = torch.optim.Adam(model.parameters(), lr=tc["lr"], betas=tuple(tc["betas"]))
+    trainable = (freeze_except(model, tc["train_only"]) if tc["train_only"] is not None
+                 else list(model.parameters()))
+    optim = torch.optim.Adam(trainable, lr=tc["lr"], betas=tuple(tc["betas"]))
     sched = torch.optim.lr_scheduler.StepLR(optim, tc["lr_step"], tc["lr_gamma"])
     out = Path(out_dir)
     start_epoch, best, metrics = restore(model, optim, sched, out / "last.pt" if resume
@@ -224,6 +226,27 @@ def train(conf: dict, data_dir, out_dir: str, resume: bool = True) -> dict:
     if writer is not None:
         writer.close()
     return metrics
+
+
+def freeze_except(model, prefixes) -> list[torch.nn.Parameter]:
+    """``train.train_only``: only the parameters of the model's parts named in
+    ``prefixes`` (top-level module names such as ``select_head``) train; the other parts
+    keep their weights and, in train mode, their BatchNorm statistics and no DropBlock
+    (``AcdcNet.frozen``). Returns the trainable parameters. ValueError for a name the
+    model does not have."""
+    if isinstance(prefixes, str) or not isinstance(prefixes, (list, tuple)) or not prefixes:
+        raise ValueError(f"train.train_only must be a non-empty list of the model's part "
+                         f"names, got {prefixes!r}")
+    parts = dict(model.named_children())
+    unknown = [p for p in prefixes if p not in parts]
+    if unknown:
+        raise ValueError(f"train.train_only names {unknown}, not parts of the model "
+                         f"(it has {sorted(parts)})")
+    for name, param in model.named_parameters():
+        param.requires_grad_(name.split(".")[0] in prefixes)
+    model.frozen = [n for n in parts if n not in prefixes]
+    model.train()
+    return [p for p in model.parameters() if p.requires_grad]
 
 
 def restore(model, optim, sched, last: Path | None, init_from: str | None,
@@ -359,7 +382,7 @@ def load_init_weights(model: torch.nn.Module, state: dict, source) -> None:
     (a head the new recipe adds, such as ``guide_head``) keeps its own initialisation;
     any other mismatch is an error naming the keys."""
     missing, unexpected = model.load_state_dict(state, strict=False)
-    new_parts = ("guide_head.",)
+    new_parts = ("guide_head.", "select_head.")
     others = [k for k in missing if not k.startswith(new_parts)]
     if others or unexpected:
         raise ValueError(f"train.init_from {source}: the checkpoint does not fit the model "

@@ -12,6 +12,12 @@ depth edges), fills that no network or pyramid limits:
 - ``ir-guided a=A s=S``: the anisotropic version, neighbour conductances
   exp(-A |dG|) + 1e-3 with G the IR blurred by a Gaussian of S px (Perona and Malik
   1990), solved exactly;
+- ``foreground`` / ``background``: the select head's one-sided fills
+  (``acdc_export.networks.select_fill.one_sided_fills``, 8 max-pyramid levels) at full
+  resolution: the nearest / farthest surface among the samples of the smallest pyramid
+  cell around a pixel that has any;
+- ``best of harmonic, foreground, background per pixel``: what a perfect per-pixel
+  choice between those three would reach (an oracle: the bound of the select head);
 - ``ir-watershed s=S c=C``: each hidden pixel takes the depth of the valid pixel whose
   watershed basin of the blurred IR's gradient reaches it (compactness C): a nearest
   fill whose distance runs along the image, not across its edges.
@@ -35,6 +41,9 @@ import scipy.sparse.linalg as spl
 
 from acdc_edge.eval.baselines import nearest_fill
 from acdc_edge.eval.holdout import HoldoutConfig, holdout_blocks, read_frame_folder
+
+STEPS = 8
+ORACLE = "best of harmonic, foreground, background per pixel"
 
 
 def solve_fill(depth: np.ndarray, cond_x: np.ndarray | None = None,
@@ -97,6 +106,21 @@ def ir_watershed_fill(depth: np.ndarray, ir: np.ndarray, sigma: float,
     return out
 
 
+def one_sided(depth: np.ndarray, foreground: bool) -> np.ndarray:
+    import torch
+
+    from acdc_export.networks.select_fill import one_sided_fills
+
+    known = depth > 0
+    t = torch.from_numpy
+    value = t(np.where(known, 1.0 / np.maximum(depth, 1e-3), 0.0).astype(np.float32))[None, None]
+    weight = t(known.astype(np.float32))[None, None]
+    fallback = t(1.0 / solve_fill(depth))[None, None]
+    near, far = one_sided_fills(value, weight, 8, STEPS, fallback)
+    inv = (near if foreground else far)[0, 0].numpy()
+    return (1.0 / np.maximum(inv, 1e-3)).astype(np.float32)
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--data", default="../shared/data/d435")
@@ -109,22 +133,28 @@ def main() -> None:
         "harmonic": solve_fill,
         "ir-guided a=0.25 s=2": lambda d: ir_guided_fill(d, ir, 0.25, 2.0),
         "ir-guided a=0.25 s=4": lambda d: ir_guided_fill(d, ir, 0.25, 4.0),
+        "foreground": lambda d: one_sided(d, True),
+        "background": lambda d: one_sided(d, False),
         "ir-watershed s=4 c=1": lambda d: ir_watershed_fill(d, ir, 4.0, 1.0),
         "ir-watershed s=2 c=0.1": lambda d: ir_watershed_fill(d, ir, 2.0, 0.1),
     }
-    scores = {name: ([], []) for name in fills}
+    scores = {name: ([], []) for name in [*fills, ORACLE]}
     config = HoldoutConfig(edge_share=0.5)
     for i in range(args.draws):
         held, edges = holdout_blocks(raw > 0, depth, replace(config, seed=config.seed + i), 0)
         masked = np.where(held, np.float32(0), depth)
+        errors = {}
         for name, fill in fills.items():
-            pred = fill(masked)
+            errors[name] = np.abs(fill(masked) - depth) / np.maximum(depth, 1e-3)
+        errors[ORACLE] = np.minimum.reduce([errors[k] for k in ("harmonic", "foreground",
+                                                                  "background")])
+        for name, err in errors.items():
             for store, mask in zip(scores[name], (held, edges), strict=True):
                 if mask.any():
-                    store.append(float(np.mean(np.abs(pred[mask] - depth[mask]) / depth[mask])))
+                    store.append(float(np.mean(err[mask])))
     print(f"{args.data}: {args.draws} draws of held-out blocks, mean Rel")
     for name, (all_px, edge_px) in scores.items():
-        print(f"  {name:24s} all {np.mean(all_px):.4f}   across edges {np.mean(edge_px):.4f}")
+        print(f"  {name:52s} all {np.mean(all_px):.4f}   across edges {np.mean(edge_px):.4f}")
 
 
 if __name__ == "__main__":

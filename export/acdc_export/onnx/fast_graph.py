@@ -56,6 +56,7 @@ from acdc_export.model import (
 from acdc_export.networks.depth_prior import keep_sensor
 from acdc_export.networks.exchange import exchange_rows
 from acdc_export.networks.guided_fill import full_resolution_relax, sensitivities
+from acdc_export.networks.select_fill import one_sided_fills
 
 __all__ = ["FastAcdcNet", "fold_bn", "interpolation_matrix"]
 
@@ -204,6 +205,16 @@ class FastAcdcNet(nn.Module):
             self.guide_head.weight.data.copy_(torch.cat([w * g.weight.detach()
                                                          for w in weights], dim=1))
             self.guide_head.bias.data.copy_(g.bias.detach() * weights.sum())
+        self.select = model.select
+        self.select_head = None
+        if model.select_head is not None:  # its 1x1 reduction as one conv over the 3C
+            r = model.select_head.reduce
+            self.select_reduce = nn.Conv2d(3 * channels, r.out_channels, 1)
+            self.select_reduce.weight.data.copy_(torch.cat([w * r.weight.detach()
+                                                            for w in weights], dim=1))
+            self.select_reduce.bias.data.copy_(r.bias.detach() * weights.sum())
+            self.select_head = model.select_head
+            self.register_buffer("ir_stats", model.ir_stats.clone())
         self.with_confidence = bool(getattr(model, "with_confidence", False))
         self.prior = model.prior
         self.gate = conf["residual_gate"] == "holes"
@@ -291,6 +302,11 @@ class FastAcdcNet(nn.Module):
             guide = guide_levels(a, net_ir, self.guide["iterations"])
         densities = [] if self.with_confidence else None
         inv = self.prior.fill_net(value, weight, k, guide, densities)
+        if self.select_head is not None:
+            near, far = one_sided_fills(value, weight, self.select["levels"],
+                                        self.select["steps"], inv)
+            inv = self.select_head(self.upsample(self.select_reduce(x), net_size), inv, near,
+                                   far, (net_ir - self.ir_stats[0]) / self.ir_stats[1])
         net = prior_residual_depth(self.prior, inv, neg_residual, negated=True, inverse=True)
         inv_up = net if k == 1 else upsample(net, size)
         if self.guide is not None and self.guide["full"]:

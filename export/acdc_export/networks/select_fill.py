@@ -1,0 +1,158 @@
+"""A learned choice between fills: which side of a depth edge a hole pixel belongs to.
+
+The harmonic prior (``depth_prior.pushpull_fill``) gives a hole that straddles a depth
+edge a blend of the two depths, a value that is on neither surface. Two other fills keep
+one side each: the *foreground* fill gives every empty cell the largest inverse depth
+(the nearest surface) among the samples of the smallest max-pyramid cell around it that
+has any, the *background* fill the smallest (the farthest surface; the same pyramid on
+depth instead of inverse depth). Where the samples around a hole agree all three fills
+are the same; across an edge they bracket the answer.
+
+``SelectHead`` predicts, per pixel at the network's resolution, softmax weights over the
+three fills (harmonic, foreground, background) from the decoder's finest features, the
+two one-sided fills' relative differences to the harmonic one and the IR image: the
+network's job becomes a choice, which side of the edge a pixel is on, instead of the
+regression of a depth residual. Its last convolution starts at zero weights and the
+one-sided fills' logits at -init, so the untrained head answers nearly the harmonic
+prior; ``switch_off`` makes the harmonic weight exactly 1 (the learned part off, the
+prior alone).
+
+On the real D435 frame's held-out blocks (``export/diagnostics/real_frame_fills.py``) the
+foreground fill alone is 0.64x the harmonic fill's error on the blocks across depth edges
+and 1.2x on all blocks; the best of the three per pixel (an oracle, the bound of any
+choice) is 0.4x on both.
+
+Everything is pooling, convolution and arithmetic: it exports to ONNX with static shapes.
+"""
+
+from __future__ import annotations
+
+import torch
+import torch.nn.functional as F
+from torch import nn
+
+FILLS = ("harmonic", "foreground", "background")
+
+
+def check_select(value) -> dict | None:
+    """``model.select`` as {"levels": n >= 1 max-pyramid levels, "steps": n >= 1 dilation
+    steps per level, "hidden": channels >= 1, "init": how far below the harmonic fill's
+    the one-sided fills' logits start, >= 0}, or None (off). ValueError naming the
+    option."""
+    if value is None:
+        return None
+    keys = {"levels", "steps", "hidden", "init"}
+
+    def whole(v) -> bool:
+        return isinstance(v, int) and not isinstance(v, bool)
+
+    ok = isinstance(value, dict) and set(value) == keys
+    ok = ok and whole(value["levels"]) and value["levels"] >= 1
+    ok = ok and whole(value["steps"]) and value["steps"] >= 1
+    ok = ok and whole(value["hidden"]) and value["hidden"] >= 1
+    ok = ok and isinstance(value["init"], (int, float)) and not isinstance(value["init"], bool)
+    if not ok or not value["init"] >= 0:
+        raise ValueError("select must be {'levels': max-pyramid levels >= 1, 'steps': "
+                         "dilation steps per level >= 1, 'hidden': "
+                         "channels >= 1, 'init': harmonic logit >= 0} or null, got "
+                         f"{value!r}")
+    return {"levels": int(value["levels"]), "steps": int(value["steps"]),
+            "hidden": int(value["hidden"]),
+            "init": float(value["init"])}
+
+
+def one_sided_fills(value: torch.Tensor, weight: torch.Tensor, levels: int, steps: int,
+                    fallback: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+    """The foreground and background fills of the prior's samples, as inverse depth.
+
+    ``value`` / ``weight``: the prior's premultiplied samples (B, 1, h, w) (a cell with
+    weight > 0 holds a sample of inverse depth value / weight). At each level of a 2x2
+    max pyramid (``levels`` levels above the samples' own), ``steps`` 3x3 dilation steps
+    give every cell without a value the largest inverse depth (the nearest surface) and,
+    apart, the largest depth (the farthest) of its reached neighbours. Going back up, a
+    cell that its own level's steps did not reach takes its parent's value: a hole's rim
+    fills it from the outside in, as far as ``steps`` cells at each scale, the coarser
+    levels fill what is left. Cells no sample reaches take ``fallback`` (the harmonic
+    fill). A sample cell keeps its own value in both."""
+    has = (weight > 0).to(value.dtype)
+    inv = value / weight.clamp_min(1e-6) * has
+    # one 2-channel tensor (near, far) through the pyramid, 0 where not reached yet (both
+    # are > 0 where reached, so sign(near) marks the reached cells)
+    x = torch.cat([inv, has / inv.clamp_min(1e-6)], dim=1)
+    pyramid = [dilate(x, steps)]
+    for _ in range(levels):
+        pyramid.append(dilate(F.max_pool2d(pyramid[-1], 2, ceil_mode=True), steps))
+    x = pyramid[-1]
+    for fine in reversed(pyramid[:-1]):
+        r = torch.sign(fine[:, 0:1])
+        x = r * fine + (1.0 - r) * up_nearest(x, fine.shape[-2:])
+    near, far = x[:, 0:1], x[:, 1:2]
+    reached = torch.sign(near)
+    near = near + (1.0 - reached) * fallback
+    far = reached / far.clamp_min(1e-6) + (1.0 - reached) * fallback
+    return near, far
+
+
+def dilate(x: torch.Tensor, steps: int) -> torch.Tensor:
+    """``steps`` fill steps of (near, far): an unreached cell (0) takes the 3x3 max of its
+    neighbours (unreached ones hold 0, so only reached ones count)."""
+    for _ in range(steps):
+        r = torch.sign(x[:, 0:1])
+        x = r * x + (1.0 - r) * F.max_pool2d(x, 3, 1, 1)
+    return x
+
+
+def up_nearest(x: torch.Tensor, size) -> torch.Tensor:
+    """2x nearest upsampling cropped to ``size`` (the ceil-mode pooling's inverse)."""
+    up = F.interpolate(x, scale_factor=2.0, mode="nearest")
+    return up[..., : size[0], : size[1]]
+
+
+class SelectHead(nn.Module):
+    """Per-pixel weights over the (harmonic, foreground, background) fills.
+
+    ``reduce`` (a 1x1 convolution of the decoder's finest features per branch, to
+    ``hidden`` channels, combined over the branches by the model's softmax(alpha)) runs
+    at the features' stride and is upsampled; ``local`` adds, at the fill's size, a 1x1
+    convolution of the one-sided fills' relative differences to the harmonic one
+    ((foreground - harmonic) / harmonic, the same for the background) and the
+    normalised IR; after a ReLU, ``out`` gives the two one-sided fills' logits relative
+    to the harmonic fill's (0): the weights are softmax(0, l_fg, l_bg). The first layer
+    is split so that the features' part is computed before the upsampling (a 1x1
+    convolution and a bilinear upsampling commute)."""
+
+    def __init__(self, channels: int, hidden: int, init: float):
+        super().__init__()
+        self.reduce = nn.Conv2d(channels, hidden, 1)
+        self.local = nn.Conv2d(3, hidden, 1, bias=False)
+        self.out = nn.Conv2d(hidden, len(FILLS) - 1, 1)
+        self.init = init
+        with torch.no_grad():
+            self.out.weight.zero_()
+            self.out.bias.fill_(-init)
+
+    def forward(self, reduced: torch.Tensor, harmonic: torch.Tensor, near: torch.Tensor,
+                far: torch.Tensor, ir_norm: torch.Tensor) -> torch.Tensor:
+        """``reduced`` (B, hidden, h, w): ``reduce``'s answer upsampled to the fill's size;
+        the fills (B, 1, h, w) as inverse depth; returns the chosen inverse depth."""
+        h = harmonic.clamp_min(1e-6)
+        local = torch.cat([(torch.cat([near, far], dim=1) - h) / h, ir_norm], dim=1)
+        logits = self.out(torch.relu(reduced + self.local(local)))
+        return mix_fills(logits, harmonic, near, far)
+
+    def switch_off(self) -> None:
+        """The harmonic fill's weight exactly 1: the one-sided logits at -40, where their
+        weights exp(-40) are below float32's resolution of 1."""
+        with torch.no_grad():
+            self.out.weight.zero_()
+            self.out.bias.fill_(-40.0)
+
+
+def mix_fills(logits: torch.Tensor, harmonic: torch.Tensor, near: torch.Tensor,
+              far: torch.Tensor) -> torch.Tensor:
+    """softmax(0, l_fg, l_bg) . (harmonic, near, far), with ``logits`` (B, 2, h, w) the
+    one-sided fills' logits relative to the harmonic one's (clamped to +-40 so that the
+    exponentials stay finite)."""
+    e = torch.exp(logits.clamp(-40.0, 40.0))
+    e_near, e_far = e[:, 0:1], e[:, 1:2]
+    return (harmonic + e_near * near + e_far * far) / (1.0 + e_near + e_far)

@@ -1,0 +1,176 @@
+"""The learned choice between fills (networks/select_fill.py) against hand-computed cases,
+and the model, the fast graph and onnxruntime built on it."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import onnxruntime as ort
+import pytest
+import torch
+
+from acdc_export.model import AcdcNet
+from acdc_export.networks.select_fill import SelectHead, check_select, mix_fills, one_sided_fills
+from acdc_export.onnx import export as E
+from acdc_export.onnx.frames import synthetic_frames
+from acdc_export.train import freeze_except
+
+SELECT = {"levels": 3, "steps": 2, "hidden": 4, "init": 4.0}
+LITE_NET = {"backbone": "lite", "prior": "pushpull", "net_scale": 0.5,
+            "residual_gate": "holes", "prior_resolution": "net", "prior_relax": [6, 1, 3]}
+
+
+def samples(inv: np.ndarray) -> tuple[torch.Tensor, torch.Tensor]:
+    """Premultiplied samples (value, weight) of an inverse-depth image, 0 = no sample,
+    with the weight of a half-covered cell (0.5) to check that value / weight is used."""
+    has = inv > 0
+    weight = np.where(has, 0.5, 0.0).astype(np.float32)
+    t = torch.from_numpy
+    return t(inv.astype(np.float32) * weight)[None, None], t(weight)[None, None]
+
+
+def test_a_hole_between_a_near_and_a_far_surface_takes_one_side_in_each_fill():
+    # a near surface (inverse depth 2, 0.5 m) in columns 0-2, a far one (0.25, 4 m) in
+    # columns 8-11, a gap of 5 columns between them: 3 dilation steps at the finest
+    # level reach it all, from each side one column a step
+    inv = np.zeros((5, 12), np.float32)
+    inv[:, :3] = 2.0
+    inv[:, 8:] = 0.25
+    value, weight = samples(inv)
+    fallback = torch.full_like(value, 0.7)
+    near, far = one_sided_fills(value, weight, 2, 3, fallback)
+    near, far = near[0, 0].numpy(), far[0, 0].numpy()
+    for fill in (near, far):  # samples keep their values
+        np.testing.assert_allclose(fill[:, :3], 2.0, rtol=1e-6)
+        np.testing.assert_allclose(fill[:, 8:], 0.25, rtol=1e-6)
+        # columns 3-4 are reached from the near side only, 6-7 from the far side only
+        np.testing.assert_allclose(fill[:, 3:5], 2.0, rtol=1e-6)
+        np.testing.assert_allclose(fill[:, 6:8], 0.25, rtol=1e-6)
+    # column 5 is reached from both sides in the same (third) step: the foreground fill
+    # takes the near surface, the background fill the far one
+    np.testing.assert_allclose(near[:, 5], 2.0, rtol=1e-6)
+    np.testing.assert_allclose(far[:, 5], 0.25, rtol=1e-6)
+
+
+def test_cells_that_no_step_reaches_take_the_coarser_levels_then_the_fallback():
+    inv = np.zeros((16, 16), np.float32)
+    inv[0, 0] = 1.0  # one sample in a corner
+    value, weight = samples(inv)
+    fallback = torch.full_like(value, 0.3)
+    # one step per level and no coarser level: only the 3x3 around the sample is reached
+    near, far = one_sided_fills(value, weight, 0, 1, fallback)
+    near = near[0, 0].numpy()
+    np.testing.assert_allclose(near[:2, :2], 1.0, rtol=1e-6)
+    assert (near[2:, :] == pytest.approx(0.3)) and (near[:, 2:] == pytest.approx(0.3))
+    # four levels of 2x2 cells and one step each reach the whole 16x16 image
+    near, far = one_sided_fills(value, weight, 4, 1, fallback)
+    np.testing.assert_allclose(near[0, 0].numpy(), 1.0, rtol=1e-6)
+    np.testing.assert_allclose(far[0, 0].numpy(), 1.0, rtol=1e-6)
+    # no sample at all: the fallback everywhere
+    empty = torch.zeros_like(value)
+    near, far = one_sided_fills(empty, empty, 4, 1, fallback)
+    torch.testing.assert_close(near, fallback)
+    torch.testing.assert_close(far, fallback)
+
+
+def test_mixing_weights_are_the_softmax_over_zero_and_the_two_logits():
+    h, n, f = (torch.full((1, 1, 2, 2), v) for v in (1.0, 2.0, 0.5))
+    logits = torch.tensor([1.0, -0.5]).view(1, 2, 1, 1).expand(1, 2, 2, 2)
+    w = np.exp([0.0, 1.0, -0.5]) / np.exp([0.0, 1.0, -0.5]).sum()
+    expected = w[0] * 1.0 + w[1] * 2.0 + w[2] * 0.5
+    torch.testing.assert_close(mix_fills(logits, h, n, f), torch.full((1, 1, 2, 2),
+                                                                       float(expected)))
+
+
+def test_the_head_starts_near_the_harmonic_fill_and_switches_off_to_it_exactly():
+    torch.manual_seed(0)
+    head = SelectHead(6, 4, init=4.0)
+    reduced = torch.randn(1, 4, 8, 8)
+    h = torch.rand(1, 1, 8, 8) + 0.2
+    near, far = h * 2.0, h * 0.5
+    ir = torch.randn(1, 1, 8, 8)
+    start = head(reduced, h, near, far, ir)
+    e = math.exp(-4.0)  # zero weights: both one-sided logits at -init
+    torch.testing.assert_close(start, (h + e * near + e * far) / (1 + 2 * e))
+    with torch.no_grad():
+        for p in head.parameters():
+            p.add_(torch.randn_like(p))
+    assert float((head(reduced, h, near, far, ir) - h).abs().max()) > 1e-3
+    head.switch_off()
+    assert torch.equal(head(reduced, h, near, far, ir), h)
+
+
+@pytest.mark.parametrize("value", [
+    {"levels": 0, "steps": 2, "hidden": 4, "init": 4.0},
+    {"levels": 2, "steps": 0, "hidden": 4, "init": 4.0},
+    {"levels": 2, "steps": 2, "hidden": 0, "init": 4.0},
+    {"levels": 2, "steps": 2, "hidden": 4, "init": -1.0},
+    {"levels": 2, "steps": 2, "hidden": 4},
+    {"levels": 2.0, "steps": 2, "hidden": 4, "init": 1.0},
+    "on",
+])
+def test_select_config_errors_name_the_option(value):
+    with pytest.raises(ValueError, match="select must be"):
+        check_select(value)
+
+
+def test_select_needs_the_prior_at_the_network_resolution():
+    with pytest.raises(ValueError, match="select needs prior='pushpull', prior_resolution='net'"):
+        AcdcNet({**LITE_NET, "prior_resolution": "full", "select": SELECT})
+
+
+def test_the_selecting_model_holds_parity_in_torch_the_fast_graph_and_onnxruntime():
+    from acdc_export.onnx.fast_graph import FastAcdcNet
+
+    torch.manual_seed(0)
+    model = AcdcNet({**LITE_NET, "select": SELECT}).eval()
+    with torch.no_grad():  # a head that depends on the image and moves the answer
+        for p in model.select_head.parameters():
+            p.normal_(0, 0.5)
+    model.with_confidence = True
+    frame = synthetic_frames(1, (64, 96), 3)[0]
+    with torch.no_grad():
+        ref = model(*frame.tensors())
+        fast = FastAcdcNet(model)(*frame.tensors())
+    for a, b in zip(ref, fast, strict=True):
+        torch.testing.assert_close(b, a, atol=1e-4, rtol=1e-5)
+    proto = E.to_onnx(model, (64, 96), graph="fast")
+    sess = ort.InferenceSession(proto.SerializeToString(), providers=["CPUExecutionProvider"])
+    got = sess.run(None, frame.feeds())
+    for g, r in zip(got, ref, strict=True):
+        assert float(np.max(np.abs(g - frame.in_window(r.numpy())))) <= E.PARITY_TOL_M
+    # the sensor's depth is kept; the head moves the holes; switched off, the plain prior
+    ok = torch.from_numpy((frame.depth >= 0.3) & (frame.depth <= 20))
+    plain = AcdcNet(LITE_NET).eval()
+    plain.load_state_dict({k: v for k, v in model.state_dict().items()
+                           if not k.startswith("select_head.")})
+    with torch.no_grad():
+        base = plain(*frame.tensors())
+        assert float((ref[0][0, 0] - base[0, 0]).abs()[~ok].max()) > 1e-3
+        torch.testing.assert_close(ref[0][0, 0][ok], base[0, 0][ok])
+        model.with_confidence = False
+        off = model.switch_off_learning()(*frame.tensors())
+        assert torch.equal(off, plain.switch_off_learning()(*frame.tensors()))
+
+
+def test_train_only_trains_the_named_part_and_keeps_the_rest_and_its_statistics():
+    torch.manual_seed(0)
+    model = AcdcNet({**LITE_NET, "select": SELECT})
+    trainable = freeze_except(model, ["select_head"])
+    assert {id(p) for p in trainable} == {id(p) for p in model.select_head.parameters()}
+    before = {k: v.clone() for k, v in model.state_dict().items()}
+    model.train()
+    assert not model.encoder.training and model.select_head.training
+    optim = torch.optim.SGD(trainable, lr=0.1)
+    frame = synthetic_frames(1, (64, 96), 3)[0]
+    out = model(*frame.tensors())
+    out["depth"][0].mean().backward()
+    optim.step()
+    after = model.state_dict()
+    changed = {k for k in before if not torch.equal(before[k], after[k])}
+    assert changed and all(k.startswith("select_head.") for k in changed)
+    with pytest.raises(ValueError, match="train_only names \\['head'\\]"):
+        freeze_except(model, ["head"])
+    with pytest.raises(ValueError, match="train.train_only must be a non-empty list"):
+        freeze_except(model, "select_head")
