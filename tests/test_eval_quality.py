@@ -52,6 +52,22 @@ def test_band_streaks_by_hand():
     assert s["sensor"] == pytest.approx(np.log(1.1), rel=1e-5)
     assert s["ratio"] == pytest.approx(np.log(2.0) / np.log(1.1), rel=1e-5)
     assert band_width(427.1, 0.05) == 71  # f B / 0.3 m at 848x480
+    assert "truth" not in s
+    # with ground truth: its own steps over the same hole pixels are the reference; a
+    # truth constant down the band (0 steps) and a zero ("none") row left out
+    gt = np.full((h, w), 1.5, np.float32)
+    gt[2, :band] = 0
+    streaks = BandStreaks()
+    streaks.add(pred, sensor, band, gt)
+    s = streaks.summary()
+    assert s["truth"] == 0.0 and s["truth_ratio"] == 0.0
+    gt[:, :band] = np.array([1.0 + 0.1 * (i % 2) for i in range(h)], np.float32)[:, None]
+    streaks = BandStreaks()
+    streaks.add(pred, sensor, band, gt)
+    s = streaks.summary()
+    assert s["truth"] == pytest.approx(np.log(1.1), rel=1e-5)
+    assert s["truth_ratio"] == pytest.approx(1.0, rel=1e-5)
+    assert s["ratio"] == pytest.approx(np.log(2.0) / np.log(1.1), rel=1e-5)
 
 
 def test_holdout_blocks_put_the_asked_share_across_depth_edges():

@@ -64,7 +64,7 @@ class MethodResult:
         method's confidence, the confidence split (acdc_edge.eval.quality)."""
         self.metrics.add(pred, gt, sensor_depth=frame.depth)
         c = frame.calibration
-        self.band.add(pred, frame.depth, band_width(c.fx, c.baseline))
+        self.band.add(pred, frame.depth, band_width(c.fx, c.baseline), gt)
         if confidence is not None:
             self.confidence.add(pred, confidence, gt, frame.depth)
 

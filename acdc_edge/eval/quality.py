@@ -11,7 +11,11 @@ whether a fill of the stereo band is streaky.
   against the same for vertically adjacent valid sensor pixels in the next ``band``
   columns: how well neighbouring rows of the fill agree, relative to how well
   neighbouring rows of measured depth do. 1 is as smooth across rows as the sensor; a
-  fill of rows fitted one by one shows as streaks, well above 1.
+  fill of rows fitted one by one shows as streaks, well above 1. Where ground truth is
+  given, the same steps of the ground truth over the same hole pixels, against the same
+  sensor steps, are the reference: what a fill exactly right would score. The sensor's
+  steps are measured on valid pixels only, where the matcher has left out the depth
+  edges, so the truth's own ratio is often well under 1 (0.55x on Active Middlebury).
 """
 
 from __future__ import annotations
@@ -62,30 +66,40 @@ class BandStreaks:
     sensor's valid depth beside it (module docstring)."""
 
     def __init__(self):
-        self._fill: list[float] = []
-        self._sensor: list[float] = []
-        self._counts = [0, 0]
+        self._sums = [0.0, 0.0, 0.0]  # fill, sensor, truth
+        self._counts = [0, 0, 0]
 
-    def add(self, pred: np.ndarray, sensor_depth: np.ndarray, band: int) -> None:
+    def add(self, pred: np.ndarray, sensor_depth: np.ndarray, band: int,
+            gt: np.ndarray | None = None) -> None:
+        """One frame: ``pred`` the fill, ``sensor_depth`` the input (0 = hole), ``gt``
+        (optional, 0 = none) the ground truth for the reference."""
         w = pred.shape[1]
         band = min(band, w // 2)
-        fill = _row_steps(pred[:, :band], sensor_depth[:, :band] <= 0)
-        meas = _row_steps(sensor_depth[:, band:2 * band], sensor_depth[:, band:2 * band] > 0)
-        for store, i, steps in ((self._fill, 0, fill), (self._sensor, 1, meas)):
+        hole = sensor_depth[:, :band] <= 0
+        parts = [_row_steps(pred[:, :band], hole),
+                 _row_steps(sensor_depth[:, band:2 * band], sensor_depth[:, band:2 * band] > 0)]
+        if gt is not None:
+            parts.append(_row_steps(gt[:, :band], hole))
+        for i, steps in enumerate(parts):
             if len(steps):
-                store.append(float(steps.sum()))
+                self._sums[i] += float(steps.sum())
                 self._counts[i] += len(steps)
 
     def summary(self) -> dict[str, float] | None:
         """{"fill": mean step of the fill, "sensor": of the sensor, "ratio": fill /
-        sensor}; None when either side has no pair."""
-        if not all(self._counts):
+        sensor} and, where ground truth was given, "truth" and "truth_ratio" (the
+        truth's steps over the same hole pixels / the sensor's); None when the fill or
+        the sensor has no pair."""
+        if not all(self._counts[:2]):
             return None
-        fill = sum(self._fill) / self._counts[0]
-        sensor = sum(self._sensor) / self._counts[1]
-        return {"fill": fill, "sensor": sensor,
-                "ratio": fill / sensor if sensor > 0 else float("nan"),
-                "pairs": int(self._counts[0])}
+        fill, sensor, truth = (s / max(n, 1) for s, n in zip(self._sums, self._counts,
+                                                            strict=True))
+        out = {"fill": fill, "sensor": sensor,
+               "ratio": fill / sensor if sensor > 0 else float("nan"),
+               "pairs": int(self._counts[0])}
+        if self._counts[2]:
+            out.update(truth=truth, truth_ratio=truth / sensor if sensor > 0 else float("nan"))
+        return out
 
 
 def _row_steps(depth: np.ndarray, mask: np.ndarray) -> np.ndarray:

@@ -81,11 +81,15 @@ def quality_lines(methods: dict[str, dict[str, Any]]) -> list[str]:
     band = [f"{name} {res['band_streaks']['ratio']:.2f}x" for name, res in methods.items()
             if (res.get("band_streaks") or {}).get("ratio") is not None
             and math.isfinite(res["band_streaks"]["ratio"])]
+    truth = [res["band_streaks"]["truth_ratio"] for res in methods.values()
+             if (res.get("band_streaks") or {}).get("truth_ratio") is not None]
     lines = []
     if band:
+        reference = (f"; the ground truth in the same pixels {truth[0]:.2f}x"
+                     if truth and math.isfinite(truth[0]) else "")
         lines += ["", "Band streaks (row-to-row log-depth steps of the fill in the stereo "
-                  "band over the sensor's own beside it; 1 = as smooth as measured depth): "
-                  + ", ".join(band) + "."]
+                  "band over the sensor's own beside it; 1 = as smooth as measured depth"
+                  f"{reference}): " + ", ".join(band) + "."]
     for name, res in methods.items():
         split = res.get("confidence_split")
         if split:

@@ -1,0 +1,94 @@
+"""How much can a choice between fills gain? The bound of the select head on a dataset.
+
+A model with a select head (``model.select``, networks/select_fill.py) answers with a
+per-pixel mix of three fills of its prior's samples: the harmonic fill, the foreground
+fill and the background fill. This diagnostic runs the checkpoint's graph with each fill
+alone (the head's weights replaced by a one-hot choice), with the head as trained, and
+scores in the holes (no sensor depth, ground truth in 0.3-10 m, the paper's per-image
+mean abs_rel) each of them and the best of the three per pixel: an oracle that knows the
+ground truth, the most any choice between these fills could reach.
+
+    .venv/bin/python export/diagnostics/select_bound.py --data out/sim-test-999 --frames 60 \\
+        [--checkpoint runs/lite_select/best.pt]
+
+Without ``--checkpoint`` the select recipe's untrained head on ``lite_v7``'s weights is
+used (the fills do not depend on the head).
+"""
+
+from __future__ import annotations
+
+import argparse
+
+import numpy as np
+import torch
+
+from acdc_edge.eval.metrics import GT_RANGE
+from acdc_export.config import make_conf
+from acdc_export.model import AcdcNet, load_checkpoint
+from acdc_export.onnx.frames import dataset_frames
+from acdc_export.train import load_init_weights
+
+ONE_HOT = {"harmonic": (-40.0, -40.0), "foreground": (40.0, -40.0),
+           "background": (-40.0, 40.0)}
+ORACLE = "best of the three per pixel (oracle)"
+
+
+def select_model(checkpoint: str | None) -> AcdcNet:
+    if checkpoint:
+        model, _ = load_checkpoint(checkpoint)
+        if model.select_head is None:
+            raise SystemExit(f"{checkpoint}: the model has no select head (model.select)")
+        return model
+    model = AcdcNet(make_conf("export/configs/lite_select.json")["model"])
+    init = torch.load("models/checkpoints/lite_v7/best.pt", weights_only=True)
+    load_init_weights(model, init["model"], "models/checkpoints/lite_v7/best.pt")
+    return model.eval()
+
+
+def with_choice(model: AcdcNet, bias: tuple[float, float] | None, inputs) -> np.ndarray:
+    """The model's depth with the head's output fixed to ``bias`` (None: as trained)."""
+    out = model.select_head.out
+    saved = out.weight.detach().clone(), out.bias.detach().clone()
+    with torch.no_grad():
+        if bias is not None:
+            out.weight.zero_()
+            out.bias.copy_(torch.tensor(bias))
+        depth = model(*inputs)[0, 0].numpy()
+        out.weight.copy_(saved[0])
+        out.bias.copy_(saved[1])
+    return depth
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--data", required=True)
+    ap.add_argument("--frames", type=int, default=60)
+    ap.add_argument("--checkpoint", default=None)
+    args = ap.parse_args()
+    torch.set_num_threads(1)
+    model = select_model(args.checkpoint)
+    lo, hi = GT_RANGE
+    scores: dict[str, list[float]] = {k: [] for k in [*ONE_HOT, "as trained", ORACLE]}
+    for frame in dataset_frames(args.data, args.frames):
+        h, w = frame.ir.shape
+        frame = frame.cropped((h // 32 * 32, w // 32 * 32))
+        hole = (frame.depth <= 0) & (frame.gt > lo) & (frame.gt < hi)
+        if not hole.any():
+            continue
+        inputs = frame.tensors()
+        gt = frame.gt[hole]
+        errors = {}
+        for name, bias in [*ONE_HOT.items(), ("as trained", None)]:
+            pred = np.clip(with_choice(model, bias, inputs)[hole], lo, hi)
+            errors[name] = np.abs(pred - gt) / gt
+        errors[ORACLE] = np.minimum.reduce([errors[k] for k in ONE_HOT])
+        for name, err in errors.items():
+            scores[name].append(float(err.mean()))
+    base = np.mean(scores["harmonic"])
+    print(f"{args.data}: {len(scores['harmonic'])} frames, abs_rel in the holes")
+    for name, values in scores.items():
+        print(f"  {name:40s} {np.mean(values):.4f}  ({np.mean(values) / base:.3f}x harmonic)")
+
+
+if __name__ == "__main__":
+    main()
