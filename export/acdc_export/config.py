@@ -68,6 +68,8 @@ default_conf: dict[str, Any] = {
         "w_gamma": 2e-6,
         "num_scales": None,  # the loss on the finest N output scales (None: all 4)
         "photo_scales": None,  # photometric term on the finest N scales (None: all 4)
+        "stereo_occlusion": False,  # ours: L_stereo_on left out where the right camera
+        # cannot see the pixel (losses.right_occlusion, from the predicted depth)
         "w_holdout": 0.0,  # ours: relative error on sensor pixels hidden from the input
         "w_supervised": 0.0,  # DIAGNOSTIC upper bound on simulator GT; never shipped
     },

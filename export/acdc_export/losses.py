@@ -67,6 +67,26 @@ def l_stereo_on(batch: dict, views: dict, ssim_weight: float = 0.85):
     return pe(batch["ir_on_l"], image, ssim_weight), valid
 
 
+def right_occlusion(depth: torch.Tensor, K: torch.Tensor, T_right_left: torch.Tensor,
+                    tol: float = 0.5) -> torch.Tensor:
+    """(B, 1, H, W) bool: the left pixels the right camera cannot see, for a rectified
+    pair. Pixel x of a row lands at x - d(x) in the right image, d = f B / z; it is
+    hidden there when a pixel to its right lands further left (a nearer surface covers
+    it): min over x' > x of (x' - d(x')) < x - d(x) - ``tol``. A running minimum from
+    the right of each row, computed without gradient."""
+    with torch.no_grad():
+        fx = K[:, 0, 0].view(-1, 1, 1, 1)
+        baseline = T_right_left[:, 0, 3].abs().view(-1, 1, 1, 1)
+        w = depth.shape[-1]
+        x = torch.arange(w, dtype=depth.dtype, device=depth.device).view(1, 1, 1, w)
+        lands = x - fx * baseline / depth.clamp_min(1e-3)
+        # the running minimum of the pixels strictly to the right
+        from_right = torch.flip(torch.cummin(torch.flip(lands, [-1]), dim=-1).values, [-1])
+        right_of = torch.cat([from_right[..., 1:], torch.full_like(from_right[..., :1],
+                                                                   float("inf"))], dim=-1)
+        return right_of < lands - tol
+
+
 def passive_losses(views: dict, ssim_weight: float = 0.85) -> dict:
     """The passive set L^off_photo (appendix): name -> (map, valid)."""
     pairs = {
@@ -127,9 +147,14 @@ def l_photo(batch: dict, depth: torch.Tensor, conf: dict, valid: torch.Tensor | 
 
     ``identity``: precomputed ``identity_losses`` (they do not depend on the depth).
     ``conf['passive_min'] = 'all'`` takes the min over the active loss too (the ablation
-    that kills the active signal, Fig. 3)."""
+    that kills the active signal, Fig. 3). ``conf['stereo_occlusion']`` (ours) leaves
+    the left pixels the right camera cannot see (:func:`right_occlusion`) out of the
+    active term: only the passive views, which may see them, judge their depth."""
     views = warp_views(batch, depth)
     on, on_valid = l_stereo_on(batch, views, conf["ssim_weight"])
+    if conf.get("stereo_occlusion"):  # ours: no active stereo term where the right camera
+        # cannot see the pixel (there it pulls the depth onto the occluding surface)
+        on_valid = on_valid & ~right_occlusion(depth, batch["K"], batch["T_right_left"])
     losses = passive_losses(views, conf["ssim_weight"])
     if conf["auto_mask"] and identity is None:
         identity = identity_losses(batch, conf["ssim_weight"])

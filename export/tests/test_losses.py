@@ -107,3 +107,23 @@ def test_l_gamma_sums_exchanging_gammas():
     assert len(model.exchange_gammas()) == 4
     assert abs(float(losses.l_gamma(model).detach()) - total) < 1e-4
     assert abs(total - 3 * (16 + 32 + 48 + 64)) < 1e-3  # BN gammas start at 1
+
+
+def test_right_occlusion_of_a_near_box_in_front_of_a_wall_by_hand():
+    from acdc_export.losses import right_occlusion
+
+    # f = 400 px, B = 0.05 m: the wall at 4 m has a disparity of 5 px, a box at 1 m in
+    # columns 40-59 of 20 px. The box lands at 20-39 in the right image; the wall pixels
+    # that would land there (x - 5 in 20..39 and left of the box) are hidden: x = 26-39
+    # (x = 25 lands at 20 exactly, beside the box's first pixel: within the tolerance)
+    K = torch.tensor([[[400.0, 0.0, 50.0], [0.0, 400.0, 5.0], [0.0, 0.0, 1.0]]])
+    T = torch.eye(4)[None]
+    T[0, 0, 3] = -0.05
+    depth = torch.full((1, 1, 3, 100), 4.0)
+    depth[..., 40:60] = 1.0
+    occluded = right_occlusion(depth, K, T)
+    expected = torch.zeros(100, dtype=torch.bool)
+    expected[26:40] = True
+    assert torch.equal(occluded[0, 0], expected.expand(3, 100))
+    # a plane seen straight on hides nothing
+    assert not right_occlusion(torch.full((1, 1, 3, 100), 2.0), K, T).any()
