@@ -40,7 +40,7 @@ default_conf: dict[str, Any] = {
         "guide": None,  # {"iterations": [n per level, finest first], "floor": f, "init": a}:
         # the prior's finest levels at the network's resolution relax with learned
         # IR-edge conductances (networks/guided_fill.py; None: the plain harmonic fill)
-        "select": None,  # {"steps": n, "kernel": k, "hidden": c, "init": l}: a learned
+        "select": None,  # {"levels": n, "steps": n, "hidden": c, "init": l}: a learned
         # per-pixel choice between the harmonic, foreground and background fills
         # (networks/select_fill.py; None: the harmonic fill alone)
         "net_scale": 1.0,  # the network runs on inputs resized by this (0.5: 832x480 -> 416x240);
@@ -70,6 +70,8 @@ default_conf: dict[str, Any] = {
         "photo_scales": None,  # photometric term on the finest N scales (None: all 4)
         "stereo_occlusion": False,  # ours: L_stereo_on left out where the right camera
         # cannot see the pixel (losses.right_occlusion, from the predicted depth)
+        "w_select_anchor": 0.0,  # ours: the one-sided fills' weight in the sensor's own
+        # holes (losses.l_select_anchor; a model with model.select)
         "w_holdout": 0.0,  # ours: relative error on sensor pixels hidden from the input
         "w_supervised": 0.0,  # DIAGNOSTIC upper bound on simulator GT; never shipped
     },

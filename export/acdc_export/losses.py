@@ -214,6 +214,16 @@ def l_holdout(depth: torch.Tensor, depth_sd: torch.Tensor, holdout: torch.Tensor
     return masked_mean((depth_sd - depth).abs() / depth_sd.clamp(min=1e-3), valid)
 
 
+def l_select_anchor(weights: torch.Tensor, own_holes: torch.Tensor) -> torch.Tensor:
+    """Select anchor (ours, self-supervised): the mean weight of the one-sided fills
+    (``weights`` (B, 2, H, W), networks/select_fill.py) over the sensor's own holes, the
+    pixels no target reaches (the hold-outs teach the choice where depth was hidden). It
+    keeps the choice at the harmonic fill where nothing says otherwise, so that the head
+    learns to tell a hole it can place (one that looks like the hidden valid depth) from
+    one it cannot."""
+    return masked_mean(weights.sum(dim=1, keepdim=True), own_holes)
+
+
 def l_supervised(depth: torch.Tensor, gt: torch.Tensor) -> torch.Tensor:
     """DIAGNOSTIC ONLY (an upper bound, never shipped as self-supervised): mean relative
     error against the simulator's ground truth depth over pixels that have it."""
@@ -269,6 +279,16 @@ def total_loss(batch: dict, outputs: dict, model: torch.nn.Module, conf: dict):
         total = total + scale_weight(i + 1, conf["scale_weight"]) * weighted
         for k, v in parts.items():
             terms[k] += float(v.detach()) / len(pairs)
+    if conf.get("w_select_anchor", 0.0) > 0 and "select_weights" in outputs:
+        # in the sensor's own holes (not the hold-outs), stay with the harmonic fill
+        own = batch["depth_sd"] <= 0
+        if holdout is not None:
+            own = own & ~holdout
+        if valid is not None:
+            own = own & valid
+        terms["select_anchor"] = l_select_anchor(outputs["select_weights"], own)
+        total = total + conf["w_select_anchor"] * terms["select_anchor"]
+        terms["select_anchor"] = float(terms["select_anchor"].detach())
     gamma = l_gamma(model)
     total = total + conf["w_gamma"] * gamma
     terms["gamma"] = float(gamma.detach())

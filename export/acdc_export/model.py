@@ -39,7 +39,13 @@ from acdc_export.networks.guided_fill import (
 )
 from acdc_export.networks.refinenet_decoder import RefineNetDecoder
 from acdc_export.networks.resnet_encoder import ResNetEncoder, load_imagenet_weights
-from acdc_export.networks.select_fill import SelectHead, check_select, one_sided_fills
+from acdc_export.networks.select_fill import (
+    SelectHead,
+    check_select,
+    mix_fills,
+    one_sided_fills,
+    one_sided_weights,
+)
 
 DECODER_CHANNELS = {  # per level, finest first
     "lite": [16, 24, 32, 48],
@@ -299,8 +305,9 @@ class AcdcNet(nn.Module):
         guide = None if a is None else guide_levels(a, net_ir, self.guide["iterations"])
         densities = [] if self.with_confidence and not self.training else None
         inv = self.prior.fill_net(value, weight, k, guide, densities)
+        select_weights = None
         if self.select_head is not None:
-            inv = self.select_fill(feats, value, weight, inv, net_ir, net_size)
+            inv, select_weights = self.select_fill(feats, value, weight, inv, net_ir, net_size)
         prior = self.prior.logit(inv)
         scales = logits[:1] if not self.training else logits
         dmin, dmax = 1.0 / hi, 1.0 / lo
@@ -319,7 +326,10 @@ class AcdcNet(nn.Module):
                 return depths[0]
             return depths[0], full_size_confidence(self.prior, value, weight, densities, ok,
                                                    k, size)
-        return {"disp": [(1.0 / d - dmin) / (dmax - dmin) for d in depths], "depth": depths}
+        out = {"disp": [(1.0 / d - dmin) / (dmax - dmin) for d in depths], "depth": depths}
+        if select_weights is not None:  # for loss.w_select_anchor, at full size
+            out["select_weights"] = upsample(select_weights, size)
+        return out
 
     def train(self, mode: bool = True) -> AcdcNet:
         """nn.Module.train, with the ``frozen`` parts kept in eval mode."""
@@ -330,12 +340,14 @@ class AcdcNet(nn.Module):
 
     def select_fill(self, feats, value, weight, harmonic, net_ir, net_size):
         """The select head's choice between the harmonic fill ``harmonic`` and the one-sided
-        fills of the prior's samples (networks/select_fill.py), as inverse depth."""
+        fills of the prior's samples (networks/select_fill.py), as inverse depth, and the
+        one-sided fills' weights (B, 2, h, w)."""
         near, far = one_sided_fills(value, weight, self.select["levels"], self.select["steps"],
                                     harmonic)
         reduced = upsample(self.combine(self.select_head.reduce(feats)), net_size)
         ir_norm = (net_ir - self.ir_stats[0]) / self.ir_stats[1]
-        return self.select_head(reduced, harmonic, near, far, ir_norm)
+        logits = self.select_head.logits(reduced, harmonic, near, far, ir_norm)
+        return mix_fills(logits, harmonic, near, far), one_sided_weights(logits)
 
     def switch_off_learning(self) -> AcdcNet:
         """The learned part off, in place: the residual heads zeroed and the guide (if any)

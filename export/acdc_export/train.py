@@ -55,6 +55,9 @@ def train_step(model, batch: dict, conf: dict):
                          for d in out["depth"]), strict=True)
     disp = [undo_augmentation(d, batch["flip"], batch["angle"])[0] for d in out["disp"]]
     outputs = {"depth": list(depth), "disp": disp, "valid": valid[0]}
+    if "select_weights" in out:
+        outputs["select_weights"] = undo_augmentation(out["select_weights"], batch["flip"],
+                                                      batch["angle"])[0]
     return total_loss(batch, outputs, model, conf["loss"])
 
 

@@ -13,9 +13,9 @@ depth edges), fills that no network or pyramid limits:
   exp(-A |dG|) + 1e-3 with G the IR blurred by a Gaussian of S px (Perona and Malik
   1990), solved exactly;
 - ``foreground`` / ``background``: the select head's one-sided fills
-  (``acdc_export.networks.select_fill.one_sided_fills``, 8 max-pyramid levels) at full
-  resolution: the nearest / farthest surface among the samples of the smallest pyramid
-  cell around a pixel that has any;
+  (``acdc_export.networks.select_fill.one_sided_fills``) at full resolution: the
+  nearest / farthest surface among the samples that reach a pixel by 3x3 dilation
+  steps, ``STEPS`` of them at each of 8 max-pyramid levels;
 - ``best of harmonic, foreground, background per pixel``: what a perfect per-pixel
   choice between those three would reach (an oracle: the bound of the select head);
 - ``ir-watershed s=S c=C``: each hidden pixel takes the depth of the valid pixel whose
@@ -42,7 +42,7 @@ import scipy.sparse.linalg as spl
 from acdc_edge.eval.baselines import nearest_fill
 from acdc_edge.eval.holdout import HoldoutConfig, holdout_blocks, read_frame_folder
 
-STEPS = 8
+STEPS = 8  # dilation steps per level: 4 at the network's half resolution
 ORACLE = "best of harmonic, foreground, background per pixel"
 
 

@@ -174,3 +174,21 @@ def test_train_only_trains_the_named_part_and_keeps_the_rest_and_its_statistics(
         freeze_except(model, ["head"])
     with pytest.raises(ValueError, match="train.train_only must be a non-empty list"):
         freeze_except(model, "select_head")
+
+
+def test_the_select_anchor_is_the_one_sided_weight_in_the_sensors_own_holes():
+    from acdc_export.losses import l_select_anchor
+
+    torch.manual_seed(0)
+    model = AcdcNet({**LITE_NET, "select": SELECT}).train()
+    frame = synthetic_frames(1, (64, 96), 3)[0]
+    out = model(*frame.tensors())
+    w = out["select_weights"]
+    e = math.exp(-SELECT["init"])  # the untrained head: both logits at -init everywhere
+    assert w.shape == (1, 2, 64, 96)
+    torch.testing.assert_close(w, torch.full_like(w, e / (1 + 2 * e)))
+    weights = torch.stack([torch.full((4, 5), 0.1), torch.full((4, 5), 0.2)])[None]
+    holes = torch.zeros(1, 1, 4, 5, dtype=torch.bool)
+    holes[..., :2, :] = True
+    assert float(l_select_anchor(weights, holes)) == pytest.approx(0.3)
+    assert float(l_select_anchor(weights, torch.zeros_like(holes))) == 0.0

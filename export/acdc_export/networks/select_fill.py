@@ -135,10 +135,15 @@ class SelectHead(nn.Module):
                 far: torch.Tensor, ir_norm: torch.Tensor) -> torch.Tensor:
         """``reduced`` (B, hidden, h, w): ``reduce``'s answer upsampled to the fill's size;
         the fills (B, 1, h, w) as inverse depth; returns the chosen inverse depth."""
+        return mix_fills(self.logits(reduced, harmonic, near, far, ir_norm), harmonic, near,
+                         far)
+
+    def logits(self, reduced: torch.Tensor, harmonic: torch.Tensor, near: torch.Tensor,
+               far: torch.Tensor, ir_norm: torch.Tensor) -> torch.Tensor:
+        """(B, 2, h, w): the one-sided fills' logits relative to the harmonic one's."""
         h = harmonic.clamp_min(1e-6)
         local = torch.cat([(torch.cat([near, far], dim=1) - h) / h, ir_norm], dim=1)
-        logits = self.out(torch.relu(reduced + self.local(local)))
-        return mix_fills(logits, harmonic, near, far)
+        return self.out(torch.relu(reduced + self.local(local)))
 
     def switch_off(self) -> None:
         """The harmonic fill's weight exactly 1: the one-sided logits at -40, where their
@@ -146,6 +151,12 @@ class SelectHead(nn.Module):
         with torch.no_grad():
             self.out.weight.zero_()
             self.out.bias.fill_(-40.0)
+
+
+def one_sided_weights(logits: torch.Tensor) -> torch.Tensor:
+    """(B, 2, h, w) logits -> the foreground and background fills' softmax weights."""
+    e = torch.exp(logits.clamp(-40.0, 40.0))
+    return e / (1.0 + e.sum(dim=1, keepdim=True))
 
 
 def mix_fills(logits: torch.Tensor, harmonic: torch.Tensor, near: torch.Tensor,
