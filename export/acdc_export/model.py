@@ -42,6 +42,7 @@ from acdc_export.networks.resnet_encoder import ResNetEncoder, load_imagenet_wei
 from acdc_export.networks.select_fill import (
     SelectHead,
     check_select,
+    image_features,
     mix_fills,
     one_sided_fills,
     one_sided_weights,
@@ -188,7 +189,8 @@ class AcdcNet(nn.Module):
                            else GuideHead(channels[0], self.guide["init"]))
         self.select = check_select(conf["select"])
         self.select_head = (None if self.select is None else
-                            SelectHead(channels[0], self.select["hidden"], self.select["init"]))
+                            SelectHead(channels[0], self.select["hidden"], self.select["init"],
+                                       self.select["texture"]))
         self.with_confidence = False  # eval: (depth, confidence) instead of depth
         self.frozen: list[str] = []  # parts kept in eval mode in training (train.train_only)
         self.prior = None
@@ -345,8 +347,8 @@ class AcdcNet(nn.Module):
         near, far = one_sided_fills(value, weight, self.select["levels"], self.select["steps"],
                                     harmonic)
         reduced = upsample(self.combine(self.select_head.reduce(feats)), net_size)
-        ir_norm = (net_ir - self.ir_stats[0]) / self.ir_stats[1]
-        logits = self.select_head.logits(reduced, harmonic, near, far, ir_norm)
+        image = image_features(net_ir, self.ir_stats, self.select["texture"])
+        logits = self.select_head.logits(reduced, harmonic, near, far, image)
         return mix_fills(logits, harmonic, near, far), one_sided_weights(logits)
 
     def switch_off_learning(self) -> AcdcNet:

@@ -108,6 +108,7 @@ def test_the_head_starts_near_the_harmonic_fill_and_switches_off_to_it_exactly()
     {"levels": 2, "steps": 2, "hidden": 4, "init": -1.0},
     {"levels": 2, "steps": 2, "hidden": 4},
     {"levels": 2.0, "steps": 2, "hidden": 4, "init": 1.0},
+    {"levels": 2, "steps": 2, "hidden": 4, "init": 1.0, "texture": 1},
     "on",
 ])
 def test_select_config_errors_name_the_option(value):
@@ -120,11 +121,12 @@ def test_select_needs_the_prior_at_the_network_resolution():
         AcdcNet({**LITE_NET, "prior_resolution": "full", "select": SELECT})
 
 
-def test_the_selecting_model_holds_parity_in_torch_the_fast_graph_and_onnxruntime():
+@pytest.mark.parametrize("texture", [False, True])
+def test_the_selecting_model_holds_parity_in_torch_the_fast_graph_and_onnxruntime(texture):
     from acdc_export.onnx.fast_graph import FastAcdcNet
 
     torch.manual_seed(0)
-    model = AcdcNet({**LITE_NET, "select": SELECT}).eval()
+    model = AcdcNet({**LITE_NET, "select": {**SELECT, "texture": texture}}).eval()
     with torch.no_grad():  # a head that depends on the image and moves the answer
         for p in model.select_head.parameters():
             p.normal_(0, 0.5)
@@ -174,6 +176,22 @@ def test_train_only_trains_the_named_part_and_keeps_the_rest_and_its_statistics(
         freeze_except(model, ["head"])
     with pytest.raises(ValueError, match="train.train_only must be a non-empty list"):
         freeze_except(model, "select_head")
+
+
+def test_the_dot_energy_is_zero_on_a_flat_image_and_the_mean_deviation_on_a_grid():
+    from acdc_export.networks.select_fill import image_features
+
+    stats = torch.tensor([85.0, 55.0])
+    flat = image_features(torch.full((1, 1, 9, 9), 140.0), stats, True)
+    torch.testing.assert_close(flat[:, 0], torch.ones(1, 9, 9))  # (140 - 85) / 55
+    assert float(flat[:, 1].abs().max()) == 0.0
+    # a dot of 90 grey levels in every 3x3 cell's centre: inside, each 3x3 mean is 10 and
+    # the deviations are 80 at a dot, 10 elsewhere; their 3x3 mean at a dot's pixel
+    dots = torch.zeros(1, 1, 9, 9)
+    dots[..., 1::3, 1::3] = 90.0
+    energy = image_features(dots, stats, True)[0, 1]
+    assert float(energy[4, 4]) == pytest.approx((80.0 + 8 * 10.0) / 9 / 16.0)
+    assert image_features(dots, stats, False).shape == (1, 1, 9, 9)
 
 
 def test_the_select_anchor_is_the_one_sided_weight_in_the_sensors_own_holes():

@@ -37,16 +37,19 @@ FILLS = ("harmonic", "foreground", "background")
 def check_select(value) -> dict | None:
     """``model.select`` as {"levels": n >= 1 max-pyramid levels, "steps": n >= 1 dilation
     steps per level, "hidden": channels >= 1, "init": how far below the harmonic fill's
-    the one-sided fills' logits start, >= 0}, or None (off). ValueError naming the
+    the one-sided fills' logits start, >= 0, optionally "texture": the IR's local dot
+    energy as an input too (:func:`image_features`)}, or None (off). ValueError naming the
     option."""
     if value is None:
         return None
     keys = {"levels", "steps", "hidden", "init"}
+    texture = value.get("texture", False) if isinstance(value, dict) else None
 
     def whole(v) -> bool:
         return isinstance(v, int) and not isinstance(v, bool)
 
-    ok = isinstance(value, dict) and set(value) == keys
+    ok = isinstance(value, dict) and keys <= set(value) <= keys | {"texture"}
+    ok = ok and isinstance(texture, bool)
     ok = ok and whole(value["levels"]) and value["levels"] >= 1
     ok = ok and whole(value["steps"]) and value["steps"] >= 1
     ok = ok and whole(value["hidden"]) and value["hidden"] >= 1
@@ -54,10 +57,10 @@ def check_select(value) -> dict | None:
     if not ok or not value["init"] >= 0:
         raise ValueError("select must be {'levels': max-pyramid levels >= 1, 'steps': "
                          "dilation steps per level >= 1, 'hidden': "
-                         "channels >= 1, 'init': harmonic logit >= 0} or null, got "
-                         f"{value!r}")
+                         "channels >= 1, 'init': harmonic logit >= 0, optionally 'texture': "
+                         f"true/false}} or null, got {value!r}")
     return {"levels": int(value["levels"]), "steps": int(value["steps"]),
-            "hidden": int(value["hidden"]),
+            "hidden": int(value["hidden"]), "texture": texture,
             "init": float(value["init"])}
 
 
@@ -121,10 +124,10 @@ class SelectHead(nn.Module):
     is split so that the features' part is computed before the upsampling (a 1x1
     convolution and a bilinear upsampling commute)."""
 
-    def __init__(self, channels: int, hidden: int, init: float):
+    def __init__(self, channels: int, hidden: int, init: float, texture: bool = False):
         super().__init__()
         self.reduce = nn.Conv2d(channels, hidden, 1)
-        self.local = nn.Conv2d(3, hidden, 1, bias=False)
+        self.local = nn.Conv2d(3 + int(texture), hidden, 1, bias=False)
         self.out = nn.Conv2d(hidden, len(FILLS) - 1, 1)
         self.init = init
         with torch.no_grad():
@@ -132,17 +135,19 @@ class SelectHead(nn.Module):
             self.out.bias.fill_(-init)
 
     def forward(self, reduced: torch.Tensor, harmonic: torch.Tensor, near: torch.Tensor,
-                far: torch.Tensor, ir_norm: torch.Tensor) -> torch.Tensor:
+                far: torch.Tensor, image: torch.Tensor) -> torch.Tensor:
         """``reduced`` (B, hidden, h, w): ``reduce``'s answer upsampled to the fill's size;
-        the fills (B, 1, h, w) as inverse depth; returns the chosen inverse depth."""
-        return mix_fills(self.logits(reduced, harmonic, near, far, ir_norm), harmonic, near,
+        the fills (B, 1, h, w) as inverse depth; ``image``: :func:`image_features`.
+        Returns the chosen inverse depth."""
+        return mix_fills(self.logits(reduced, harmonic, near, far, image), harmonic, near,
                          far)
 
     def logits(self, reduced: torch.Tensor, harmonic: torch.Tensor, near: torch.Tensor,
-               far: torch.Tensor, ir_norm: torch.Tensor) -> torch.Tensor:
-        """(B, 2, h, w): the one-sided fills' logits relative to the harmonic one's."""
+               far: torch.Tensor, image: torch.Tensor) -> torch.Tensor:
+        """(B, 2, h, w): the one-sided fills' logits relative to the harmonic one's;
+        ``image``: :func:`image_features`."""
         h = harmonic.clamp_min(1e-6)
-        local = torch.cat([(torch.cat([near, far], dim=1) - h) / h, ir_norm], dim=1)
+        local = torch.cat([(torch.cat([near, far], dim=1) - h) / h, image], dim=1)
         return self.out(torch.relu(reduced + self.local(local)))
 
     def switch_off(self) -> None:
@@ -151,6 +156,21 @@ class SelectHead(nn.Module):
         with torch.no_grad():
             self.out.weight.zero_()
             self.out.bias.fill_(-40.0)
+
+
+def image_features(net_ir: torch.Tensor, ir_stats: torch.Tensor, texture: bool
+                   ) -> torch.Tensor:
+    """The head's image inputs at the fill's size: the IR normalised by ``ir_stats`` (mean,
+    std) and, with ``texture``, its local dot energy: the 3x3 mean of |IR - its 3x3 mean|
+    over 16 grey levels. A hole whose surface still shows the projector's dots (the
+    matcher's filtering removed it, or it was hidden) has dot energy; a dark or shadowed
+    one has none."""
+    ir_norm = (net_ir - ir_stats[0]) / ir_stats[1]
+    if not texture:
+        return ir_norm
+    detail = (net_ir - F.avg_pool2d(net_ir, 3, 1, 1, count_include_pad=False)).abs()
+    return torch.cat([ir_norm, F.avg_pool2d(detail, 3, 1, 1, count_include_pad=False) / 16.0],
+                     dim=1)
 
 
 def one_sided_weights(logits: torch.Tensor) -> torch.Tensor:
