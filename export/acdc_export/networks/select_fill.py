@@ -3,10 +3,11 @@
 The harmonic prior (``depth_prior.pushpull_fill``) gives a hole that straddles a depth
 edge a blend of the two depths, a value that is on neither surface. Two other fills keep
 one side each: the *foreground* fill gives every empty cell the largest inverse depth
-(the nearest surface) among the samples of the smallest max-pyramid cell around it that
-has any, the *background* fill the smallest (the farthest surface; the same pyramid on
-depth instead of inverse depth). Where the samples around a hole agree all three fills
-are the same; across an edge they bracket the answer.
+(the nearest surface) among the samples that reach it from the hole's rim (3x3 dilation
+steps at each level of a max pyramid, :func:`one_sided_fills`), the *background* fill the
+smallest (the farthest surface; the same steps on depth instead of inverse depth).
+Where the samples around a hole agree all three fills are the same; across an edge they
+bracket the answer.
 
 ``SelectHead`` predicts, per pixel at the network's resolution, softmax weights over the
 three fills (harmonic, foreground, background) from the decoder's finest features, the
@@ -20,7 +21,8 @@ prior alone).
 On the real D435 frame's held-out blocks (``export/diagnostics/real_frame_fills.py``) the
 foreground fill alone is 0.64x the harmonic fill's error on the blocks across depth edges
 and 1.2x on all blocks; the best of the three per pixel (an oracle, the bound of any
-choice) is 0.4x on both.
+choice) is 0.4x on both. On the simulator's and Active Middlebury's holes that oracle is
+0.74x and 0.80x of the harmonic fill (``export/diagnostics/select_bound.py``).
 
 Everything is pooling, convolution and arithmetic: it exports to ONNX with static shapes.
 """
@@ -57,7 +59,8 @@ def check_select(value) -> dict | None:
     if not ok or not value["init"] >= 0:
         raise ValueError("select must be {'levels': max-pyramid levels >= 1, 'steps': "
                          "dilation steps per level >= 1, 'hidden': "
-                         "channels >= 1, 'init': harmonic logit >= 0, optionally 'texture': "
+                         "channels >= 1, 'init': the one-sided logits' start below the "
+                         "harmonic one's >= 0, optionally 'texture': "
                          f"true/false}} or null, got {value!r}")
     return {"levels": int(value["levels"]), "steps": int(value["steps"]),
             "hidden": int(value["hidden"]), "texture": texture,
