@@ -231,6 +231,21 @@ def l_supervised(depth: torch.Tensor, gt: torch.Tensor) -> torch.Tensor:
     return masked_mean((gt - depth).abs() / gt.clamp(min=1e-3), valid)
 
 
+def check_loss_options(loss_conf: dict, model_conf: dict) -> None:
+    """The loss options that the trainer alone cannot tell are wrong: ValueError naming
+    the option (``stereo_occlusion`` true/false; ``w_select_anchor`` a number >= 0,
+    above 0 only for a model with ``model.select``)."""
+    if not isinstance(loss_conf.get("stereo_occlusion", False), bool):
+        raise ValueError(f"loss.stereo_occlusion must be true or false, got "
+                         f"{loss_conf['stereo_occlusion']!r}")
+    anchor = loss_conf.get("w_select_anchor", 0.0)
+    if isinstance(anchor, bool) or not isinstance(anchor, (int, float)) or not anchor >= 0:
+        raise ValueError(f"loss.w_select_anchor must be a number >= 0, got {anchor!r}")
+    if anchor > 0 and model_conf.get("select") is None:
+        raise ValueError("loss.w_select_anchor > 0 needs a select head (model.select): it "
+                         "weighs the head's one-sided fills")
+
+
 def total_loss(batch: dict, outputs: dict, model: torch.nn.Module, conf: dict):
     """L = sum_l (w1 L_photo + w2 L_sd + w3 L_s + w4 L_smooth + w_holdout L_holdout) / l^2
     + w5 L_gamma (eq. 7, plus our hold-out term when ``w_holdout`` > 0).
@@ -286,9 +301,9 @@ def total_loss(batch: dict, outputs: dict, model: torch.nn.Module, conf: dict):
             own = own & ~holdout
         if valid is not None:
             own = own & valid
-        terms["select_anchor"] = l_select_anchor(outputs["select_weights"], own)
-        total = total + conf["w_select_anchor"] * terms["select_anchor"]
-        terms["select_anchor"] = float(terms["select_anchor"].detach())
+        anchor = l_select_anchor(outputs["select_weights"], own)
+        total = total + conf["w_select_anchor"] * anchor
+        terms["select_anchor"] = float(anchor.detach())
     gamma = l_gamma(model)
     total = total + conf["w_gamma"] * gamma
     terms["gamma"] = float(gamma.detach())

@@ -349,7 +349,8 @@ class AcdcNet(nn.Module):
         reduced = upsample(self.combine(self.select_head.reduce(feats)), net_size)
         image = image_features(net_ir, self.ir_stats, self.select["texture"])
         logits = self.select_head.logits(reduced, harmonic, near, far, image)
-        return mix_fills(logits, harmonic, near, far), one_sided_weights(logits)
+        weights = one_sided_weights(logits)
+        return mix_fills(weights, harmonic, near, far), weights
 
     def switch_off_learning(self) -> AcdcNet:
         """The learned part off, in place: the residual heads zeroed and the guide (if any)

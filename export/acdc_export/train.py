@@ -28,7 +28,7 @@ from acdc_edge.data import train_val_sequences
 from acdc_edge.eval import DepthMetrics
 from acdc_export.config import make_conf
 from acdc_export.data import ActiveFrames, undo_augmentation
-from acdc_export.losses import total_loss
+from acdc_export.losses import check_loss_options, total_loss
 from acdc_export.model import AcdcNet, save_checkpoint
 
 log = logging.getLogger(__name__)
@@ -195,6 +195,7 @@ def train(conf: dict, data_dir, out_dir: str, resume: bool = True) -> dict:
     seed_everything(tc["seed"] + rank)
     device = torch.device(f"cuda:{int(os.environ.get('LOCAL_RANK', 0))}"
                           if torch.cuda.is_available() else "cpu")
+    check_loss_options(conf["loss"], conf["model"])
     train_loader, val_loader, sampler, data_info = make_loaders(conf, data_dir, rank, world)
     model = AcdcNet(conf["model"]).to(device).train()
     trainable = (freeze_except(model, tc["train_only"]) if tc["train_only"] is not None

@@ -25,11 +25,10 @@ import torch
 from acdc_edge.eval.metrics import GT_RANGE
 from acdc_export.config import make_conf
 from acdc_export.model import AcdcNet, load_checkpoint
+from acdc_export.networks.select_fill import FILLS
 from acdc_export.onnx.frames import dataset_frames
 from acdc_export.train import load_init_weights
 
-ONE_HOT = {"harmonic": (-40.0, -40.0), "foreground": (40.0, -40.0),
-           "background": (-40.0, 40.0)}
 ORACLE = "best of the three per pixel (oracle)"
 
 
@@ -45,14 +44,13 @@ def select_model(checkpoint: str | None) -> AcdcNet:
     return model.eval()
 
 
-def with_choice(model: AcdcNet, bias: tuple[float, float] | None, inputs) -> np.ndarray:
-    """The model's depth with the head's output fixed to ``bias`` (None: as trained)."""
+def with_choice(model: AcdcNet, fill: str | None, inputs) -> np.ndarray:
+    """The model's depth with the head fixed to one of ``FILLS`` (None: as trained)."""
     out = model.select_head.out
     saved = out.weight.detach().clone(), out.bias.detach().clone()
     with torch.no_grad():
-        if bias is not None:
-            out.weight.zero_()
-            out.bias.copy_(torch.tensor(bias))
+        if fill is not None:
+            model.select_head.choose(fill)
         depth = model(*inputs)[0, 0].numpy()
         out.weight.copy_(saved[0])
         out.bias.copy_(saved[1])
@@ -68,7 +66,7 @@ def main() -> None:
     torch.set_num_threads(1)
     model = select_model(args.checkpoint)
     lo, hi = GT_RANGE
-    scores: dict[str, list[float]] = {k: [] for k in [*ONE_HOT, "as trained", ORACLE]}
+    scores: dict[str, list[float]] = {k: [] for k in [*FILLS, "as trained", ORACLE]}
     for frame in dataset_frames(args.data, args.frames):
         h, w = frame.ir.shape
         frame = frame.cropped((h // 32 * 32, w // 32 * 32))
@@ -78,10 +76,10 @@ def main() -> None:
         inputs = frame.tensors()
         gt = frame.gt[hole]
         errors = {}
-        for name, bias in [*ONE_HOT.items(), ("as trained", None)]:
-            pred = np.clip(with_choice(model, bias, inputs)[hole], lo, hi)
+        for name, fill in [*((f, f) for f in FILLS), ("as trained", None)]:
+            pred = np.clip(with_choice(model, fill, inputs)[hole], lo, hi)
             errors[name] = np.abs(pred - gt) / gt
-        errors[ORACLE] = np.minimum.reduce([errors[k] for k in ONE_HOT])
+        errors[ORACLE] = np.minimum.reduce([errors[k] for k in FILLS])
         for name, err in errors.items():
             scores[name].append(float(err.mean()))
     base = np.mean(scores["harmonic"])

@@ -4,9 +4,9 @@ the fast graph and onnxruntime built on it."""
 from __future__ import annotations
 
 import numpy as np
-import onnxruntime as ort
 import pytest
 import torch
+from parity import assert_torch_fast_onnx_parity
 
 from acdc_export.data import edge_holdout, holdout_mask
 from acdc_export.model import AcdcNet
@@ -19,7 +19,6 @@ from acdc_export.networks.guided_fill import (
     inverse_softplus,
     ir_gradients,
 )
-from acdc_export.onnx import export as E
 from acdc_export.onnx.frames import synthetic_frames
 
 GUIDE = {"iterations": [6, 3], "floor": 1e-3, "init": 0.25}
@@ -179,28 +178,16 @@ def test_edge_holdout_hides_squares_across_the_sensors_depth_edges():
 def test_guided_model_and_confidence_hold_parity_in_torch_the_fast_graph_and_onnxruntime(full):
     """With ``full`` > 0 the guided steps at full resolution run too (and move the
     answer: checked against the same weights without them)."""
-    from acdc_export.onnx.fast_graph import FastAcdcNet
-
     torch.manual_seed(0)
     model = AcdcNet({**LITE_NET, "guide": {**GUIDE, "full": full}}).eval()
     with torch.no_grad():  # a guide head that depends on the image
         model.guide_head.conv.weight.normal_(0, 0.1)
     model.with_confidence = True
     frame = synthetic_frames(1, (64, 96), 3)[0]
-    with torch.no_grad():
-        ref = model(*frame.tensors())
-        fast = FastAcdcNet(model)(*frame.tensors())
-    for a, b in zip(ref, fast, strict=True):
-        torch.testing.assert_close(b, a, atol=1e-4, rtol=1e-5)
+    ref = assert_torch_fast_onnx_parity(model, frame)
     depth, conf = (r[0, 0].numpy() for r in ref)
     ok = (frame.depth >= 0.3) & (frame.depth <= 20)
     assert (conf[ok] == 1).all() and conf.min() >= 0 and conf.max() <= 1
-    proto = E.to_onnx(model, (64, 96), graph="fast")
-    assert [o.name for o in proto.graph.output] == ["depth_out", "confidence_out"]
-    sess = ort.InferenceSession(proto.SerializeToString(), providers=["CPUExecutionProvider"])
-    got = sess.run(None, frame.feeds())
-    for g, r in zip(got, ref, strict=True):
-        assert float(np.max(np.abs(g - frame.in_window(r.numpy())))) <= E.PARITY_TOL_M
     if full:
         plain = AcdcNet({**LITE_NET, "guide": GUIDE}).eval()
         plain.load_state_dict(model.state_dict())

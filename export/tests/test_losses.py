@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import numpy as np
+import pytest
 import torch
 from skimage.metrics import structural_similarity
 
@@ -127,3 +128,18 @@ def test_right_occlusion_of_a_near_box_in_front_of_a_wall_by_hand():
     assert torch.equal(occluded[0, 0], expected.expand(3, 100))
     # a plane seen straight on hides nothing
     assert not right_occlusion(torch.full((1, 1, 3, 100), 2.0), K, T).any()
+
+
+def test_the_new_loss_options_are_checked_with_one_line_naming_them():
+    from acdc_export.losses import check_loss_options
+
+    select = {"select": {"levels": 2, "steps": 2, "hidden": 4, "init": 4.0}}
+    check_loss_options({"stereo_occlusion": True, "w_select_anchor": 0.02}, select)
+    check_loss_options({}, {"select": None})
+    with pytest.raises(ValueError, match="loss.stereo_occlusion must be true or false"):
+        check_loss_options({"stereo_occlusion": "yes"}, select)
+    for bad in (-0.1, "0.1", True, float("nan")):
+        with pytest.raises(ValueError, match="loss.w_select_anchor must be a number >= 0"):
+            check_loss_options({"w_select_anchor": bad}, select)
+    with pytest.raises(ValueError, match="needs a select head"):
+        check_loss_options({"w_select_anchor": 0.1}, {"select": None})

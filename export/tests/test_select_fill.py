@@ -6,13 +6,18 @@ from __future__ import annotations
 import math
 
 import numpy as np
-import onnxruntime as ort
 import pytest
 import torch
+from parity import assert_torch_fast_onnx_parity
 
 from acdc_export.model import AcdcNet
-from acdc_export.networks.select_fill import SelectHead, check_select, mix_fills, one_sided_fills
-from acdc_export.onnx import export as E
+from acdc_export.networks.select_fill import (
+    SelectHead,
+    check_select,
+    mix_fills,
+    one_sided_fills,
+    one_sided_weights,
+)
 from acdc_export.onnx.frames import synthetic_frames
 from acdc_export.train import freeze_except
 
@@ -79,8 +84,8 @@ def test_mixing_weights_are_the_softmax_over_zero_and_the_two_logits():
     logits = torch.tensor([1.0, -0.5]).view(1, 2, 1, 1).expand(1, 2, 2, 2)
     w = np.exp([0.0, 1.0, -0.5]) / np.exp([0.0, 1.0, -0.5]).sum()
     expected = w[0] * 1.0 + w[1] * 2.0 + w[2] * 0.5
-    torch.testing.assert_close(mix_fills(logits, h, n, f), torch.full((1, 1, 2, 2),
-                                                                       float(expected)))
+    got = mix_fills(one_sided_weights(logits), h, n, f)
+    torch.testing.assert_close(got, torch.full((1, 1, 2, 2), float(expected)))
 
 
 def test_the_head_starts_near_the_harmonic_fill_and_switches_off_to_it_exactly():
@@ -99,6 +104,12 @@ def test_the_head_starts_near_the_harmonic_fill_and_switches_off_to_it_exactly()
     assert float((head(reduced, h, near, far, ir) - h).abs().max()) > 1e-3
     head.switch_off()
     assert torch.equal(head(reduced, h, near, far, ir), h)
+    head.choose("foreground")
+    torch.testing.assert_close(head(reduced, h, near, far, ir), near)
+    head.choose("background")
+    torch.testing.assert_close(head(reduced, h, near, far, ir), far)
+    with pytest.raises(ValueError, match="fill must be one of"):
+        head.choose("nearest")
 
 
 @pytest.mark.parametrize("value", [
@@ -123,8 +134,6 @@ def test_select_needs_the_prior_at_the_network_resolution():
 
 @pytest.mark.parametrize("texture", [False, True])
 def test_the_selecting_model_holds_parity_in_torch_the_fast_graph_and_onnxruntime(texture):
-    from acdc_export.onnx.fast_graph import FastAcdcNet
-
     torch.manual_seed(0)
     model = AcdcNet({**LITE_NET, "select": {**SELECT, "texture": texture}}).eval()
     with torch.no_grad():  # a head that depends on the image and moves the answer
@@ -132,16 +141,7 @@ def test_the_selecting_model_holds_parity_in_torch_the_fast_graph_and_onnxruntim
             p.normal_(0, 0.5)
     model.with_confidence = True
     frame = synthetic_frames(1, (64, 96), 3)[0]
-    with torch.no_grad():
-        ref = model(*frame.tensors())
-        fast = FastAcdcNet(model)(*frame.tensors())
-    for a, b in zip(ref, fast, strict=True):
-        torch.testing.assert_close(b, a, atol=1e-4, rtol=1e-5)
-    proto = E.to_onnx(model, (64, 96), graph="fast")
-    sess = ort.InferenceSession(proto.SerializeToString(), providers=["CPUExecutionProvider"])
-    got = sess.run(None, frame.feeds())
-    for g, r in zip(got, ref, strict=True):
-        assert float(np.max(np.abs(g - frame.in_window(r.numpy())))) <= E.PARITY_TOL_M
+    ref = assert_torch_fast_onnx_parity(model, frame)
     # the sensor's depth is kept; the head moves the holes; switched off, the plain prior
     ok = torch.from_numpy((frame.depth >= 0.3) & (frame.depth <= 20))
     plain = AcdcNet(LITE_NET).eval()

@@ -142,8 +142,8 @@ class SelectHead(nn.Module):
         """``reduced`` (B, hidden, h, w): ``reduce``'s answer upsampled to the fill's size;
         the fills (B, 1, h, w) as inverse depth; ``image``: :func:`image_features`.
         Returns the chosen inverse depth."""
-        return mix_fills(self.logits(reduced, harmonic, near, far, image), harmonic, near,
-                         far)
+        weights = one_sided_weights(self.logits(reduced, harmonic, near, far, image))
+        return mix_fills(weights, harmonic, near, far)
 
     def logits(self, reduced: torch.Tensor, harmonic: torch.Tensor, near: torch.Tensor,
                far: torch.Tensor, image: torch.Tensor) -> torch.Tensor:
@@ -153,12 +153,20 @@ class SelectHead(nn.Module):
         local = torch.cat([(torch.cat([near, far], dim=1) - h) / h, image], dim=1)
         return self.out(torch.relu(reduced + self.local(local)))
 
-    def switch_off(self) -> None:
-        """The harmonic fill's weight exactly 1: the one-sided logits at -40, where their
-        weights exp(-40) are below float32's resolution of 1."""
+    def choose(self, fill: str) -> None:
+        """One of ``FILLS`` everywhere, whatever the inputs: zero weights and logits of
+        +-40, where the other fills' weights (exp(-40) and below) are under float32's
+        resolution of 1."""
+        if fill not in FILLS:
+            raise ValueError(f"fill must be one of {FILLS}, got {fill!r}")
         with torch.no_grad():
             self.out.weight.zero_()
-            self.out.bias.fill_(-40.0)
+            self.out.bias.copy_(torch.tensor([40.0 if f == fill else -40.0
+                                              for f in FILLS[1:]]))
+
+    def switch_off(self) -> None:
+        """The harmonic fill's weight exactly 1 (the learned part off)."""
+        self.choose("harmonic")
 
 
 def image_features(net_ir: torch.Tensor, ir_stats: torch.Tensor, texture: bool
@@ -177,16 +185,16 @@ def image_features(net_ir: torch.Tensor, ir_stats: torch.Tensor, texture: bool
 
 
 def one_sided_weights(logits: torch.Tensor) -> torch.Tensor:
-    """(B, 2, h, w) logits -> the foreground and background fills' softmax weights."""
+    """(B, 2, h, w) logits relative to the harmonic fill's -> the foreground and background
+    fills' weights, softmax(0, l_fg, l_bg)[1:] (logits clamped to +-40 so that the
+    exponentials stay finite)."""
     e = torch.exp(logits.clamp(-40.0, 40.0))
     return e / (1.0 + e.sum(dim=1, keepdim=True))
 
 
-def mix_fills(logits: torch.Tensor, harmonic: torch.Tensor, near: torch.Tensor,
+def mix_fills(weights: torch.Tensor, harmonic: torch.Tensor, near: torch.Tensor,
               far: torch.Tensor) -> torch.Tensor:
-    """softmax(0, l_fg, l_bg) . (harmonic, near, far), with ``logits`` (B, 2, h, w) the
-    one-sided fills' logits relative to the harmonic one's (clamped to +-40 so that the
-    exponentials stay finite)."""
-    e = torch.exp(logits.clamp(-40.0, 40.0))
-    e_near, e_far = e[:, 0:1], e[:, 1:2]
-    return (harmonic + e_near * near + e_far * far) / (1.0 + e_near + e_far)
+    """harmonic + w_fg (near - harmonic) + w_bg (far - harmonic), with ``weights`` the
+    one-sided fills' (B, 2, h, w) (:func:`one_sided_weights`): the softmax mix of the
+    three, exactly the harmonic fill where both weights vanish."""
+    return harmonic + weights[:, 0:1] * (near - harmonic) + weights[:, 1:2] * (far - harmonic)
