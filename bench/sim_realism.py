@@ -1,9 +1,9 @@
 """How much the simulator's frames look like a real D435 frame: holes, edges, IR.
 
 Measures, on the real frame in ../shared/data/d435 (resized to 848x480) and on emitter-ON
-frames of the simulator at 848x480 (default rooms, and the same rooms with ``--clutter``
-and ``--highlights``), the statistics that say whether the IR image tells where depth
-jumps the way it does on real frames:
+frames of the simulator at 848x480 (default rooms, the same rooms with ``--clutter`` and
+``--highlights``, and those with the sensor's ``--edge-holes`` as well), the statistics
+that say whether the IR image tells where depth jumps the way it does on real frames:
 
 - valid: share of pixels with sensor depth.
 - edge px: share of pixels within 2 px of a depth edge. Depth edges are neighbour pairs
@@ -13,6 +13,13 @@ jumps the way it does on real frames:
 - holes: connected hole regions per 100k px, median hole area (px), share of the hole
   pixels in holes under 50 px (the dot-sized drop-outs) and in holes of 5000 px or more.
 - IR: median, share at 250 DN or more (saturated), share under 20 DN (dark).
+- what a hole looks like in the IR, over the holes that do not touch the left border
+  (the stereo band is a hole of its own kind): "dots in holes", the projector's dot
+  energy (mean |IR - its 9x9 median|) in those holes over that of the valid pixels, and
+  "IR in holes", their median IR over the valid pixels' median. Below 1 the sensor's
+  holes are where the dots are weak or gone (dark, shadowed); at 1 they lie on surfaces
+  that look like the valid ones, and the matcher failed for another reason (depth edges,
+  fine structure).
 - co-occurrence: "strong IR" = the top 10 % of the gradient magnitude of the IR blurred by
   a 3 px Gaussian (the dots blurred away); P(strong IR | edge px) and
   P(edge px | strong IR), and their lift over chance (P(strong IR | edge) / 0.10).
@@ -38,6 +45,7 @@ import cv2  # noqa: E402
 import numpy as np  # noqa: E402
 
 from acdc_edge.sim import SimConfig, SimulatedD435i  # noqa: E402
+from acdc_edge.sim.stereo_depth import DepthConfig  # noqa: E402
 
 HERE = Path(__file__).resolve().parent
 REAL = HERE.parents[1] / "shared" / "data" / "d435"
@@ -95,10 +103,18 @@ def frame_stats(ir: np.ndarray, depth_m: np.ndarray, radius: int = 2) -> dict[st
     edge = near(depth_edges(depth_m), radius)
     g = ir_gradient(ir)
     strong = g > np.quantile(g, 1.0 - STRONG_SHARE)
-    n, _, st, _ = cv2.connectedComponentsWithStats((~valid).astype(np.uint8), connectivity=4)
+    n, labels, st, _ = cv2.connectedComponentsWithStats((~valid).astype(np.uint8),
+                                                        connectivity=4)
     areas = st[1:, cv2.CC_STAT_AREA].astype(np.float64)
     holes = max(float(areas.sum()), 1.0)
     p_strong_edge = float(strong[edge].mean()) if edge.any() else 0.0
+    at_border = np.unique(labels[:, 0])
+    inner = ~valid & ~np.isin(labels, at_border[at_border > 0])
+    dots = np.abs(ir.astype(np.float32) - cv2.medianBlur(ir, 9).astype(np.float32))
+    dot_ratio = ir_ratio = float("nan")
+    if inner.any() and valid.any():
+        dot_ratio = float(dots[inner].mean() / max(float(dots[valid].mean()), 1e-6))
+        ir_ratio = float(np.median(ir[inner]) / max(float(np.median(ir[valid])), 1.0))
     return {
         "valid": float(valid.mean()),
         "edge_px": float(edge.mean()),
@@ -112,6 +128,8 @@ def frame_stats(ir: np.ndarray, depth_m: np.ndarray, radius: int = 2) -> dict[st
         "strong_given_edge": p_strong_edge,
         "edge_given_strong": float(edge[strong].mean()),
         "lift": p_strong_edge / STRONG_SHARE,
+        "dots_in_holes": dot_ratio,
+        "ir_in_holes": ir_ratio,
     }
 
 
@@ -154,6 +172,8 @@ COLUMNS = (
     ("strong_given_edge", "P(sIR|edge)", "{:.3f}"),
     ("edge_given_strong", "P(edge|sIR)", "{:.3f}"),
     ("lift", "lift", "{:.2f}"),
+    ("dots_in_holes", "dots in holes", "{:.2f}"),
+    ("ir_in_holes", "IR in holes", "{:.2f}"),
 )
 
 
@@ -169,7 +189,7 @@ def table(rows: list[tuple[str, dict[str, float]]]) -> str:
 
 def mean_stats(frames: list) -> dict[str, float]:
     stats = [frame_stats(ir, z) for ir, z in frames]
-    return {k: float(np.mean([s[k] for s in stats])) for k in stats[0]}
+    return {k: float(np.nanmean([s[k] for s in stats])) for k in stats[0]}
 
 
 def main(argv: list[str]) -> int:
@@ -177,6 +197,9 @@ def main(argv: list[str]) -> int:
     ap.add_argument("--scenes", type=int, default=6, help="procedural rooms (seeds 1000..)")
     ap.add_argument("--clutter", type=float, default=1.0)
     ap.add_argument("--highlights", type=float, default=0.5)
+    ap.add_argument("--edge-holes", type=float, default=1.0,
+                    help="px: the last row's sensor drops depth at depth edges (acdc-edge "
+                    "synth --edge-holes; default 1)")
     ap.add_argument("--frames", type=int, nargs="+", default=[0, 20], help="ON frame indices")
     args = ap.parse_args(argv)
     cv2.setNumThreads(1)
@@ -189,6 +212,12 @@ def main(argv: list[str]) -> int:
         (
             f"sim clutter {args.clutter:g}, highlights {args.highlights:g}",
             {"clutter": args.clutter, "highlights": args.highlights},
+        ),
+        (
+            f"sim clutter {args.clutter:g}, highlights {args.highlights:g}, edge holes "
+            f"{args.edge_holes:g}",
+            {"clutter": args.clutter, "highlights": args.highlights,
+             "depth": DepthConfig(edge_spread=args.edge_holes, edge_window=9)},
         ),
     ]
     times = []

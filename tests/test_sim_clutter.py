@@ -58,6 +58,8 @@ def test_the_options_need_a_procedural_room(name):
         (["--highlights", "shiny"], "--highlights must be a number, got 'shiny'"),
         (["--highlights", "nan"], "--highlights must be in [0, 1], got nan"),
         (["--clutter", "-0.5"], "--clutter must be in [0, 1], got -0.5"),
+        (["--edge-holes", "-1"], "--edge-holes must be in [0, 64], got -1.0"),
+        (["--edge-holes", "wide"], "--edge-holes must be a number, got 'wide'"),
     ],
 )
 def test_synth_rejects_a_bad_option_in_one_line(tmp_path, capsys, args, message):

@@ -132,3 +132,45 @@ def test_bad_depth_config_is_rejected():
             ).calibration,
             DepthConfig(block_size=4),
         )
+
+
+def test_edge_holes_drop_the_window_across_a_disparity_step_by_hand():
+    """edge_spread: a pixel loses its depth when the valid disparities in the edge window
+    around it span more than edge_spread px. A step from 10 to 14 px between columns 29
+    and 30 with a 9x9 window: columns 26..33 see both sides; a lone outlier (the 5x5
+    median removes it) and a slope of 0.1 px a column (0.8 px across the window) are no
+    edge."""
+    from acdc_edge.calibration import D435I_848x480
+
+    engine = SensorDepth(D435I_848x480, DepthConfig(edge_spread=1.0, edge_window=9))
+    disp = np.full((40, 60), 10.0, np.float32)
+    disp[:, 30:] = 14.0
+    disp[10, 10] = 30.0  # an outlier of the matcher
+    disp[:, 45:] += 0.1 * np.arange(15, dtype=np.float32)[None, :]  # a slanted surface
+    valid = np.ones(disp.shape, bool)
+    keep = engine.edge_mask(disp, valid)
+    want = np.ones(60, bool)
+    want[26:34] = False
+    assert (keep[5:35] == want[None, :]).all(), np.flatnonzero(~keep[20])
+    # invalid pixels take no part: a hole beside the step moves nothing else
+    valid[:, 20:24] = False
+    assert (engine.edge_mask(disp, valid)[5:35, :20] == want[None, :20]).all()
+
+
+def test_edge_holes_keep_a_flat_wall_and_are_off_by_default():
+    """A textured wall at 1 m, square to the camera, has no depth edge: the edge check
+    drops under 1 % of its depth. At edge_spread 0 (the default) the depth is the same
+    bytes as without the check."""
+    cam = _wall_camera(1.0, TEXTURED, ambient=0.4)
+    f = cam.frame(0)
+    plain = cam.depth_engine.compute(f.ir_left, f.ir_right)
+    assert np.array_equal(plain, f.depth)
+    edges = SensorDepth(cam.calibration, DepthConfig(edge_spread=1.0, edge_window=9))
+    with_edges = edges.compute(f.ir_left, f.ir_right)
+    assert ((plain > 0) & (with_edges == 0)).mean() < 0.01 * (plain > 0).mean()
+    assert np.array_equal(with_edges[with_edges > 0], plain[with_edges > 0])
+    for bad, match in (({"edge_spread": -1.0}, "edge_spread"),
+                       ({"edge_spread": float("nan")}, "edge_spread"),
+                       ({"edge_window": 4}, "edge_window"), ({"edge_window": 1}, "edge_window")):
+        with pytest.raises(ValueError, match=match):
+            DepthConfig(**bad)

@@ -73,6 +73,14 @@ def add_synth_arguments(p: argparse.ArgumentParser) -> None:
         help="0..1: the share of each room's objects made glossy, with highlights that "
         "saturate the IR (default 0)",
     )
+    p.add_argument(
+        "--edge-holes",
+        type=bounded_float("--edge-holes", 0.0, 64.0),
+        default=0.0,
+        help="px: the sensor also drops depth where the disparities within a 9x9 window "
+        "span more than this, as a real D435 does at depth edges (1 gives holes whose "
+        "IR looks like the real sensor's; default 0: off, the depth as before)",
+    )
     p.add_argument("--preview", action="store_true", help="write previews/<seq>.png sheets")
     p.add_argument(
         "--overwrite",
@@ -90,6 +98,10 @@ def run_synth(args: argparse.Namespace) -> int:
 
     # SimConfig fields, passed only when set: the default rooms stay as they were
     scene_options = {"clutter": args.clutter, "highlights": args.highlights}
+    if args.edge_holes:
+        from acdc_edge.sim.stereo_depth import DepthConfig
+
+        scene_options["depth"] = DepthConfig(edge_spread=args.edge_holes, edge_window=9)
     clear_dataset(args.out, args.overwrite)  # before the tracker is loaded
 
     landmarks = {"none": None, "oracle": "oracle"}.get(args.landmarks)

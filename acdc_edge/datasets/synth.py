@@ -114,6 +114,9 @@ def write_sequence(
         "scene": cam.scene.name,
         "trajectory": cam.trajectory.kind,
         "ambient": cam.ambient,
+        **({"edge_holes_px": cam.config.depth.edge_spread,
+            "edge_holes_window": cam.config.depth.edge_window}
+           if cam.config.depth.edge_spread else {}),
         "imu_rate_hz": cam.config.imu_rate_hz,
         "landmarks": landmarks if isinstance(landmarks, str) else ("hook" if landmarks else None),
     }

@@ -40,6 +40,13 @@ class DepthConfig:
             image over ``texture_window`` x ``texture_window`` pixels for a pixel to keep
             its depth (0 disables the check).
         texture_window: window of the texture check, pixels at 848 px wide.
+        edge_spread: invalidate a pixel where the valid disparities within
+            ``edge_window`` x ``edge_window`` pixels around it span more than this many
+            pixels (at 848 px wide; 0 disables the check). A real D435 drops depth where
+            its matching window straddles a depth edge, with the dots in plain view (its
+            holes carry as much dot energy as its valid pixels); SGBM with the texture
+            check alone drops it mostly where the dots are weak.
+        edge_window: window of the edge check, pixels at 848 px wide (odd).
         mode: SGBM mode, one of SGBM_MODES.
         subpixel_refine: refine SGBM's disparity with one Lucas-Kanade step on the IR pair
             (a ``refine_window`` window, where its mean squared gradient exceeds
@@ -57,6 +64,8 @@ class DepthConfig:
     speckle_range: int = 2
     texture_threshold: float = 1.0
     texture_window: int = 9
+    edge_spread: float = 0.0
+    edge_window: int = 7
     mode: str = "3way"
     subpixel_refine: bool = True
     refine_window: int = 7
@@ -71,6 +80,10 @@ class DepthConfig:
             )
         if self.block_size < 1 or self.block_size % 2 == 0:
             raise ValueError(f"block_size must be odd and >= 1, got {self.block_size}")
+        if not self.edge_spread >= 0:
+            raise ValueError(f"edge_spread must be >= 0 px, got {self.edge_spread}")
+        if self.edge_window < 3 or self.edge_window % 2 == 0:
+            raise ValueError(f"edge_window must be odd and >= 3, got {self.edge_window}")
 
 
 class SensorDepth:
@@ -155,6 +168,19 @@ class SensorDepth:
         energy = cv2.boxFilter(np.abs(gx), -1, (b, b))
         return energy >= self.config.texture_threshold
 
+    def edge_mask(self, disp: np.ndarray, valid: np.ndarray) -> np.ndarray:
+        """(H, W) bool: the valid disparities (px) within the edge window around the pixel
+        span at most ``edge_spread`` px (scaled to the image width)."""
+        scale = self.calib.width / 848.0
+        b = max(int(round(self.config.edge_window * scale)) | 1, 3)
+        kernel = np.ones((b, b), np.uint8)
+        # a 5x5 median first: a lone outlier of the matcher is noise, not a depth edge
+        smooth = cv2.medianBlur(np.where(valid, disp, np.float32(0.0)), 5)
+        valid = valid & (smooth > 0)
+        hi = cv2.dilate(np.where(valid, smooth, np.float32(-1e6)), kernel)
+        lo = cv2.erode(np.where(valid, smooth, np.float32(1e6)), kernel)
+        return hi - lo <= np.float32(self.config.edge_spread * scale)
+
     def compute(self, left: np.ndarray, right: np.ndarray) -> np.ndarray:
         """z16 depth (H, W) uint16 in depth units; 0 = no depth."""
         disp = self.disparity(left, right)
@@ -166,6 +192,8 @@ class SensorDepth:
         valid &= disp <= self.fb / cfg.min_depth
         if cfg.texture_threshold > 0:
             valid &= self.texture_mask(left)
+        if cfg.edge_spread > 0:
+            valid &= self.edge_mask(disp, valid)
         z = np.zeros(disp.shape, np.float32)
         np.divide(np.float32(self.fb / self.calib.depth_scale), disp, out=z, where=valid)
         return np.clip(np.round(z), 0, 65535).astype(np.uint16)

@@ -343,9 +343,10 @@ def holdout_mask(height: int, width: int, conf: dict, g: torch.Generator,
     stereo pair's occlusion holes (:func:`occlusion_holdout`).
 
     ``conf``: {"blocks": [lo, hi], "size": [lo, hi] (px, each side), "prob": p,
-    "band": [lo, hi] (px), "band_prob": q, "occlusion": {...}, "edges": {...}}: with
-    ``edges`` (needs ``depth``), squares across the depth edges the sensor sees
-    (:func:`edge_holdout`)."""
+    "band": [lo, hi] (px), "band_prob": q, "occlusion": {...}, "edges": {...},
+    "dress": {...}}: with ``edges`` (needs ``depth``), squares across the depth edges the
+    sensor sees (:func:`edge_holdout`); ``dress`` changes the network's IR over the hidden
+    pixels, not the mask (:func:`dress_holdout`)."""
     mask = np.zeros((height, width), np.uint8)
     for kind, make in (("occlusion", occlusion_holdout), ("edges", edge_holdout)):
         if conf.get(kind):
@@ -369,6 +370,37 @@ def holdout_mask(height: int, width: int, conf: dict, g: torch.Generator,
         else:
             cv2.ellipse(mask, (cx, cy), (bw // 2, bh // 2), 0, 0, 360, 1, -1)
     return mask.astype(bool)
+
+
+def dress_holdout(ir: np.ndarray, ir_median: np.ndarray, hidden: np.ndarray, conf: dict,
+                  g: torch.Generator) -> np.ndarray:
+    """The network's IR with the hidden pixels made to look like the sensor's own holes.
+
+    The hold-outs hide valid depth, and its IR still shows the projector's dots: a head
+    that tells the two kinds of hole apart by that learns nothing for the sensor's own
+    holes, which are dark, shadowed from the projector or saturated. With probability
+    ``prob`` the hidden pixels of a sample get the IR the sensor's holes have instead: the
+    dots taken out (the median-filtered image, ``ir_median``) and the brightness scaled
+    by a gain drawn from ``gain``. Only the network's input changes; the losses keep the
+    images as they were. ``ir``, ``ir_median``: (H, W) 0..255; ``hidden``: (H, W) bool.
+
+    ``conf``: {"prob": p, "gain": [lo, hi]} with 0 <= p <= 1 and 0 <= lo <= hi."""
+    prob = conf.get("prob", 0.5)
+    if not isinstance(prob, (int, float)) or isinstance(prob, bool) or not 0 <= prob <= 1:
+        raise ValueError(f"holdout.dress.prob must be in [0, 1], got {prob!r}")
+    gain = conf.get("gain", [0.2, 0.8])
+    ok = (isinstance(gain, (list, tuple)) and len(gain) == 2
+          and all(isinstance(v, (int, float)) and not isinstance(v, bool) for v in gain))
+    if not ok or not 0 <= gain[0] <= gain[1]:
+        raise ValueError(f"holdout.dress.gain must be [lo, hi] with 0 <= lo <= hi, got {gain!r}")
+    if unknown := set(conf) - {"prob", "gain"}:
+        raise ValueError(f"holdout.dress: unknown option(s) {sorted(unknown)}; "
+                         "known: gain, prob")
+    if torch.rand((), generator=g) >= float(prob):
+        return ir
+    k = float(gain[0]) + (float(gain[1]) - float(gain[0])) * float(torch.rand((), generator=g))
+    looks = np.clip(ir_median.astype(np.float32) * k, 0, 255).astype(ir.dtype)
+    return np.where(hidden, looks, ir)
 
 
 class ActiveFrames(Dataset):
@@ -466,6 +498,9 @@ class ActiveFrames(Dataset):
             hidden &= depth > 0
             out["holdout"] = image_tensor(hidden.astype(np.float32))
             net_depth = net_depth * (1.0 - out["holdout"])
+            if self.conf["holdout"].get("dress"):
+                ir_on = dress_holdout(ir_on, sample["ir_median"], hidden,
+                                      self.conf["holdout"]["dress"], self.generator)
         out.update(self.network_inputs(image_tensor(ir_on), net_depth, out["sparse_s"]))
         return out
 

@@ -12,7 +12,13 @@ import torch.nn.functional as F
 
 from acdc_export import losses
 from acdc_export.config import make_conf
-from acdc_export.data import ActiveFrames, FrameCache, holdout_mask, occlusion_holdout
+from acdc_export.data import (
+    ActiveFrames,
+    FrameCache,
+    dress_holdout,
+    holdout_mask,
+    occlusion_holdout,
+)
 from acdc_export.model import AcdcNet, downscale_inputs
 from acdc_export.networks.refinenet_decoder import max_pool5, max_pool_same
 
@@ -192,6 +198,16 @@ def test_holdout_hides_sensor_depth_from_the_network_only(disk_data):
     _, terms = losses.total_loss(batch, outputs, model, lconf)
     assert terms["holdout"] == pytest.approx(0.0, abs=1e-7)
     assert terms["sd"] == pytest.approx(0.0, abs=1e-7)
+    # dressed, the network's IR over the hidden pixels is the dot-free image times the
+    # gain; elsewhere, and in every loss image, it is the IR as it was
+    dressed = {**conf["data"]["holdout"], "dress": {"prob": 1.0, "gain": [0.5, 0.5]}}
+    ds2 = ActiveFrames(ds.seqs, {**conf["data"], "holdout": dressed}, augment=True, seed=1)
+    d = ds2[0]
+    assert torch.equal(d["holdout"], s["holdout"]) and torch.equal(d["ir_on_l"], s["ir_on_l"])
+    assert torch.equal(d["ir"][~hidden], s["ir"][~hidden])
+    want = torch.floor(d["ir_median"][hidden] * 255 * 0.5 + 1e-4)
+    assert torch.allclose(d["ir"][hidden], want, atol=1.0)
+    assert not torch.allclose(d["ir"][hidden], s["ir"][hidden], atol=1.0)
 
 
 def test_curves_read_back_what_training_logged(tmp_path):
@@ -253,6 +269,38 @@ def test_occlusion_holdout_hides_the_run_left_of_a_near_edge():
                 {"jump": 1.0}, {"jump": "1.1"}):
         with pytest.raises(ValueError, match="holdout.occlusion"):
             occlusion_holdout(depth, {"prob": 0.0, **bad}, g)
+
+
+def test_dress_holdout_gives_the_hidden_pixels_a_holes_ir():
+    # a dot pattern (single bright pixels) on a grey surface: the dressed hold-out keeps
+    # every pixel outside the mask, and inside it gives OpenCV's 5x5 median (the dots
+    # gone) times the drawn gain, within [lo, hi]
+    import cv2
+
+    rng = np.random.default_rng(0)
+    ir = np.full((40, 60), 120, np.uint8)
+    ys, xs = rng.integers(0, 40, 80), rng.integers(0, 60, 80)
+    ir[ys, xs] = 250
+    median = cv2.medianBlur(ir, 5)
+    hidden = np.zeros((40, 60), bool)
+    hidden[10:30, 20:45] = True
+    g = torch.Generator().manual_seed(1)
+    for _ in range(5):
+        out = dress_holdout(ir, median, hidden, {"prob": 1.0, "gain": [0.25, 0.5]}, g)
+        assert out.dtype == ir.dtype and np.array_equal(out[~hidden], ir[~hidden])
+        gain = out[hidden].astype(np.float64) / median[hidden]
+        assert 0.25 - 1 / 120 <= gain.min() and gain.max() <= 0.5 + 1 / 120
+        assert gain.max() - gain.min() <= 2 / 120  # one gain for the sample
+        assert out[hidden].max() < 0.5 * 250  # no dot left inside
+    # a fixed gain is exact; prob 0 leaves the image as it was
+    out = dress_holdout(ir, median, hidden, {"prob": 1.0, "gain": [0.5, 0.5]}, g)
+    assert np.array_equal(out[hidden], (median[hidden] * 0.5).astype(np.uint8))
+    assert dress_holdout(ir, median, hidden, {"prob": 0.0}, g) is ir
+    # a bad option is named
+    for bad in ({"prob": 1.5}, {"prob": True}, {"gain": [0.8, 0.2]}, {"gain": 0.5},
+                {"gain": [-0.1, 0.5]}, {"gains": [0.2, 0.5]}):
+        with pytest.raises(ValueError, match="holdout.dress"):
+            dress_holdout(ir, median, hidden, bad, g)
 
 
 def test_holdout_band_at_the_left_border():
