@@ -220,3 +220,32 @@ def test_real_middlebury_scene_gives_a_d435i_like_sensor(shared_data, tmp_path):
     gx_on = np.abs(cv2.Sobel(seq.ir0(1), cv2.CV_32F, 1, 0)).mean()
     gx_off = np.abs(cv2.Sobel(seq.ir0(0), cv2.CV_32F, 1, 0)).mean()
     assert gx_on > 1.3 * gx_off
+
+
+@pytest.mark.realdata
+def test_edge_holes_fall_on_the_real_scenes_depth_edges(shared_data, tmp_path):
+    """make-middlebury --edge-holes: the depth the sensor drops besides its usual holes
+    lies at the ground truth's depth edges (within 6 px of a step of more than 5 % in
+    the Middlebury depth), and where it keeps depth it is the same depth as without."""
+    src = shared_data / "middlebury" / "Art"
+    if not src.is_dir():
+        pytest.skip(f"{src} not found")
+    common = [str(src), "--crops", "1", "--no-flip"]
+    assert main(["make-middlebury", common[0], str(tmp_path / "plain"), *common[1:]]) == 0
+    assert main(["make-middlebury", common[0], str(tmp_path / "edges"), *common[1:],
+                 "--edge-holes", "1"]) == 0
+    plain, edges = (Sequence.open(tmp_path / n / "Art_c0") for n in ("plain", "edges"))
+    gt, d0, d1 = plain.gt_depth(1), plain.depth0(1), edges.depth0(1)
+    assert np.array_equal(edges.ir0(1), plain.ir0(1))
+    assert np.array_equal(d1[d1 > 0], d0[d1 > 0])
+    dropped = (d0 > 0) & (d1 == 0)
+    assert 0.01 < dropped.mean() < 0.3, dropped.mean()
+    logz = np.log(np.where(gt > 0, gt, 1.0))
+    step = np.zeros(gt.shape, bool)
+    step[:, 1:] |= np.abs(np.diff(logz, axis=1)) > np.log(1.05)
+    step[1:, :] |= np.abs(np.diff(logz, axis=0)) > np.log(1.05)
+    near_edge = cv2.dilate(step.astype(np.uint8), np.ones((13, 13), np.uint8)) > 0
+    assert near_edge[dropped].mean() > 2 * near_edge.mean()
+    assert near_edge[dropped].mean() > 0.6, near_edge[dropped].mean()
+    with pytest.raises(SystemExit):
+        main(["make-middlebury", *common[:1], str(tmp_path / "o"), "--edge-holes", "-1"])

@@ -42,7 +42,8 @@ class DepthConfig:
         texture_window: window of the texture check, pixels at 848 px wide.
         edge_spread: invalidate a pixel where the valid disparities within
             ``edge_window`` x ``edge_window`` pixels around it span more than this many
-            pixels (at 848 px wide; 0 disables the check). A real D435 drops depth where
+            pixels of disparity (not scaled with the width: the matcher's sub-pixel
+            noise is not; 0 disables the check). A real D435 drops depth where
             its matching window straddles a depth edge, with the dots in plain view (its
             holes carry as much dot energy as its valid pixels); SGBM with the texture
             check alone drops it mostly where the dots are weak.
@@ -169,8 +170,8 @@ class SensorDepth:
         return energy >= self.config.texture_threshold
 
     def edge_mask(self, disp: np.ndarray, valid: np.ndarray) -> np.ndarray:
-        """(H, W) bool: the valid disparities (px) within the edge window around the pixel
-        span at most ``edge_spread`` px (scaled to the image width)."""
+        """(H, W) bool: the valid disparities (px) within the edge window (scaled to the
+        image width) around the pixel span at most ``edge_spread`` px."""
         scale = self.calib.width / 848.0
         b = max(int(round(self.config.edge_window * scale)) | 1, 3)
         kernel = np.ones((b, b), np.uint8)
@@ -179,7 +180,7 @@ class SensorDepth:
         valid = valid & (smooth > 0)
         hi = cv2.dilate(np.where(valid, smooth, np.float32(-1e6)), kernel)
         lo = cv2.erode(np.where(valid, smooth, np.float32(1e6)), kernel)
-        return hi - lo <= np.float32(self.config.edge_spread * scale)
+        return hi - lo <= np.float32(self.config.edge_spread)
 
     def compute(self, left: np.ndarray, right: np.ndarray) -> np.ndarray:
         """z16 depth (H, W) uint16 in depth units; 0 = no depth."""

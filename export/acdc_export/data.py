@@ -183,6 +183,10 @@ class FrameCache:
     def _key(self) -> str:
         h = hashlib.sha1(np.asarray(self._seq.timestamps, np.int64).tobytes())
         h.update(f"{self._seq.calibration.width}x{self._seq.calibration.height}".encode())
+        # the ground truth lies beside the sequence folder, not in it: the same folder
+        # reached through a link from elsewhere may have none, and must not share a cache
+        # with the dataset that has it
+        h.update(b"gt" if len(self._seq) and self._seq.gt_depth(0) is not None else b"no gt")
         return h.hexdigest()[:16]
 
     def _open(self) -> dict[str, np.ndarray] | None:

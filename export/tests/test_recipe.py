@@ -159,6 +159,23 @@ def test_frame_cache_equals_png_decode(disk_data):
     assert (folders[0] / "complete").is_file()
 
 
+def test_frame_cache_of_a_linked_sequence_without_ground_truth(disk_data, tmp_path):
+    # the ground truth lies beside the sequence folders; the same folder linked from a
+    # folder without it is cached without ground truth, and the dataset's own view must
+    # still get its ground truth afterwards, not that cache
+    import os
+
+    from acdc_edge.data import Sequence, list_sequences
+
+    seq = Sequence.open(list_sequences(disk_data)[0])
+    os.symlink(seq.path, tmp_path / seq.path.name, target_is_directory=True)
+    linked = Sequence.open(tmp_path / seq.path.name)
+    assert linked.gt_depth(2) is None
+    assert FrameCache(linked).gt_depth(2) is None
+    assert np.array_equal(FrameCache(seq).gt_depth(2), seq.gt_depth(2))
+    assert seq.gt_depth(2).max() > 0
+
+
 def test_random_crop_shifts_the_intrinsics(disk_data):
     conf = make_conf(overrides={"data": {"augment": False, "neighbour_fallback": "nearest",
                                          "min_baseline": 0.0}})["data"]

@@ -1,0 +1,63 @@
+"""A split by scene of a dataset that holds every sequence in one split, for training on it.
+
+``acdc-edge make-middlebury`` puts all its sequences (each scene's crops and their mirror
+images) in ``test``. To train on real scene geometry and still judge on scenes never
+trained on, this writes a second dataset folder beside it: a link to each sequence folder
+and a ``splits.json`` in which, of the scenes sorted by their id, the odd ones are the
+test split, the even ones train, and the last ``--val`` of those validate. Every crop and
+mirror image of a scene lands in the same split.
+
+    .venv/bin/python export/diagnostics/split_scenes.py out/active-middlebury-edgeholes \\
+        out/active-middlebury-edgeholes-split [--val 1]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+from pathlib import Path
+
+from acdc_edge.data.layout import GT_DEPTH
+
+
+def split_by_scene(src: Path, dst: Path, val: int = 1) -> dict[str, list[str]]:
+    """Writes ``dst`` (links and splits.json); returns {split: sequence names}."""
+    info = json.loads((src / "splits.json").read_text())
+    scenes: dict[str, int] = info.get("scenes") or {}
+    if not scenes:
+        raise SystemExit(f"{src}/splits.json has no scene of each sequence ('scenes')")
+    ids = sorted(set(scenes.values()))
+    test, rest = set(ids[1::2]), ids[0::2]
+    if len(rest) <= val:
+        raise SystemExit(f"{src}: {len(ids)} scenes are too few for a split with {val} "
+                         "validation scene(s)")
+    val_ids = set(rest[-val:]) if val else set()
+    dst.mkdir(parents=True, exist_ok=True)
+    for folder in (GT_DEPTH,):  # the ground truth lies beside the sequences
+        if (src / folder).is_dir() and not (dst / folder).exists():
+            os.symlink((src / folder).resolve(), dst / folder, target_is_directory=True)
+    splits: dict[str, list[str]] = {"train": [], "val": [], "test": []}
+    for name, scene in sorted(scenes.items()):
+        link = dst / name
+        if not link.exists():
+            os.symlink((src / name).resolve(), link, target_is_directory=True)
+        kind = "test" if scene in test else "val" if scene in val_ids else "train"
+        splits[kind].append(name)
+    (dst / "splits.json").write_text(json.dumps({**info, **splits}, indent=1))
+    return splits
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("src", type=Path)
+    ap.add_argument("dst", type=Path)
+    ap.add_argument("--val", type=int, default=1, help="validation scenes (default 1)")
+    args = ap.parse_args()
+    splits = split_by_scene(args.src, args.dst, args.val)
+    for kind, names in splits.items():
+        print(f"{kind}: {len(names)} sequences")
+
+
+if __name__ == "__main__":
+    main()
