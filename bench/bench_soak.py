@@ -132,9 +132,10 @@ def main(argv: list[str] | None = None) -> int:
     Path(args.out).parent.mkdir(parents=True, exist_ok=True)
     Path(args.out).write_text(json.dumps(result, indent=2))
     g = {k: "n/a" if v is None else f"{v:.2f}" for k, v in result["rss_mb"].items()}
+    short = " (n/a: the run is shorter than that)" if g["after_warmup"] == "n/a" else ""
     print(f"{stats.frames} frames in {wall / 60:.1f} min: RSS {g['after_warmup']} MB after "
-          f"{WARMUP_FRAMES} frames (n/a: a shorter run), {g['end']} MB at the end; growth "
-          f"over the second half {g['growth_second_half']} MB (goal < 2), after warm-up "
+          f"{WARMUP_FRAMES} frames{short}, {g['end']} MB at the end; growth over the second "
+          f"half {g['growth_second_half']} MB (goal < 2), after warm-up "
           f"{g['growth_after_warmup']} MB; wrote {args.out}")
     for line in result["tracemalloc_top_growth_second_half"]:
         print(f"  {line}")
