@@ -72,6 +72,8 @@ default_conf: dict[str, Any] = {
         # cannot see the pixel (losses.right_occlusion, from the predicted depth)
         "w_select_anchor": 0.0,  # ours: the one-sided fills' weight in the sensor's own
         # holes (losses.l_select_anchor; a model with model.select)
+        "select_anchor_dots": 0.0,  # ours: > 0: the anchor only where the IR's dot energy
+        # (networks/select_fill.dot_energy) is below this, the holes without the dots
         "w_holdout": 0.0,  # ours: relative error on sensor pixels hidden from the input
         "w_supervised": 0.0,  # DIAGNOSTIC upper bound on simulator GT; never shipped
     },

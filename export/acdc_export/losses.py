@@ -234,7 +234,8 @@ def l_supervised(depth: torch.Tensor, gt: torch.Tensor) -> torch.Tensor:
 def check_loss_options(loss_conf: dict, model_conf: dict) -> None:
     """The loss options that the trainer alone cannot tell are wrong: ValueError naming
     the option (``stereo_occlusion`` true/false; ``w_select_anchor`` a number >= 0,
-    above 0 only for a model with ``model.select``)."""
+    above 0 only for a model with ``model.select``; ``select_anchor_dots`` a number >= 0,
+    above 0 only with the anchor)."""
     if not isinstance(loss_conf.get("stereo_occlusion", False), bool):
         raise ValueError(f"loss.stereo_occlusion must be true or false, got "
                          f"{loss_conf['stereo_occlusion']!r}")
@@ -244,6 +245,12 @@ def check_loss_options(loss_conf: dict, model_conf: dict) -> None:
     if anchor > 0 and model_conf.get("select") is None:
         raise ValueError("loss.w_select_anchor > 0 needs a select head (model.select): it "
                          "weighs the head's one-sided fills")
+    dots = loss_conf.get("select_anchor_dots", 0.0)
+    if isinstance(dots, bool) or not isinstance(dots, (int, float)) or not dots >= 0:
+        raise ValueError(f"loss.select_anchor_dots must be a number >= 0, got {dots!r}")
+    if dots > 0 and not anchor > 0:
+        raise ValueError("loss.select_anchor_dots > 0 needs loss.w_select_anchor > 0: it "
+                         "says where the anchor applies")
 
 
 def total_loss(batch: dict, outputs: dict, model: torch.nn.Module, conf: dict):
@@ -301,6 +308,12 @@ def total_loss(batch: dict, outputs: dict, model: torch.nn.Module, conf: dict):
             own = own & ~holdout
         if valid is not None:
             own = own & valid
+        if conf.get("select_anchor_dots", 0.0) > 0:
+            # only the holes where the dots are gone (the texture check's, dark or
+            # shadowed surfaces): a hole that shows them is the kind the hold-outs teach
+            from acdc_export.networks.select_fill import dot_energy
+
+            own = own & (dot_energy(batch["ir_on_l"] * 255.0) < conf["select_anchor_dots"])
         anchor = l_select_anchor(outputs["select_weights"], own)
         total = total + conf["w_select_anchor"] * anchor
         terms["select_anchor"] = float(anchor.detach())

@@ -135,6 +135,12 @@ def test_the_new_loss_options_are_checked_with_one_line_naming_them():
 
     select = {"select": {"levels": 2, "steps": 2, "hidden": 4, "init": 4.0}}
     check_loss_options({"stereo_occlusion": True, "w_select_anchor": 0.02}, select)
+    check_loss_options({"w_select_anchor": 0.1, "select_anchor_dots": 0.1}, select)
+    for bad in (-1.0, "0.1", True):
+        with pytest.raises(ValueError, match="loss.select_anchor_dots must be a number >= 0"):
+            check_loss_options({"w_select_anchor": 0.1, "select_anchor_dots": bad}, select)
+    with pytest.raises(ValueError, match="select_anchor_dots > 0 needs loss.w_select_anchor"):
+        check_loss_options({"select_anchor_dots": 0.1}, select)
     check_loss_options({}, {"select": None})
     with pytest.raises(ValueError, match="loss.stereo_occlusion must be true or false"):
         check_loss_options({"stereo_occlusion": "yes"}, select)
@@ -143,3 +149,41 @@ def test_the_new_loss_options_are_checked_with_one_line_naming_them():
             check_loss_options({"w_select_anchor": bad}, select)
     with pytest.raises(ValueError, match="needs a select head"):
         check_loss_options({"w_select_anchor": 0.1}, {"select": None})
+
+
+def test_the_select_anchor_can_keep_to_the_holes_without_dots_by_hand():
+    # the sensor's holes are columns 0-11; columns 0-5 show a dot every 3 px (90 grey
+    # levels: dot energy (80 + 8 * 10) / 9 / 16 = 1.11 at a dot), columns 6-11 are flat
+    # (energy 0). The one-sided weight is 0.6 in the dotted holes and 0.2 in the flat
+    # ones. With select_anchor_dots 0.5 the anchor is the flat holes' mean alone, 0.2;
+    # without it, the mean over all the holes, 0.4
+    from acdc_export.networks.select_fill import dot_energy
+
+    h, w = 12, 24
+    depth_sd = torch.full((1, 1, h, w), 2.0)
+    depth_sd[..., :12] = 0.0
+    ir = torch.full((1, 1, h, w), 40.0)
+    ir[..., 1::3, 1:6:3] = 130.0
+    weights = torch.zeros(1, 2, h, w)
+    weights[:, 0, :, :6] = 0.6
+    weights[:, 0, :, 6:12] = 0.2
+    assert float(dot_energy(ir)[0, 0, 4, 4]) == pytest.approx(160.0 / 9 / 16.0)
+    assert float(dot_energy(ir)[0, 0, :, 8:].max()) == 0.0
+    batch = {"depth_sd": depth_sd, "sparse_s": torch.zeros(1, 1, h, w),
+             "ir_median": torch.full((1, 1, h, w), 40.0 / 255), "ir_on_l": ir / 255.0}
+    depth = [torch.full((1, 1, h, w), 2.0)] * 4
+    outputs = {"depth": depth, "disp": [1 / d for d in depth], "select_weights": weights}
+    conf = {**default_conf["loss"], "w_photo": 0.0, "w_smooth": 0.0, "w_gamma": 0.0,
+            "w_select_anchor": 1.0}
+    model = AcdcNet({"backbone": "lite"})
+    _, everywhere = losses.total_loss(batch, outputs, model, conf)
+    _, flat = losses.total_loss(batch, outputs, model, {**conf, "select_anchor_dots": 0.5})
+    # columns 0-5 are not all dotted: the flat rows between the dots (energy under 0.5
+    # where no dot is within 2 px) count as dot-free too
+    energy = dot_energy(ir)[0, 0]
+    own = depth_sd[0, 0] <= 0
+    keep = own & (energy < 0.5)
+    want = float(weights[0, 0][keep].mean())
+    assert everywhere["select_anchor"] == pytest.approx(0.4)
+    assert flat["select_anchor"] == pytest.approx(want)
+    assert want < 0.3  # mostly the flat holes

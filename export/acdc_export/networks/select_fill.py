@@ -179,9 +179,14 @@ def image_features(net_ir: torch.Tensor, ir_stats: torch.Tensor, texture: bool
     ir_norm = (net_ir - ir_stats[0]) / ir_stats[1]
     if not texture:
         return ir_norm
-    detail = (net_ir - F.avg_pool2d(net_ir, 3, 1, 1, count_include_pad=False)).abs()
-    return torch.cat([ir_norm, F.avg_pool2d(detail, 3, 1, 1, count_include_pad=False) / 16.0],
-                     dim=1)
+    return torch.cat([ir_norm, dot_energy(net_ir)], dim=1)
+
+
+def dot_energy(ir: torch.Tensor) -> torch.Tensor:
+    """The IR's local dot energy (B, 1, H, W): the 3x3 mean of |IR - its 3x3 mean| over
+    16 grey levels, ``ir`` in grey levels (0..255)."""
+    detail = (ir - F.avg_pool2d(ir, 3, 1, 1, count_include_pad=False)).abs()
+    return F.avg_pool2d(detail, 3, 1, 1, count_include_pad=False) / 16.0
 
 
 def one_sided_weights(logits: torch.Tensor) -> torch.Tensor:
