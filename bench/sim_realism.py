@@ -24,7 +24,11 @@ that say whether the IR image tells where depth jumps the way it does on real fr
   a 3 px Gaussian (the dots blurred away); P(strong IR | edge px) and
   P(edge px | strong IR), and their lift over chance (P(strong IR | edge) / 0.10).
 
-Usage (prints the table of docs/SIMULATOR.md)::
+``--spreads`` also recomputes the sensor's depth of the clutter and highlights rooms' ON
+frames at each edge spread (``DepthConfig.edge_spread``), with the mean abs_rel of the
+depth it keeps.
+
+Usage (prints the tables of docs/SIMULATOR.md)::
 
     .venv/bin/python bench/sim_realism.py [--scenes 6] [--clutter 1.0] [--highlights 0.5]
 """
@@ -159,6 +163,47 @@ def sim_frames(scenes: int, frames: tuple[int, ...], **config) -> tuple[list, fl
     return out, 1e3 * float(np.median(wall)), 1e3 * float(np.median(cpu))
 
 
+def dataset_frames(folder: Path) -> list[tuple[np.ndarray, np.ndarray]]:
+    """(IR, depth metres) of the first emitter-ON frame of each sequence in ``folder``."""
+    from acdc_edge.data import Sequence, list_sequences
+
+    out = []
+    for path in list_sequences(folder):
+        seq = Sequence.open(path)
+        if len(seq.active_indices):
+            t = int(seq.active_indices[0])
+            out.append((seq.ir0(t), seq.depth0(t).astype(np.float32) * seq.calibration.depth_scale))
+    if not out:
+        raise SystemExit(f"{folder}: no sequence with an emitter-ON frame")
+    return out
+
+
+def spread_sweep(scenes: int, frames: tuple[int, ...], spreads: list[float],
+                 **config) -> list[tuple[float, dict[str, float]]]:
+    """The sensor's depth of the same rendered ON frames recomputed at each edge spread
+    (0: off): its statistics and the mean abs_rel of its valid depth against the truth."""
+    from acdc_edge.sim.stereo_depth import SensorDepth
+
+    rendered = []
+    for s in range(scenes):
+        cam = SimulatedD435i(SimConfig(seed=1000 + s, **config))
+        rendered += [cam.frame(i) for i in frames]
+    calib = cam.calibration
+    out = []
+    for spread in spreads:
+        engine = SensorDepth(calib, DepthConfig(edge_spread=spread, edge_window=9))
+        stats, errors = [], []
+        for f in rendered:
+            z = engine.compute(f.ir_left, f.ir_right).astype(np.float32) * calib.depth_scale
+            stats.append(frame_stats(f.ir_left, z))
+            both = (z > 0) & (f.gt_depth > 0)
+            errors.append(float(np.mean(np.abs(z[both] - f.gt_depth[both]) / f.gt_depth[both])))
+        row = {k: float(np.nanmean([st[k] for st in stats])) for k in stats[0]}
+        row["valid_abs_rel"] = float(np.mean(errors))
+        out.append((spread, row))
+    return out
+
+
 COLUMNS = (
     ("valid", "valid", "{:.3f}"),
     ("edge_px", "edge px", "{:.3f}"),
@@ -201,6 +246,12 @@ def main(argv: list[str]) -> int:
                     help="px: the last row's sensor drops depth at depth edges (acdc-edge "
                     "synth --edge-holes; default 1)")
     ap.add_argument("--frames", type=int, nargs="+", default=[0, 20], help="ON frame indices")
+    ap.add_argument("--datasets", type=Path, nargs="*", default=[],
+                    help="dataset folders (acdc-edge synth, make-middlebury) whose first ON "
+                    "frame of each sequence gets a row too")
+    ap.add_argument("--spreads", type=float, nargs="*", default=[0, 0.75, 1, 1.5, 2],
+                    help="edge spreads (px) of the sweep on the clutter and highlights rooms "
+                    "(none: no sweep)")
     args = ap.parse_args(argv)
     cv2.setNumThreads(1)
     ir, z = real_frame()
@@ -225,12 +276,27 @@ def main(argv: list[str]) -> int:
         sim, wall, cpu = sim_frames(args.scenes, frames, **config)
         rows.append((name, mean_stats(sim)))
         times.append((name, wall, cpu))
+    for folder in args.datasets:
+        found = dataset_frames(folder)
+        rows.append((f"{folder.name} ({len(found)} frames)", mean_stats(found)))
     print(table(rows))
     print("\nSimulatedD435i.frame at 848x480, emitter ON, one thread (median ms):")
     for name, wall, cpu in times:
         print(f"  {name:45s} wall {wall:6.0f}  CPU {cpu:6.0f}")
     load = os.getloadavg()[0] if hasattr(os, "getloadavg") else float("nan")
     print(f"  (load average {load:.1f} on {os.cpu_count()} CPUs)")
+    if args.spreads:
+        print(f"\nThe sensor's edge holes on the same ON frames (clutter {args.clutter:g}, "
+              f"highlights {args.highlights:g}):\n")
+        print("| edge spread | valid | holes/100k | dots in holes | IR in holes | "
+              "abs_rel of the valid depth |")
+        print("|---|---:|---:|---:|---:|---:|")
+        for spread, st in spread_sweep(args.scenes, frames, args.spreads,
+                                       clutter=args.clutter, highlights=args.highlights):
+            name = "off" if spread == 0 else f"{spread:g} px"
+            print(f"| {name} | {st['valid']:.3f} | {st['holes_per_100k']:.0f} | "
+                  f"{st['dots_in_holes']:.2f} | {st['ir_in_holes']:.2f} | "
+                  f"{st['valid_abs_rel']:.3f} |")
     return 0
 
 
