@@ -191,7 +191,7 @@ def spread_sweep(scenes: int, frames: tuple[int, ...], spreads: list[float],
     calib = cam.calibration
     out = []
     for spread in spreads:
-        engine = SensorDepth(calib, DepthConfig(edge_spread=spread, edge_window=9))
+        engine = SensorDepth(calib, DepthConfig(edge_spread=spread))
         stats, errors = [], []
         for f in rendered:
             z = engine.compute(f.ir_left, f.ir_right).astype(np.float32) * calib.depth_scale
@@ -268,7 +268,7 @@ def main(argv: list[str]) -> int:
             f"sim clutter {args.clutter:g}, highlights {args.highlights:g}, edge holes "
             f"{args.edge_holes:g}",
             {"clutter": args.clutter, "highlights": args.highlights,
-             "depth": DepthConfig(edge_spread=args.edge_holes, edge_window=9)},
+             "depth": DepthConfig(edge_spread=args.edge_holes)},
         ),
     ]
     times = []

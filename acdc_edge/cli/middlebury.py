@@ -49,7 +49,7 @@ def add_make_middlebury(p: argparse.ArgumentParser):
         )
         from acdc_edge.sim.stereo_depth import DepthConfig
 
-        depth = {"depth": DepthConfig(edge_spread=args.edge_holes, edge_window=9)} \
+        depth = {"depth": DepthConfig(edge_spread=args.edge_holes)} \
             if args.edge_holes else {}
         cfg = ActiveMiddleburyConfig(
             width=args.width, height=args.height, crops=args.crops, flip=not args.no_flip,

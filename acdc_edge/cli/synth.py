@@ -101,7 +101,7 @@ def run_synth(args: argparse.Namespace) -> int:
     if args.edge_holes:
         from acdc_edge.sim.stereo_depth import DepthConfig
 
-        scene_options["depth"] = DepthConfig(edge_spread=args.edge_holes, edge_window=9)
+        scene_options["depth"] = DepthConfig(edge_spread=args.edge_holes)
     clear_dataset(args.out, args.overwrite)  # before the tracker is loaded
 
     landmarks = {"none": None, "oracle": "oracle"}.get(args.landmarks)

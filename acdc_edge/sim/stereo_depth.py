@@ -66,7 +66,7 @@ class DepthConfig:
     texture_threshold: float = 1.0
     texture_window: int = 9
     edge_spread: float = 0.0
-    edge_window: int = 7
+    edge_window: int = 9
     mode: str = "3way"
     subpixel_refine: bool = True
     refine_window: int = 7

@@ -381,11 +381,12 @@ def dress_holdout(ir: np.ndarray, ir_median: np.ndarray, hidden: np.ndarray, con
     """The network's IR with the hidden pixels made to look like the sensor's own holes.
 
     The hold-outs hide valid depth, and its IR still shows the projector's dots: a head
-    that tells the two kinds of hole apart by that learns nothing for the sensor's own
-    holes, which are dark, shadowed from the projector or saturated. With probability
-    ``prob`` the hidden pixels of a sample get the IR the sensor's holes have instead: the
-    dots taken out (the median-filtered image, ``ir_median``) and the brightness scaled
-    by a gain drawn from ``gain``. Only the network's input changes; the losses keep the
+    that tells the two kinds of hole apart by that learns nothing for the simulator's
+    own holes, which lie mostly where the dots are weak (dark or shadowed surfaces; a
+    real D435's holes keep the dots, docs/SIMULATOR.md). With probability ``prob`` the
+    hidden pixels of a sample get the IR those holes have instead: the dots taken out
+    (the median-filtered image, ``ir_median``) and the brightness scaled by a gain drawn
+    from ``gain``. Only the network's input changes; the losses keep the
     images as they were. ``ir``, ``ir_median``: (H, W) 0..255; ``hidden``: (H, W) bool.
 
     ``conf``: {"prob": p, "gain": [lo, hi]} with 0 <= p <= 1 and 0 <= lo <= hi."""

@@ -1,0 +1,48 @@
+"""export/diagnostics/split_scenes.py: a dataset held in one split, split by scene."""
+
+from __future__ import annotations
+
+import importlib.util
+import json
+from pathlib import Path
+
+import pytest
+
+HERE = Path(__file__).resolve().parent
+
+
+def _split_scenes():
+    spec = importlib.util.spec_from_file_location(
+        "split_scenes", HERE.parent / "diagnostics" / "split_scenes.py")
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+def test_every_crop_of_a_scene_lands_in_one_split(tmp_path):
+    # 5 scenes of 2 sequences (a crop and its mirror): scenes 1 and 3 test, 4 validates,
+    # 0 and 2 train; the sequences and the ground truth folder beside them are linked
+    src, dst = tmp_path / "src", tmp_path / "dst"
+    scenes = {}
+    for k in range(5):
+        for name in (f"S{k}_c0", f"S{k}_c0_flip"):
+            (src / name).mkdir(parents=True)
+            scenes[name] = k
+    (src / "colmap_gt_flt").mkdir()
+    (src / "splits.json").write_text(json.dumps(
+        {"test": sorted(scenes), "scenes": scenes, "citation": "x"}))
+    splits = _split_scenes().split_by_scene(src, dst, val=1)
+    assert splits == {"train": ["S0_c0", "S0_c0_flip", "S2_c0", "S2_c0_flip"],
+                      "val": ["S4_c0", "S4_c0_flip"],
+                      "test": ["S1_c0", "S1_c0_flip", "S3_c0", "S3_c0_flip"]}
+    written = json.loads((dst / "splits.json").read_text())
+    assert written["citation"] == "x" and written["val"] == splits["val"]
+    assert (dst / "S3_c0").resolve() == (src / "S3_c0").resolve()
+    assert (dst / "colmap_gt_flt").resolve() == (src / "colmap_gt_flt").resolve()
+    # run again over the same folder: the links stay, the split is the same
+    assert _split_scenes().split_by_scene(src, dst, val=1) == splits
+    with pytest.raises(SystemExit, match="too few"):
+        _split_scenes().split_by_scene(src, tmp_path / "d2", val=3)
+    (src / "splits.json").write_text(json.dumps({"test": sorted(scenes)}))
+    with pytest.raises(SystemExit, match="no scene"):
+        _split_scenes().split_by_scene(src, tmp_path / "d3")
