@@ -181,7 +181,8 @@ def dataset_frames(folder: Path) -> list[tuple[np.ndarray, np.ndarray]]:
 def spread_sweep(scenes: int, frames: tuple[int, ...], spreads: list[float],
                  **config) -> list[tuple[float, dict[str, float]]]:
     """The sensor's depth of the same rendered ON frames recomputed at each edge spread
-    (0: off): its statistics and the mean abs_rel of its valid depth against the truth."""
+    (0: off), and last (spread None) with the texture check off: its statistics and the
+    mean abs_rel of its valid depth against the truth."""
     from acdc_edge.sim.stereo_depth import SensorDepth
 
     rendered = []
@@ -190,8 +191,10 @@ def spread_sweep(scenes: int, frames: tuple[int, ...], spreads: list[float],
         rendered += [cam.frame(i) for i in frames]
     calib = cam.calibration
     out = []
-    for spread in spreads:
-        engine = SensorDepth(calib, DepthConfig(edge_spread=spread))
+    for spread in [*spreads, None]:  # None: the texture check off, no edge check
+        depth = DepthConfig(texture_threshold=0.0) if spread is None else \
+            DepthConfig(edge_spread=spread)
+        engine = SensorDepth(calib, depth)
         stats, errors = [], []
         for f in rendered:
             z = engine.compute(f.ir_left, f.ir_right).astype(np.float32) * calib.depth_scale
@@ -293,7 +296,8 @@ def main(argv: list[str]) -> int:
         print("|---|---:|---:|---:|---:|---:|")
         for spread, st in spread_sweep(args.scenes, frames, args.spreads,
                                        clutter=args.clutter, highlights=args.highlights):
-            name = "off" if spread == 0 else f"{spread:g} px"
+            name = ("texture check off" if spread is None else "off" if spread == 0
+                    else f"{spread:g} px")
             print(f"| {name} | {st['valid']:.3f} | {st['holes_per_100k']:.0f} | "
                   f"{st['dots_in_holes']:.2f} | {st['ir_in_holes']:.2f} | "
                   f"{st['valid_abs_rel']:.3f} |")
