@@ -171,6 +171,9 @@ def test_edge_holes_keep_a_flat_wall_and_are_off_by_default():
     assert np.array_equal(with_edges[with_edges > 0], plain[with_edges > 0])
     for bad, match in (({"edge_spread": -1.0}, "edge_spread"),
                        ({"edge_spread": float("nan")}, "edge_spread"),
-                       ({"edge_window": 4}, "edge_window"), ({"edge_window": 1}, "edge_window")):
+                       ({"edge_spread": "1"}, "edge_spread"),
+                       ({"edge_spread": True}, "edge_spread"),
+                       ({"edge_window": 4}, "edge_window"), ({"edge_window": 1}, "edge_window"),
+                       ({"edge_window": 9.0}, "edge_window")):
         with pytest.raises(ValueError, match=match):
             DepthConfig(**bad)

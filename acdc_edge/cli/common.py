@@ -1,6 +1,6 @@
 """What the ``acdc-edge`` subcommand modules share, and nothing else (a leaf: it
 imports no other CLI module): the command registry, argument types, the camera mode
-option and the frame limit."""
+and edge-hole options and the frame limit."""
 
 from __future__ import annotations
 
@@ -88,6 +88,25 @@ def mode_kwargs(args: argparse.Namespace) -> dict:
         return {}
     w, h, fps = args.mode
     return {"width": w, "height": h, "fps": fps}
+
+
+def add_edge_holes_argument(p: argparse.ArgumentParser) -> None:
+    """``--edge-holes PX`` of the commands that simulate the sensor's depth."""
+    p.add_argument("--edge-holes", type=bounded_float("--edge-holes", 0.0, 64.0), default=0.0,
+                   help="px: the sensor also drops depth where the disparities within a 9x9 "
+                   "window span more than this, as a real D435 does at depth edges (1 gives "
+                   "holes whose IR looks like the real sensor's; default 0: off, the depth as "
+                   "before)")
+
+
+def edge_holes_kwargs(args: argparse.Namespace, depth) -> dict:
+    """{"depth": ``depth`` (a DepthConfig, the command's default) with the edge check of
+    ``--edge-holes``}, or {} when it is off, so the default stays untouched."""
+    if not getattr(args, "edge_holes", 0.0):
+        return {}
+    import dataclasses
+
+    return {"depth": dataclasses.replace(depth, edge_spread=args.edge_holes)}
 
 
 def limited(source, n: int | None):

@@ -6,7 +6,13 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from acdc_edge.cli.common import bounded_float, command, positive_float, positive_int
+from acdc_edge.cli.common import (
+    add_edge_holes_argument,
+    command,
+    edge_holes_kwargs,
+    positive_float,
+    positive_int,
+)
 
 
 @command("make-middlebury", "build an Active Middlebury dataset (D435i dots, SGBM depth, "
@@ -33,10 +39,7 @@ def add_make_middlebury(p: argparse.ArgumentParser):
                    help="IR-absorbing patches per frame (default 2)")
     p.add_argument("--shiny-patches", type=positive_int("--shiny-patches", 0), default=2,
                    help="glossy highlight patches per frame (default 2)")
-    p.add_argument("--edge-holes", type=bounded_float("--edge-holes", 0.0, 64.0), default=0.0,
-                   help="px: the sensor also drops depth where the disparities within a 9x9 "
-                   "window span more than this, as a real D435 does at depth edges "
-                   "(default 0: off)")
+    add_edge_holes_argument(p)
     p.add_argument("--seed", type=int, default=0, help="random seed (same seed, same bytes)")
 
     def run(args: argparse.Namespace) -> int:
@@ -47,15 +50,11 @@ def add_make_middlebury(p: argparse.ArgumentParser):
             count_sequences,
             make_middlebury,
         )
-        from acdc_edge.sim.stereo_depth import DepthConfig
-
-        depth = {"depth": DepthConfig(edge_spread=args.edge_holes)} \
-            if args.edge_holes else {}
         cfg = ActiveMiddleburyConfig(
             width=args.width, height=args.height, crops=args.crops, flip=not args.no_flip,
             near=args.near, far=args.far, projector_offset=args.projector_offset,
             dark_patches=args.dark_patches, shiny_patches=args.shiny_patches, seed=args.seed,
-            **depth,
+            **edge_holes_kwargs(args, ActiveMiddleburyConfig().depth),
         )
         total = count_sequences(args.src, cfg)
         with tqdm(total=total, unit="seq", desc="make-middlebury") as bar:

@@ -6,7 +6,13 @@ import argparse
 import logging
 from pathlib import Path
 
-from acdc_edge.cli.common import bounded_float, command, positive_int
+from acdc_edge.cli.common import (
+    add_edge_holes_argument,
+    bounded_float,
+    command,
+    edge_holes_kwargs,
+    positive_int,
+)
 
 log = logging.getLogger("acdc_edge.cli")
 
@@ -73,14 +79,7 @@ def add_synth_arguments(p: argparse.ArgumentParser) -> None:
         help="0..1: the share of each room's objects made glossy, with highlights that "
         "saturate the IR (default 0)",
     )
-    p.add_argument(
-        "--edge-holes",
-        type=bounded_float("--edge-holes", 0.0, 64.0),
-        default=0.0,
-        help="px: the sensor also drops depth where the disparities within a 9x9 window "
-        "span more than this, as a real D435 does at depth edges (1 gives holes whose "
-        "IR looks like the real sensor's; default 0: off, the depth as before)",
-    )
+    add_edge_holes_argument(p)
     p.add_argument("--preview", action="store_true", help="write previews/<seq>.png sheets")
     p.add_argument(
         "--overwrite",
@@ -97,11 +96,10 @@ def run_synth(args: argparse.Namespace) -> int:
     from acdc_edge.datasets.synth import clear_dataset, make_dataset
 
     # SimConfig fields, passed only when set: the default rooms stay as they were
-    scene_options = {"clutter": args.clutter, "highlights": args.highlights}
-    if args.edge_holes:
-        from acdc_edge.sim.stereo_depth import DepthConfig
+    from acdc_edge.sim.camera import SimConfig
 
-        scene_options["depth"] = DepthConfig(edge_spread=args.edge_holes)
+    scene_options = {"clutter": args.clutter, "highlights": args.highlights,
+                     **edge_holes_kwargs(args, SimConfig().depth)}
     clear_dataset(args.out, args.overwrite)  # before the tracker is loaded
 
     landmarks = {"none": None, "oracle": "oracle"}.get(args.landmarks)

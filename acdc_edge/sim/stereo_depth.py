@@ -81,10 +81,13 @@ class DepthConfig:
             )
         if self.block_size < 1 or self.block_size % 2 == 0:
             raise ValueError(f"block_size must be odd and >= 1, got {self.block_size}")
-        if not self.edge_spread >= 0:
-            raise ValueError(f"edge_spread must be >= 0 px, got {self.edge_spread}")
-        if self.edge_window < 3 or self.edge_window % 2 == 0:
-            raise ValueError(f"edge_window must be odd and >= 3, got {self.edge_window}")
+        spread = self.edge_spread
+        if isinstance(spread, bool) or not isinstance(spread, (int, float)) or not spread >= 0:
+            raise ValueError(f"edge_spread must be a number of px >= 0, got {spread!r}")
+        window = self.edge_window
+        if (isinstance(window, bool) or not isinstance(window, int) or window < 3
+                or window % 2 == 0):
+            raise ValueError(f"edge_window must be an odd int >= 3, got {window!r}")
 
 
 class SensorDepth:

@@ -23,6 +23,8 @@ from acdc_edge.data.layout import GT_DEPTH
 
 def split_by_scene(src: Path, dst: Path, val: int = 1) -> dict[str, list[str]]:
     """Writes ``dst`` (links and splits.json); returns {split: sequence names}."""
+    if isinstance(val, bool) or not isinstance(val, int) or val < 0:
+        raise SystemExit(f"--val must be a whole number of scenes >= 0, got {val!r}")
     info = json.loads((src / "splits.json").read_text())
     scenes: dict[str, int] = info.get("scenes") or {}
     if not scenes:

@@ -152,23 +152,28 @@ def test_the_new_loss_options_are_checked_with_one_line_naming_them():
 
 
 def test_the_select_anchor_can_keep_to_the_holes_without_dots_by_hand():
-    # the sensor's holes are columns 0-11; columns 0-5 show a dot every 3 px (90 grey
-    # levels: dot energy (80 + 8 * 10) / 9 / 16 = 1.11 at a dot), columns 6-11 are flat
-    # (energy 0). The one-sided weight is 0.6 in the dotted holes and 0.2 in the flat
-    # ones. With select_anchor_dots 0.5 the anchor is the flat holes' mean alone, 0.2;
-    # without it, the mean over all the holes, 0.4
+    # the sensor's holes are columns 0-11. Columns 0-5 are a checkerboard of 40 and 130
+    # grey levels (every pixel differs from its 3x3 mean by 40: (5*130 + 4*40) / 9 = 90,
+    # (5*40 + 4*130) / 9 = 80, so the dot energy is 40 / 16 = 2.5 inside it), columns
+    # 6-23 are flat at 40 (energy 0 two columns off the checkerboard). The one-sided
+    # weight is 0.6 on the checkerboard and 0.2 elsewhere. With select_anchor_dots 0.5
+    # the anchor is the mean over the flat holes alone, 0.2, whichever of the transition
+    # columns 6-7 fall under the threshold; without it, over all the holes,
+    # (6 * 0.6 + 6 * 0.2) / 12 = 0.4
     from acdc_export.networks.select_fill import dot_energy
 
     h, w = 12, 24
     depth_sd = torch.full((1, 1, h, w), 2.0)
     depth_sd[..., :12] = 0.0
     ir = torch.full((1, 1, h, w), 40.0)
-    ir[..., 1::3, 1:6:3] = 130.0
+    rows, cols = torch.meshgrid(torch.arange(h), torch.arange(6), indexing="ij")
+    ir[0, 0, :, :6] = torch.where((rows + cols) % 2 == 0, 130.0, 40.0)
     weights = torch.zeros(1, 2, h, w)
     weights[:, 0, :, :6] = 0.6
-    weights[:, 0, :, 6:12] = 0.2
-    assert float(dot_energy(ir)[0, 0, 4, 4]) == pytest.approx(160.0 / 9 / 16.0)
-    assert float(dot_energy(ir)[0, 0, :, 8:].max()) == 0.0
+    weights[:, 0, :, 6:] = 0.2
+    energy = dot_energy(ir)[0, 0]
+    assert float(energy[5, 2]) == pytest.approx(2.5)
+    assert float(energy[:, :6].min()) >= 0.5 and float(energy[:, 8:].max()) == 0.0
     batch = {"depth_sd": depth_sd, "sparse_s": torch.zeros(1, 1, h, w),
              "ir_median": torch.full((1, 1, h, w), 40.0 / 255), "ir_on_l": ir / 255.0}
     depth = [torch.full((1, 1, h, w), 2.0)] * 4
@@ -178,12 +183,5 @@ def test_the_select_anchor_can_keep_to_the_holes_without_dots_by_hand():
     model = AcdcNet({"backbone": "lite"})
     _, everywhere = losses.total_loss(batch, outputs, model, conf)
     _, flat = losses.total_loss(batch, outputs, model, {**conf, "select_anchor_dots": 0.5})
-    # columns 0-5 are not all dotted: the flat rows between the dots (energy under 0.5
-    # where no dot is within 2 px) count as dot-free too
-    energy = dot_energy(ir)[0, 0]
-    own = depth_sd[0, 0] <= 0
-    keep = own & (energy < 0.5)
-    want = float(weights[0, 0][keep].mean())
     assert everywhere["select_anchor"] == pytest.approx(0.4)
-    assert flat["select_anchor"] == pytest.approx(want)
-    assert want < 0.3  # mostly the flat holes
+    assert flat["select_anchor"] == pytest.approx(0.2)

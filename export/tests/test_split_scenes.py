@@ -41,6 +41,8 @@ def test_every_crop_of_a_scene_lands_in_one_split(tmp_path):
     assert (dst / "colmap_gt_flt").resolve() == (src / "colmap_gt_flt").resolve()
     # run again over the same folder: the links stay, the split is the same
     assert _split_scenes().split_by_scene(src, dst, val=1) == splits
+    with pytest.raises(SystemExit, match="--val must be"):
+        _split_scenes().split_by_scene(src, tmp_path / "d1", val=-1)
     with pytest.raises(SystemExit, match="too few"):
         _split_scenes().split_by_scene(src, tmp_path / "d2", val=3)
     (src / "splits.json").write_text(json.dumps({"test": sorted(scenes)}))
