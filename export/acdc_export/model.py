@@ -42,6 +42,7 @@ from acdc_export.networks.resnet_encoder import ResNetEncoder, load_imagenet_wei
 from acdc_export.networks.select_fill import (
     SelectHead,
     check_select,
+    dot_gate,
     image_features,
     mix_fills,
     one_sided_fills,
@@ -349,7 +350,7 @@ class AcdcNet(nn.Module):
         reduced = upsample(self.combine(self.select_head.reduce(feats)), net_size)
         image = image_features(net_ir, self.ir_stats, self.select["texture"])
         logits = self.select_head.logits(reduced, harmonic, near, far, image)
-        weights = one_sided_weights(logits)
+        weights = one_sided_weights(logits, dot_gate(net_ir, self.select["gate"]))
         return mix_fills(weights, harmonic, near, far), weights
 
     def switch_off_learning(self) -> AcdcNet:

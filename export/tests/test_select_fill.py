@@ -120,6 +120,7 @@ def test_the_head_starts_near_the_harmonic_fill_and_switches_off_to_it_exactly()
     {"levels": 2, "steps": 2, "hidden": 4},
     {"levels": 2.0, "steps": 2, "hidden": 4, "init": 1.0},
     {"levels": 2, "steps": 2, "hidden": 4, "init": 1.0, "texture": 1},
+    {"levels": 2, "steps": 2, "hidden": 4, "init": 1.0, "gates": None},
     "on",
 ])
 def test_select_config_errors_name_the_option(value):
@@ -127,15 +128,67 @@ def test_select_config_errors_name_the_option(value):
         check_select(value)
 
 
+@pytest.mark.parametrize("gate", [
+    {"dots": 0.0, "width": 0.05, "pool": 5},
+    {"dots": 0.3, "width": -1.0, "pool": 5},
+    {"dots": float("nan"), "width": 0.05, "pool": 5},
+    {"dots": "0.3", "width": 0.05, "pool": 5},
+    {"dots": 0.3, "width": 0.05, "pool": 4},
+    {"dots": 0.3, "width": 0.05, "pool": 5.0},
+    {"dots": 0.3, "width": 0.05, "pool": True},
+    {"dots": 0.3, "width": 0.05},
+    {"dots": 0.3, "width": 0.05, "pool": 5, "soft": True},
+    0.3,
+])
+def test_select_gate_errors_name_the_option(gate):
+    with pytest.raises(ValueError, match="select.gate must be"):
+        check_select({**SELECT, "gate": gate})
+
+
+def test_the_dot_gate_shuts_the_choice_where_the_dots_are_gone():
+    from acdc_export.networks.select_fill import dot_gate
+
+    gate = {"dots": 2.0, "width": 0.25, "pool": 3}
+    assert check_select({**SELECT, "gate": gate})["gate"] == gate
+    assert check_select(SELECT)["gate"] is None
+    assert dot_gate(torch.zeros(1, 1, 9, 9), None) is None
+    # a flat image has no dot energy: sigmoid(-2 / 0.25) everywhere
+    flat = dot_gate(torch.full((1, 1, 9, 12), 140.0), gate)
+    torch.testing.assert_close(flat, torch.full_like(flat, 1.0 / (1.0 + math.exp(8.0))))
+    # the grid of 90-level dots (above): every 3x3 window holds one dot, so inside the
+    # grid the energy is (80 + 8 * 10) / 9 / 16 = 10 / 9 at every pixel, and so its mean
+    dots = torch.zeros(1, 1, 15, 15)
+    dots[..., 1::3, 1::3] = 90.0
+    g = dot_gate(dots, {**gate, "dots": 1.0})[0, 0, 4:11, 4:11]
+    open_ = 1.0 / (1.0 + math.exp(-(10.0 / 9.0 - 1.0) / 0.25))
+    torch.testing.assert_close(g, torch.full_like(g, open_))
+    # a dark half without dots: the pooled energy steps down over the pool's width
+    half = dots.clone()
+    half[..., :, 8:] = 0.0
+    g = dot_gate(half, {**gate, "dots": 1.0})[0, 0, 7]
+    assert float(g[4]) == pytest.approx(open_, rel=1e-5)
+    assert float(g[13]) == pytest.approx(1.0 / (1.0 + math.exp(4.0)), rel=1e-5)
+    # what the gate takes goes to the harmonic fill: shut, the mix is exactly harmonic
+    logits = torch.full((1, 2, 4, 5), 3.0)
+    shut = one_sided_weights(logits, torch.zeros(1, 1, 4, 5))
+    assert float(shut.abs().max()) == 0.0
+    half = one_sided_weights(logits, torch.full((1, 1, 4, 5), 0.5))
+    torch.testing.assert_close(half, 0.5 * one_sided_weights(logits))
+    h, near, far = (torch.full((1, 1, 4, 5), v) for v in (0.5, 2.0, 0.25))
+    assert torch.equal(mix_fills(shut, h, near, far), h)
+
+
 def test_select_needs_the_prior_at_the_network_resolution():
     with pytest.raises(ValueError, match="select needs prior='pushpull', prior_resolution='net'"):
         AcdcNet({**LITE_NET, "prior_resolution": "full", "select": SELECT})
 
 
-@pytest.mark.parametrize("texture", [False, True])
-def test_the_selecting_model_holds_parity_in_torch_the_fast_graph_and_onnxruntime(texture):
+@pytest.mark.parametrize("texture, gate", [
+    (False, None), (True, None), (True, {"dots": 0.5, "width": 0.2, "pool": 5})])
+def test_the_selecting_model_holds_parity_in_torch_the_fast_graph_and_onnxruntime(
+        texture, gate):
     torch.manual_seed(0)
-    model = AcdcNet({**LITE_NET, "select": {**SELECT, "texture": texture}}).eval()
+    model = AcdcNet({**LITE_NET, "select": {**SELECT, "texture": texture, "gate": gate}}).eval()
     with torch.no_grad():  # a head that depends on the image and moves the answer
         for p in model.select_head.parameters():
             p.normal_(0, 0.5)

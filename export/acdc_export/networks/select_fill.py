@@ -29,6 +29,8 @@ Everything is pooling, convolution and arithmetic: it exports to ONNX with stati
 
 from __future__ import annotations
 
+import math
+
 import torch
 import torch.nn.functional as F
 from torch import nn
@@ -40,8 +42,9 @@ def check_select(value) -> dict | None:
     """``model.select`` as {"levels": n >= 1 max-pyramid levels, "steps": n >= 1 dilation
     steps per level, "hidden": channels >= 1, "init": how far below the harmonic fill's
     the one-sided fills' logits start, >= 0, optionally "texture": the IR's local dot
-    energy as an input too (:func:`image_features`)}, or None (off). ValueError naming the
-    option."""
+    energy as an input too (:func:`image_features`), optionally "gate": the one-sided
+    fills kept out of the holes without the projector's dots (:func:`check_gate`)}, or
+    None (off). ValueError naming the option."""
     if value is None:
         return None
     keys = {"levels", "steps", "hidden", "init"}
@@ -50,7 +53,7 @@ def check_select(value) -> dict | None:
     def whole(v) -> bool:
         return isinstance(v, int) and not isinstance(v, bool)
 
-    ok = isinstance(value, dict) and keys <= set(value) <= keys | {"texture"}
+    ok = isinstance(value, dict) and keys <= set(value) <= keys | {"texture", "gate"}
     ok = ok and isinstance(texture, bool)
     ok = ok and whole(value["levels"]) and value["levels"] >= 1
     ok = ok and whole(value["steps"]) and value["steps"] >= 1
@@ -61,10 +64,52 @@ def check_select(value) -> dict | None:
                          "dilation steps per level >= 1, 'hidden': "
                          "channels >= 1, 'init': the one-sided logits' start below the "
                          "harmonic one's >= 0, optionally 'texture': "
-                         f"true/false}} or null, got {value!r}")
+                         "true/false and 'gate': {'dots', 'width', 'pool'} or null}, "
+                         f"got {value!r}")
     return {"levels": int(value["levels"]), "steps": int(value["steps"]),
             "hidden": int(value["hidden"]), "texture": texture,
-            "init": float(value["init"])}
+            "init": float(value["init"]), "gate": check_gate(value.get("gate"))}
+
+
+def check_gate(value) -> dict | None:
+    """``model.select.gate`` as {"dots": the dot energy (:func:`dot_energy`, pooled) at
+    which the one-sided fills get half their weight, > 0, "width": the sigmoid's width in
+    the same units, > 0, "pool": the odd window (px at the network's resolution) the dot
+    energy is averaged over first, >= 1}, or None (no gate). ValueError naming the
+    option."""
+    if value is None:
+        return None
+
+    def number(v) -> bool:
+        return (isinstance(v, (int, float)) and not isinstance(v, bool)
+                and math.isfinite(v) and v > 0)
+
+    ok = isinstance(value, dict) and set(value) == {"dots", "width", "pool"}
+    ok = ok and number(value["dots"]) and number(value["width"])
+    ok = ok and isinstance(value["pool"], int) and not isinstance(value["pool"], bool)
+    ok = ok and value["pool"] >= 1 and value["pool"] % 2 == 1
+    if not ok:
+        raise ValueError("select.gate must be {'dots': the pooled dot energy of half "
+                         "weight > 0, 'width': the sigmoid's width > 0, 'pool': an odd "
+                         f"window >= 1}} or null, got {value!r}")
+    return {"dots": float(value["dots"]), "width": float(value["width"]),
+            "pool": int(value["pool"])}
+
+
+def dot_gate(net_ir: torch.Tensor, gate: dict | None) -> torch.Tensor | None:
+    """The one-sided fills' gate (B, 1, h, w) in (0, 1) at the network's resolution:
+    sigmoid((E - dots) / width), with E the IR's dot energy (:func:`dot_energy`) averaged
+    over a ``pool`` x ``pool`` window. The sensor's holes at depth edges keep the
+    projector's dots (the gate open); the holes its texture check makes, on dark or
+    shadowed surfaces, have none (the gate shut: the harmonic fill there). None without
+    a gate."""
+    if gate is None:
+        return None
+    e = dot_energy(net_ir)
+    p = gate["pool"]
+    if p > 1:
+        e = F.avg_pool2d(e, p, 1, p // 2, count_include_pad=False)
+    return torch.sigmoid((e - gate["dots"]) / gate["width"])
 
 
 def one_sided_fills(value: torch.Tensor, weight: torch.Tensor, levels: int, steps: int,
@@ -138,11 +183,12 @@ class SelectHead(nn.Module):
             self.out.bias.fill_(-init)
 
     def forward(self, reduced: torch.Tensor, harmonic: torch.Tensor, near: torch.Tensor,
-                far: torch.Tensor, image: torch.Tensor) -> torch.Tensor:
+                far: torch.Tensor, image: torch.Tensor,
+                gate: torch.Tensor | None = None) -> torch.Tensor:
         """``reduced`` (B, hidden, h, w): ``reduce``'s answer upsampled to the fill's size;
-        the fills (B, 1, h, w) as inverse depth; ``image``: :func:`image_features`.
-        Returns the chosen inverse depth."""
-        weights = one_sided_weights(self.logits(reduced, harmonic, near, far, image))
+        the fills (B, 1, h, w) as inverse depth; ``image``: :func:`image_features`;
+        ``gate``: :func:`dot_gate` or None. Returns the chosen inverse depth."""
+        weights = one_sided_weights(self.logits(reduced, harmonic, near, far, image), gate)
         return mix_fills(weights, harmonic, near, far)
 
     def logits(self, reduced: torch.Tensor, harmonic: torch.Tensor, near: torch.Tensor,
@@ -189,12 +235,15 @@ def dot_energy(ir: torch.Tensor) -> torch.Tensor:
     return F.avg_pool2d(detail, 3, 1, 1, count_include_pad=False) / 16.0
 
 
-def one_sided_weights(logits: torch.Tensor) -> torch.Tensor:
+def one_sided_weights(logits: torch.Tensor, gate: torch.Tensor | None = None
+                      ) -> torch.Tensor:
     """(B, 2, h, w) logits relative to the harmonic fill's -> the foreground and background
     fills' weights, softmax(0, l_fg, l_bg)[1:] (logits clamped to +-40 so that the
-    exponentials stay finite)."""
+    exponentials stay finite), times ``gate`` (B, 1, h, w) where given: what the gate
+    takes goes to the harmonic fill."""
     e = torch.exp(logits.clamp(-40.0, 40.0))
-    return e / (1.0 + e.sum(dim=1, keepdim=True))
+    weights = e / (1.0 + e.sum(dim=1, keepdim=True))
+    return weights if gate is None else weights * gate
 
 
 def mix_fills(weights: torch.Tensor, harmonic: torch.Tensor, near: torch.Tensor,
