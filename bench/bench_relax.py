@@ -1,11 +1,15 @@
-"""The prior's Jacobi relaxation in onnxruntime: a 3x3 convolution against shifted adds.
+"""The prior's Jacobi relaxation in onnxruntime: a 3x3 convolution, shifted adds and
+pooled means.
 
 The harmonic prior relaxes its pyramid's levels with Jacobi steps x = kept + factor *
 (sum of the four neighbours). The neighbours' sum can be exported as a single-channel
-3x3 convolution or as one Pad, four Slices and three Adds
-(``acdc_export.networks.depth_prior.neighbour_sum``). This bench exports 16 steps of
-each at the prior's level sizes of an 848x480 frame, checks that both give the same
-values, and times them on the CPU provider (median of ``--repeats`` runs, one thread):
+3x3 convolution, as one Pad, four Slices and three Adds
+(``acdc_export.networks.depth_prior.neighbour_sum``), or as two 3-wide AveragePools,
+3 (pool_x + pool_y) - 2 x (``depth_prior.pooled_sum``, which the prior uses on levels
+under ``depth_prior.POOL_CELLS`` cells). This bench exports 16 steps of each at the
+prior's level sizes of an 864x480 graph (the network's 432x240 and below), checks that
+they give the same values, and times them on the CPU provider (median of ``--repeats``
+runs, one thread):
 
     .venv/bin/python bench/bench_relax.py [--repeats 50]
 
@@ -25,9 +29,9 @@ import onnxruntime as ort
 import torch
 import torch.nn.functional as F
 
-from acdc_export.networks.depth_prior import neighbour_sum
+from acdc_export.networks.depth_prior import POOL_CELLS, neighbour_sum, pooled_sum
 
-SIZES = ((60, 106), (120, 212), (240, 424), (480, 848))
+SIZES = ((8, 14), (15, 27), (30, 54), (60, 108), (120, 216), (240, 432))
 
 
 class ConvSteps(torch.nn.Module):
@@ -42,6 +46,14 @@ class ShiftSteps(torch.nn.Module):
     def forward(self, x, kept, factor):
         for _ in range(16):
             x = kept + factor * neighbour_sum(x)
+        return x
+
+
+class PooledSteps(torch.nn.Module):
+    def forward(self, x, kept, factor):
+        f3, f2 = 3.0 * factor, 2.0 * factor
+        for _ in range(16):
+            x = kept + f3 * pooled_sum(x) - f2 * x
         return x
 
 
@@ -72,17 +84,21 @@ def main() -> None:
             feed = {n: a.numpy() for n, a in zip(("x", "kept", "factor"), inputs, strict=True)}
             row = {"size": [w, h]}
             outs = {}
-            for name, module in (("conv", ConvSteps()), ("shifted adds", ShiftSteps())):
+            for name, module in (("conv", ConvSteps()), ("shifted adds", ShiftSteps()),
+                                 ("pooled", PooledSteps())):
                 path = Path(tmp) / f"{name.replace(' ', '_')}.onnx"
                 torch.onnx.export(module, inputs, str(path), input_names=list(feed),
                                   opset_version=17, dynamo=False)
                 row[name], outs[name] = time_session(path, feed, args.repeats)
-            row["max_diff"] = float(np.abs(outs["conv"] - outs["shifted adds"]).max())
+            row["max_diff"] = max(float(np.abs(outs["conv"] - outs[k]).max())
+                                  for k in ("shifted adds", "pooled"))
             row["ratio"] = row["shifted adds"] / row["conv"]
+            row["prior_uses"] = "pooled" if h * w < POOL_CELLS else "shifted adds"
             rows.append(row)
-            print(f"{w}x{h}: 16 steps conv {row['conv']:.2f} ms, shifted adds "
-                  f"{row['shifted adds']:.2f} ms ({row['ratio']:.2f}x), max |diff| "
-                  f"{row['max_diff']:.1e}")
+            print(f"{w}x{h}: 16 steps conv {row['conv']:.3f} ms, shifted adds "
+                  f"{row['shifted adds']:.3f} ms ({row['ratio']:.2f}x), pooled "
+                  f"{row['pooled']:.3f} ms, max |diff| {row['max_diff']:.1e}; the prior "
+                  f"uses {row['prior_uses']}")
     out = Path(__file__).parent / "results" / "relax.json"
     out.write_text(json.dumps({"repeats": args.repeats, "rows": rows}, indent=2) + "\n")
 

@@ -8,9 +8,12 @@ import torch.nn.functional as F
 
 from acdc_export.model import AcdcNet
 from acdc_export.networks.depth_prior import (
+    POOL_CELLS,
     DepthPrior,
+    _relax,
     left_band_samples,
     neighbour_sum,
+    pooled_sum,
     pushpull_fill,
     smooth_rows,
 )
@@ -244,6 +247,31 @@ def test_the_neighbour_sum_is_the_cross_convolution():
     # by hand: a corner has two neighbours, an edge pixel three, the inside four
     ones = neighbour_sum(torch.ones(1, 1, 3, 4))[0, 0]
     assert ones.tolist() == [[2, 3, 3, 2], [3, 4, 4, 3], [2, 3, 3, 2]]
+    # the small levels' pooled form: 3 (row means + column means) - 2 x is the same sum
+    torch.testing.assert_close(3.0 * pooled_sum(x) - 2.0 * x, F.conv2d(x, cross, padding=1),
+                               rtol=0, atol=1e-6)
+
+
+@pytest.mark.parametrize("shape", [(6, 50), (6, 1400)])
+def test_the_relaxation_converges_to_the_harmonic_fill_on_small_and_large_levels(shape):
+    # under POOL_CELLS cells the pooled steps, above them the shifted adds: both are the
+    # same Jacobi steps, and both solve the Laplace equation, which reproduces an affine
+    # function (a plane's inverse depth) in a hole from its rim
+    h, w = shape
+    assert (h * w < POOL_CELLS) == (shape == (6, 50))
+    yy, xx = torch.meshgrid(torch.arange(h, dtype=torch.float64),
+                            torch.arange(w, dtype=torch.float64), indexing="ij")
+    plane = (0.5 + 0.01 * xx - 0.02 * yy).view(1, 1, h, w)
+    free = torch.zeros(1, 1, h, w, dtype=torch.float64)
+    free[..., 2:-2, 2:-2] = 1.0  # the hole: two rows long, all but a 2-cell rim
+    kept = plane * (1.0 - free)
+    steps = 200
+    x = _relax(kept.clone(), kept, free, steps)
+    torch.testing.assert_close(x, plane, rtol=0, atol=1e-6)
+    # one step by hand in the hole's first cell: the mean of its four neighbours
+    one = _relax(plane.clone(), kept, free, 1)
+    want = (plane[0, 0, 1, 2] + plane[0, 0, 3, 2] + plane[0, 0, 2, 1] + plane[0, 0, 2, 3]) / 4
+    torch.testing.assert_close(one[0, 0, 2, 2], want)
 
 
 def test_the_band_rows_are_smoothed_on_their_own_surface_only():

@@ -93,14 +93,25 @@ def _relax(x: torch.Tensor, kept: torch.Tensor, free: torch.Tensor, iterations: 
     empty cells (free 1) converge to the harmonic fill of the cells with samples.
     At the border the mean is over the neighbours inside the image (the graph
     Laplacian's natural boundary). The neighbour count and the free share are folded
-    into one factor before the loop; the neighbours' sum is written as shifted slices
+    into one factor before the loop. The neighbours' sum is written as shifted slices
     and adds (:func:`neighbour_sum`), not as a 3x3 convolution: onnxruntime's CPU
-    convolution of a single channel takes about twice as long at the prior's levels
-    (``bench/bench_relax.py``)."""
+    convolution of a single channel takes about twice as long at the prior's levels.
+    On the small levels (under ``POOL_CELLS`` cells), where each operator's fixed cost
+    dominates, it is two 3-wide average pools instead (:func:`pooled_sum`): 7
+    operators a step in place of 10, 2-2.5x faster there (``bench/bench_relax.py``)."""
     factor = free / neighbour_sum(torch.ones_like(x[:1]))
+    if x.shape[-2] * x.shape[-1] < POOL_CELLS:
+        f3, f2 = 3.0 * factor, 2.0 * factor  # the sum is 3 (pool_x + pool_y) - 2 x
+        for _ in range(iterations):
+            x = kept + f3 * pooled_sum(x) - f2 * x
+        return x
     for _ in range(iterations):
         x = kept + factor * neighbour_sum(x)
     return x
+
+
+# levels with fewer cells relax with the pooled neighbour sum (``_relax``)
+POOL_CELLS = 8192
 
 
 def neighbour_sum(x: torch.Tensor) -> torch.Tensor:
@@ -108,6 +119,14 @@ def neighbour_sum(x: torch.Tensor) -> torch.Tensor:
     3x3 cross convolution with zero padding, as one pad, four slices and three adds."""
     p = F.pad(x, [1, 1, 1, 1])
     return (p[..., 1:-1, :-2] + p[..., 1:-1, 2:]) + (p[..., :-2, 1:-1] + p[..., 2:, 1:-1])
+
+
+def pooled_sum(x: torch.Tensor) -> torch.Tensor:
+    """(B, C, H, W) -> the 3-wide means along rows plus along columns, zeros outside the
+    image counted (two AveragePool operators): 3 times it, less 2 x, is
+    :func:`neighbour_sum` (to float rounding)."""
+    return (F.avg_pool2d(x, (1, 3), 1, (0, 1), count_include_pad=True)
+            + F.avg_pool2d(x, (3, 1), 1, (1, 0), count_include_pad=True))
 
 
 def left_band_samples(value: torch.Tensor, weight: torch.Tensor, fit: int, damp: float,
@@ -170,19 +189,25 @@ def smooth_rows(at_first: torch.Tensor, slope: torch.Tensor, ok: torch.Tensor, r
                 tol: float) -> tuple[torch.Tensor, torch.Tensor]:
     """The rows' lines, (B, 1, H, 1) values at the first sample and slopes (``ok`` 1
     where a row has one), averaged over the rows within +-``rows`` with the bilateral
-    weights ok_j exp(-|a_j - a_i| / (tol a_i)) (``left_band_samples``). Slices and
-    arithmetic: static shapes in ONNX."""
-    h = at_first.shape[-2]
-    pad = (0, 0, rows, rows)
-    a_p, s_p, ok_p = (F.pad(t, pad) for t in (at_first, slope, ok))
+    weights ok_j exp(-|a_j - a_i| / (tol a_i)) (``left_band_samples``).
+
+    The 2 rows + 1 shifted copies of the three row tensors come from one convolution
+    with one-hot kernels (each output channel copies one shift exactly), and the
+    weights and sums are computed over all shifts at once: about 20 operators in the
+    exported graph whatever ``rows`` is, where a loop over the shifts takes 14 per shift
+    (460 for the shipped band's +-16 rows at the network's resolution). Static shapes in
+    ONNX."""
+    b = at_first.shape[0]
+    n = 2 * rows + 1
+    one_hot = torch.eye(n, dtype=at_first.dtype, device=at_first.device).view(n, 1, n, 1)
+    stacked = F.pad(torch.cat([at_first, slope, ok], dim=0), (0, 0, rows, rows))
+    a_j, s_j, ok_j = F.conv2d(stacked, one_hot).split(b, dim=0)  # (B, n, H, 1) each
     scale = -1.0 / (tol * at_first.clamp_min(1e-6))
-    num_a, num_s, den = at_first * 0.0, slope * 0.0, at_first * 0.0
-    for j in range(2 * rows + 1):
-        a_j, s_j, ok_j = (t[..., j:j + h, :] for t in (a_p, s_p, ok_p))
-        w = ok_j * torch.exp((a_j - at_first).abs() * scale)
-        num_a, num_s, den = num_a + w * a_j, num_s + w * s_j, den + w
+    w = ok_j * torch.exp((a_j - at_first).abs() * scale)
+    num_a = (w * a_j).sum(dim=1, keepdim=True)
+    num_s = (w * s_j).sum(dim=1, keepdim=True)
+    den = w.sum(dim=1, keepdim=True).clamp_min(1e-12)
     keep = 1.0 - ok  # rows without a line keep theirs (zero slope, unused)
-    den = den.clamp_min(1e-12)
     return (ok * num_a / den + keep * at_first, ok * num_s / den + keep * slope)
 
 
