@@ -138,6 +138,7 @@ def test_select_config_errors_name_the_option(value):
     {"dots": 0.3, "width": 0.05, "pool": True},
     {"dots": 0.3, "width": 0.05},
     {"dots": 0.3, "width": 0.05, "pool": 5, "soft": True},
+    {"dots": 0.3, "width": 0.05, "pool": 5, "reduce": "max"},
     0.3,
 ])
 def test_select_gate_errors_name_the_option(gate):
@@ -149,7 +150,7 @@ def test_the_dot_gate_shuts_the_choice_where_the_dots_are_gone():
     from acdc_export.networks.select_fill import dot_gate
 
     gate = {"dots": 2.0, "width": 0.25, "pool": 3}
-    assert check_select({**SELECT, "gate": gate})["gate"] == gate
+    assert check_select({**SELECT, "gate": gate})["gate"] == {**gate, "reduce": "mean"}
     assert check_select(SELECT)["gate"] is None
     assert dot_gate(torch.zeros(1, 1, 9, 9), None) is None
     # a flat image has no dot energy: sigmoid(-2 / 0.25) everywhere
@@ -168,6 +169,12 @@ def test_the_dot_gate_shuts_the_choice_where_the_dots_are_gone():
     g = dot_gate(half, {**gate, "dots": 1.0})[0, 0, 7]
     assert float(g[4]) == pytest.approx(open_, rel=1e-5)
     assert float(g[13]) == pytest.approx(1.0 / (1.0 + math.exp(4.0)), rel=1e-5)
+    # the window's least energy: open where the whole window shows the dots, and shut
+    # (under one half) at column 7, whose window reaches the first column of less energy,
+    # where the window's mean still opens it
+    g_min = dot_gate(half, {**gate, "dots": 1.0, "reduce": "min"})[0, 0, 7]
+    assert float(g_min[4]) == pytest.approx(open_, rel=1e-5)
+    assert float(g_min[7]) < 0.5 < float(g[7])
     # what the gate takes goes to the harmonic fill: shut, the mix is exactly harmonic
     logits = torch.full((1, 2, 4, 5), 3.0)
     shut = one_sided_weights(logits, torch.zeros(1, 1, 4, 5))
@@ -184,7 +191,8 @@ def test_select_needs_the_prior_at_the_network_resolution():
 
 
 @pytest.mark.parametrize("texture, gate", [
-    (False, None), (True, None), (True, {"dots": 0.5, "width": 0.2, "pool": 5})])
+    (False, None), (True, None), (True, {"dots": 0.5, "width": 0.2, "pool": 5}),
+    (True, {"dots": 0.3, "width": 0.2, "pool": 5, "reduce": "min"})])
 def test_the_selecting_model_holds_parity_in_torch_the_fast_graph_and_onnxruntime(
         texture, gate):
     torch.manual_seed(0)

@@ -75,8 +75,9 @@ def check_gate(value) -> dict | None:
     """``model.select.gate`` as {"dots": the dot energy (:func:`dot_energy`, pooled) at
     which the one-sided fills get half their weight, > 0, "width": the sigmoid's width in
     the same units, > 0, "pool": the odd window (px at the network's resolution) the dot
-    energy is averaged over first, >= 1}, or None (no gate). ValueError naming the
-    option."""
+    energy is pooled over first, >= 1, optionally "reduce": "mean" (the default) or
+    "min" (the window's least energy: the gate opens only where the whole window shows
+    the dots)}, or None (no gate). ValueError naming the option."""
     if value is None:
         return None
 
@@ -84,30 +85,37 @@ def check_gate(value) -> dict | None:
         return (isinstance(v, (int, float)) and not isinstance(v, bool)
                 and math.isfinite(v) and v > 0)
 
-    ok = isinstance(value, dict) and set(value) == {"dots", "width", "pool"}
+    keys = {"dots", "width", "pool"}
+    ok = isinstance(value, dict) and keys <= set(value) <= keys | {"reduce"}
     ok = ok and number(value["dots"]) and number(value["width"])
     ok = ok and isinstance(value["pool"], int) and not isinstance(value["pool"], bool)
     ok = ok and value["pool"] >= 1 and value["pool"] % 2 == 1
+    ok = ok and value.get("reduce", "mean") in ("mean", "min")
     if not ok:
         raise ValueError("select.gate must be {'dots': the pooled dot energy of half "
                          "weight > 0, 'width': the sigmoid's width > 0, 'pool': an odd "
-                         f"window >= 1}} or null, got {value!r}")
+                         "window >= 1, optionally 'reduce': 'mean' or 'min'} or null, "
+                         f"got {value!r}")
     return {"dots": float(value["dots"]), "width": float(value["width"]),
-            "pool": int(value["pool"])}
+            "pool": int(value["pool"]), "reduce": value.get("reduce", "mean")}
 
 
 def dot_gate(net_ir: torch.Tensor, gate: dict | None) -> torch.Tensor | None:
     """The one-sided fills' gate (B, 1, h, w) in (0, 1) at the network's resolution:
     sigmoid((E - dots) / width), with E the IR's dot energy (:func:`dot_energy`) averaged
-    over a ``pool`` x ``pool`` window. The sensor's holes at depth edges keep the
-    projector's dots (the gate open); the holes its texture check makes, on dark or
-    shadowed surfaces, have none (the gate shut: the harmonic fill there). None without
-    a gate."""
+    over a ``pool`` x ``pool`` window, or its least value there (``reduce`` "min"). The
+    sensor's holes at depth edges keep the projector's dots (the gate open); the holes
+    its texture check makes, on dark or shadowed surfaces, have none (the gate shut: the
+    harmonic fill there). With "min" a hole's rim next to a patch without dots (a
+    highlight, a dark patch, whose rim depth a sensor gets wrong) is shut too. None
+    without a gate."""
     if gate is None:
         return None
     e = dot_energy(net_ir)
     p = gate["pool"]
-    if p > 1:
+    if p > 1 and gate.get("reduce", "mean") == "min":
+        e = -F.max_pool2d(-e, p, 1, p // 2)
+    elif p > 1:
         e = F.avg_pool2d(e, p, 1, p // 2, count_include_pad=False)
     return torch.sigmoid((e - gate["dots"]) / gate["width"])
 
