@@ -15,6 +15,8 @@ the guess is wrong: the holes, and the sensor's own outliers.
 
 from __future__ import annotations
 
+import warnings
+
 import torch
 import torch.nn.functional as F
 from torch import nn
@@ -100,7 +102,7 @@ def _relax(x: torch.Tensor, kept: torch.Tensor, free: torch.Tensor, iterations: 
     dominates, it is two 3-wide average pools instead (:func:`pooled_sum`): 7
     operators a step in place of 10, 2-2.5x faster there (``bench/bench_relax.py``)."""
     factor = free / neighbour_sum(torch.ones_like(x[:1]))
-    if x.shape[-2] * x.shape[-1] < POOL_CELLS:
+    if small_level(x):
         f3, f2 = 3.0 * factor, 2.0 * factor  # the sum is 3 (pool_x + pool_y) - 2 x
         for _ in range(iterations):
             x = kept + f3 * pooled_sum(x) - f2 * x
@@ -112,6 +114,17 @@ def _relax(x: torch.Tensor, kept: torch.Tensor, free: torch.Tensor, iterations: 
 
 # levels with fewer cells relax with the pooled neighbour sum (``_relax``)
 POOL_CELLS = 8192
+
+
+def small_level(x: torch.Tensor) -> bool:
+    """Whether ``x`` has fewer than ``POOL_CELLS`` cells. An export traces the sizes as
+    tensors, and the answer becomes a constant of the graph: right for the fixed-size
+    graphs the runtime ships, and for a dynamic export the form chosen at its trace size,
+    which gives the same values at any size (only the speed differs), so the tracer's
+    warning about it is silenced here."""
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", torch.jit.TracerWarning)
+        return bool(x.shape[-2] * x.shape[-1] < POOL_CELLS)
 
 
 def neighbour_sum(x: torch.Tensor) -> torch.Tensor:
