@@ -6,9 +6,12 @@ matcher costs on this machine; the goal is ``complete()`` at most 0.5x of it. Th
 contenders alternate call by call (round robin), so the noise of a shared machine hits
 them alike; medians over ``--calls`` calls after ``--warmup``. Both use the cores as
 they come (onnxruntime one intra-op thread per physical core, OpenCV its own pool),
-unless ``--threads`` sets both.
+unless ``--threads`` sets both. ``--compare`` adds other models' ``complete()`` to the
+round robin (an older build of the same network, say), each reported against the
+model's own.
 
-    .venv/bin/python bench/bench_budget.py [--calls 100] [--threads N] [--model PATH]
+    .venv/bin/python bench/bench_budget.py [--calls 100] [--threads N] [--model PATH] \
+        [--compare PATH ...]
 
 Writes bench/results/budget.json.
 """
@@ -47,6 +50,8 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--threads", type=int, default=None,
                    help="threads of both (default: each library's own choice)")
     p.add_argument("--model", default=None, help="ONNX model (default: the shipped lite)")
+    p.add_argument("--compare", nargs="+", default=[], metavar="PATH",
+                   help="other ONNX models timed in the same round robin")
     args = p.parse_args(argv)
     if args.threads is not None:
         cv2.setNumThreads(args.threads)
@@ -58,6 +63,10 @@ def main(argv: list[str] | None = None) -> int:
            "sgbm": lambda: sgbm.compute(left, right)}
     if rt.has_confidence:
         fns["complete + confidence"] = lambda: rt.complete(left, depth, return_confidence=True)
+    others = {f"complete, {path}": AcdcRuntime(path, threads=args.threads)
+              for path in args.compare}
+    for name, other in others.items():
+        fns[name] = lambda other=other: other.complete(left, depth)
     times = {k: [] for k in fns}
     for i in range(args.warmup + args.calls):
         for name, fn in fns.items():
@@ -70,12 +79,16 @@ def main(argv: list[str] | None = None) -> int:
     for name, ms in med.items():
         print(f"{name:24s} {ms:7.1f} ms (median of {args.calls})")
     print(f"complete() / SGBM = {ratio:.2f} (goal <= {GOAL_RATIO})")
+    against = {name: med["complete"] / med[name] for name in others}
+    for name, r in against.items():
+        print(f"complete() / {name} = {r:.3f}")
     out = HERE / "results" / "budget.json"
     out.parent.mkdir(parents=True, exist_ok=True)
     out.write_text(json.dumps({
         "bench": "budget", "model": rt.model_name, "calls": args.calls,
         "threads": args.threads, "cpu": platform.processor() or platform.machine(),
-        "median_ms": med, "complete_over_sgbm": ratio, "goal": GOAL_RATIO}, indent=2))
+        "median_ms": med, "complete_over_sgbm": ratio, "goal": GOAL_RATIO,
+        **({"complete_over_compared": against} if against else {})}, indent=2))
     print(f"wrote {out}")
     return 0
 
