@@ -100,7 +100,7 @@ def _relax(x: torch.Tensor, kept: torch.Tensor, free: torch.Tensor, iterations: 
     convolution of a single channel takes about twice as long at the prior's levels.
     On the small levels (under ``POOL_CELLS`` cells), where each operator's fixed cost
     dominates, it is two 3-wide average pools instead (:func:`pooled_sum`): 7
-    operators a step in place of 10, 2-2.5x faster there (``bench/bench_relax.py``)."""
+    operators a step in place of 10, 1.2-2.4x faster there (``bench/bench_relax.py``)."""
     factor = free / neighbour_sum(torch.ones_like(x[:1]))
     if small_level(x):
         f3, f2 = 3.0 * factor, 2.0 * factor  # the sum is 3 (pool_x + pool_y) - 2 x
