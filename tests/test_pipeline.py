@@ -141,3 +141,28 @@ def test_the_stats_keep_a_fixed_window_of_recent_values_and_the_runs_mean():
     np.testing.assert_array_equal(kept.values(), series[-RECENT:])
     np.testing.assert_array_equal(kept.values(300), series[-300:])
     assert kept.mean() == pytest.approx(series.mean(), rel=1e-12)  # the whole run's
+
+
+def test_a_ctrl_c_in_a_sink_still_gives_the_frame_to_the_other_sinks(runtime, camera):
+    # the run command stops on KeyboardInterrupt; landing in the depth PNG sink, it must
+    # not leave the preview and the bag a frame behind: raised once every sink has it
+    pipe = Pipeline(camera.calibration, runtime)
+    first, last = [], []
+
+    def interrupted(done):
+        first.append(done)
+        raise KeyboardInterrupt
+
+    with pytest.raises(KeyboardInterrupt):
+        pipe.run(sim_stream(camera, 8), [interrupted, last.append])
+    assert len(first) == len(last) == 1 and last[0] is first[0]
+    # any other error stops at once, as before
+    pipe = Pipeline(camera.calibration, runtime)
+    after = []
+
+    def failing(done):
+        raise OSError("disk full")
+
+    with pytest.raises(OSError, match="disk full"):
+        pipe.run(sim_stream(camera, 8), [failing, after.append])
+    assert after == []

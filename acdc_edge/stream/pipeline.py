@@ -155,6 +155,20 @@ class PipelineStats:
         }
 
 
+def deliver(done: CompletedFrame, sinks: list[Callable[[CompletedFrame], None]]) -> None:
+    """``done`` to every sink in order. A KeyboardInterrupt raised in one of them is held
+    until the rest have the frame, then raised (the depth PNGs, the preview and a bag
+    end on the same frame); any other error propagates at once."""
+    interrupted = None
+    for sink in sinks:
+        try:
+            sink(done)
+        except KeyboardInterrupt as exc:
+            interrupted = interrupted or exc
+    if interrupted is not None:
+        raise interrupted
+
+
 class Pipeline:
     """Runs a stream through tracker and runtime; see the module docstring.
 
@@ -275,7 +289,10 @@ class Pipeline:
 
         Ends when ``frames`` ends or ``stop`` is set; ``on_status(stats)`` is called about
         every ``status_every_s`` seconds and once at the end. Exceptions from the source,
-        the model or a sink propagate (the stats so far stay in :attr:`stats`)."""
+        the model or a sink propagate (the stats so far stay in :attr:`stats`). A Ctrl-C
+        (KeyboardInterrupt) that lands while a completed frame goes to the sinks is raised
+        once every sink has it (:func:`deliver`): no sink is left a frame behind the
+        others."""
         sinks = list(sinks)
         start = time.perf_counter()
         next_status = start + status_every_s
@@ -284,8 +301,7 @@ class Pipeline:
                 done = self.push(frame)
                 if done is not None:
                     t0 = time.perf_counter()
-                    for sink in sinks:
-                        sink(done)
+                    deliver(done, sinks)
                     t1 = time.perf_counter()
                     self.stats.stage_ms["sinks"].append((t1 - t0) * 1e3)
                     if frame.arrival_s is not None:
