@@ -42,8 +42,7 @@ from acdc_export.networks.resnet_encoder import ResNetEncoder, load_imagenet_wei
 from acdc_export.networks.select_fill import (
     SelectHead,
     check_select,
-    dot_gate,
-    image_features,
+    head_inputs,
     mix_fills,
     one_sided_fills,
     one_sided_weights,
@@ -348,9 +347,9 @@ class AcdcNet(nn.Module):
         near, far = one_sided_fills(value, weight, self.select["levels"], self.select["steps"],
                                     harmonic)
         reduced = upsample(self.combine(self.select_head.reduce(feats)), net_size)
-        image = image_features(net_ir, self.ir_stats, self.select["texture"])
+        image, gate = head_inputs(net_ir, self.ir_stats, self.select)
         logits = self.select_head.logits(reduced, harmonic, near, far, image)
-        weights = one_sided_weights(logits, dot_gate(net_ir, self.select["gate"]))
+        weights = one_sided_weights(logits, gate)
         return mix_fills(weights, harmonic, near, far), weights
 
     def switch_off_learning(self) -> AcdcNet:

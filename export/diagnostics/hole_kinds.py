@@ -1,8 +1,8 @@
 """Where one model gains or loses against another, by kind of hole.
 
 Runs two models through ``acdc-edge eval``'s frames of a dataset with ground truth and
-splits the difference of their abs_rel in the sensor's holes (ground truth in 0.3-10 m,
-both answers clipped there, as the eval scores) over kinds of hole:
+splits the difference of their abs_rel in the sensor's holes (the eval's own metrics:
+ground truth in 0.3-10 m, both answers clipped there) over kinds of hole:
 
 - the holes joined to the image's left border (8-connected): the stereo band, and the
   holes that reach it;
@@ -28,7 +28,7 @@ import torch
 import torch.nn.functional as F
 
 from acdc_edge.eval.evaluate import run_evaluation
-from acdc_edge.eval.metrics import GT_RANGE
+from acdc_edge.eval.metrics import image_metrics
 from acdc_export.networks.select_fill import dot_energy
 
 SIZES = ((0, 100), (100, 2000), (2000, None))
@@ -58,25 +58,30 @@ def hole_kinds(depth: np.ndarray, ir: np.ndarray) -> dict[str, np.ndarray]:
 
 def compare(data: str, split: str | None, a: str, b: str, max_frames: int | None):
     """{kind: (share, abs_rel of a, abs_rel of b, its part of mean(b) - mean(a))} and the
-    frame count; shares and parts are per-frame means."""
+    frame count; shares and parts are per-frame means. Each kind is scored by the eval's
+    own metrics (``image_metrics``' pixels without sensor depth, with each answer kept
+    to the kind: its completeness there is the kind's share of the frame's holes)."""
     names = [f"acdc:{a}", f"acdc:{b}"]
     report = run_evaluation(data, split, names, max_frames=max_frames, keep=10**9)
-    lo, hi = GT_RANGE
     sums: dict[str, np.ndarray] = {}
+    frames = 0
     for kept in report.kept:
-        gt = kept.gt
-        holes = (kept.frame.depth <= 0) & np.isfinite(gt) & (gt > lo) & (gt < hi)
-        if not holes.any():
-            continue
-        err = [np.abs(np.clip(kept.predictions[n], lo, hi) - gt) / np.where(holes, gt, 1.0)
-               for n in names]
-        n = holes.sum()
-        kinds = {"all": holes, **hole_kinds(kept.frame.depth, kept.frame.ir_left)}
+        depth = kept.frame.depth
+        kinds = {"all": np.ones(depth.shape, bool),
+                 **hole_kinds(depth, kept.frame.ir_left)}
+        scored = []
         for kind, mask in kinds.items():
-            m = mask & holes
-            row = np.array([m.sum(), err[0][m].sum(), err[1][m].sum()]) / n
-            sums[kind] = sums.get(kind, 0.0) + row
-    frames = len(report.kept)
+            row = [image_metrics(np.where(mask, kept.predictions[n], 0.0), kept.gt, depth)
+                   .get("without_initial") for n in names]
+            if row[0] is None:  # no hole pixel with ground truth in this frame
+                break
+            share = row[0]["completeness"]
+            errs = [0.0 if share == 0 else m["abs_rel"] * share for m in row]
+            scored.append((kind, np.array([share, *errs])))
+        else:
+            frames += 1
+            for kind, row in scored:
+                sums[kind] = sums.get(kind, 0.0) + row
     out = {}
     for kind, (share, ea, eb) in sums.items():
         out[kind] = (share / frames, ea / max(share, 1e-12), eb / max(share, 1e-12),
@@ -88,10 +93,13 @@ def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--data", required=True)
     p.add_argument("--split", default="test", help="a split of splits.json, or 'all'")
-    p.add_argument("--max-frames", type=int, default=None)
+    p.add_argument("--max-frames", type=int, default=None,
+                   help="active frames per sequence at most (default: all)")
     p.add_argument("a", help="model A: 'lite' or an ONNX file")
     p.add_argument("b", help="model B")
     args = p.parse_args(argv)
+    if args.max_frames is not None and args.max_frames < 1:
+        p.error(f"--max-frames must be >= 1, got {args.max_frames}")
     rows, frames = compare(args.data, None if args.split == "all" else args.split,
                            args.a, args.b, args.max_frames)
     print(f"{frames} frames of {args.data}; A = {args.a}, B = {args.b}")

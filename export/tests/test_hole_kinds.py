@@ -2,24 +2,12 @@
 
 from __future__ import annotations
 
-import importlib.util
-from pathlib import Path
-
 import numpy as np
-
-HERE = Path(__file__).resolve().parent
-
-
-def _hole_kinds():
-    spec = importlib.util.spec_from_file_location(
-        "hole_kinds", HERE.parent / "diagnostics" / "hole_kinds.py")
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module.hole_kinds
+from diagnostic_scripts import load
 
 
 def test_each_hole_lands_in_its_kinds():
-    hole_kinds = _hole_kinds()
+    hole_kinds = load("hole_kinds").hole_kinds
     depth = np.ones((60, 80), np.float32)
     depth[10:20, 0:4] = 0  # the band: 40 px joined to the left border
     depth[10:20, 4:6] = 0  # ... and 20 px that reach it through the band

@@ -175,6 +175,16 @@ def test_the_dot_gate_shuts_the_choice_where_the_dots_are_gone():
     g_min = dot_gate(half, {**gate, "dots": 1.0, "reduce": "min"})[0, 0, 7]
     assert float(g_min[4]) == pytest.approx(open_, rel=1e-5)
     assert float(g_min[7]) < 0.5 < float(g[7])
+    # the head's inputs compute the energy once for both: the same gate, and the image's
+    # second channel the grid's 10 / 9 inside
+    from acdc_export.networks.select_fill import head_inputs
+
+    select = check_select({**SELECT, "texture": True, "gate": {**gate, "dots": 1.0}})
+    image, g_head = head_inputs(dots, torch.tensor([85.0, 55.0]), select)
+    torch.testing.assert_close(g_head[0, 0, 4:11, 4:11], torch.full((7, 7), open_))
+    torch.testing.assert_close(image[0, 1, 4:11, 4:11], torch.full((7, 7), 10.0 / 9.0))
+    no_gate = head_inputs(dots, torch.tensor([85.0, 55.0]), check_select(SELECT))
+    assert no_gate[1] is None and no_gate[0].shape == (1, 1, 15, 15)
     # what the gate takes goes to the harmonic fill: shut, the mix is exactly harmonic
     logits = torch.full((1, 2, 4, 5), 3.0)
     shut = one_sided_weights(logits, torch.zeros(1, 1, 4, 5))

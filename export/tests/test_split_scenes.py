@@ -2,21 +2,14 @@
 
 from __future__ import annotations
 
-import importlib.util
 import json
-from pathlib import Path
 
 import pytest
-
-HERE = Path(__file__).resolve().parent
+from diagnostic_scripts import load
 
 
 def _split_scenes():
-    spec = importlib.util.spec_from_file_location(
-        "split_scenes", HERE.parent / "diagnostics" / "split_scenes.py")
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
+    return load("split_scenes")
 
 
 def test_every_crop_of_a_scene_lands_in_one_split(tmp_path):

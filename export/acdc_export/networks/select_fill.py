@@ -100,24 +100,34 @@ def check_gate(value) -> dict | None:
             "pool": int(value["pool"]), "reduce": value.get("reduce", "mean")}
 
 
-def dot_gate(net_ir: torch.Tensor, gate: dict | None) -> torch.Tensor | None:
+def dot_gate(net_ir: torch.Tensor, gate: dict | None,
+             energy: torch.Tensor | None = None) -> torch.Tensor | None:
     """The one-sided fills' gate (B, 1, h, w) in (0, 1) at the network's resolution:
-    sigmoid((E - dots) / width), with E the IR's dot energy (:func:`dot_energy`) averaged
-    over a ``pool`` x ``pool`` window, or its least value there (``reduce`` "min"). The
-    sensor's holes at depth edges keep the projector's dots (the gate open); the holes
-    its texture check makes, on dark or shadowed surfaces, have none (the gate shut: the
-    harmonic fill there). With "min" a hole's rim next to a patch without dots (a
-    highlight, a dark patch, whose rim depth a sensor gets wrong) is shut too. None
-    without a gate."""
+    sigmoid((E - dots) / width), with E the IR's dot energy (:func:`dot_energy`, or
+    ``energy`` where the caller has it already) averaged over a ``pool`` x ``pool``
+    window, or its least value there (``reduce`` "min"). The sensor's holes at depth
+    edges keep the projector's dots (the gate open); the holes its texture check makes,
+    on dark or shadowed surfaces, have none (the gate shut: the harmonic fill there).
+    With "min" a hole's rim next to a patch without dots (a highlight, a dark patch,
+    whose rim depth a sensor gets wrong) is shut too. None without a gate."""
     if gate is None:
         return None
-    e = dot_energy(net_ir)
+    e = dot_energy(net_ir) if energy is None else energy
     p = gate["pool"]
     if p > 1 and gate.get("reduce", "mean") == "min":
         e = -F.max_pool2d(-e, p, 1, p // 2)
     elif p > 1:
         e = F.avg_pool2d(e, p, 1, p // 2, count_include_pad=False)
     return torch.sigmoid((e - gate["dots"]) / gate["width"])
+
+
+def head_inputs(net_ir: torch.Tensor, ir_stats: torch.Tensor, select: dict
+                ) -> tuple[torch.Tensor, torch.Tensor | None]:
+    """The head's image inputs (:func:`image_features`) and its gate (:func:`dot_gate`)
+    for the checked ``select`` options, the dot energy computed once for both."""
+    energy = dot_energy(net_ir) if select["texture"] or select["gate"] else None
+    return (image_features(net_ir, ir_stats, select["texture"], energy),
+            dot_gate(net_ir, select["gate"], energy))
 
 
 def one_sided_fills(value: torch.Tensor, weight: torch.Tensor, levels: int, steps: int,
@@ -223,8 +233,8 @@ class SelectHead(nn.Module):
         self.choose("harmonic")
 
 
-def image_features(net_ir: torch.Tensor, ir_stats: torch.Tensor, texture: bool
-                   ) -> torch.Tensor:
+def image_features(net_ir: torch.Tensor, ir_stats: torch.Tensor, texture: bool,
+                   energy: torch.Tensor | None = None) -> torch.Tensor:
     """The head's image inputs at the fill's size: the IR normalised by ``ir_stats`` (mean,
     std) and, with ``texture``, its local dot energy: the 3x3 mean of |IR - its 3x3 mean|
     over 16 grey levels. A hole whose surface still shows the projector's dots (the
@@ -233,7 +243,7 @@ def image_features(net_ir: torch.Tensor, ir_stats: torch.Tensor, texture: bool
     ir_norm = (net_ir - ir_stats[0]) / ir_stats[1]
     if not texture:
         return ir_norm
-    return torch.cat([ir_norm, dot_energy(net_ir)], dim=1)
+    return torch.cat([ir_norm, dot_energy(net_ir) if energy is None else energy], dim=1)
 
 
 def dot_energy(ir: torch.Tensor) -> torch.Tensor:

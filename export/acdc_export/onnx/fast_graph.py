@@ -56,7 +56,7 @@ from acdc_export.model import (
 from acdc_export.networks.depth_prior import keep_sensor
 from acdc_export.networks.exchange import exchange_rows
 from acdc_export.networks.guided_fill import full_resolution_relax, sensitivities
-from acdc_export.networks.select_fill import dot_gate, image_features, one_sided_fills
+from acdc_export.networks.select_fill import head_inputs, one_sided_fills
 
 __all__ = ["FastAcdcNet", "fold_bn", "interpolation_matrix"]
 
@@ -305,10 +305,9 @@ class FastAcdcNet(nn.Module):
         if self.select_head is not None:
             near, far = one_sided_fills(value, weight, self.select["levels"],
                                         self.select["steps"], inv)
+            image, gate = head_inputs(net_ir, self.ir_stats, self.select)
             inv = self.select_head(self.upsample(self.select_reduce(x), net_size), inv, near,
-                                   far, image_features(net_ir, self.ir_stats,
-                                                       self.select["texture"]),
-                                   dot_gate(net_ir, self.select["gate"]))
+                                   far, image, gate)
         net = prior_residual_depth(self.prior, inv, neg_residual, negated=True, inverse=True)
         inv_up = net if k == 1 else upsample(net, size)
         if self.guide is not None and self.guide["full"]:
