@@ -4,17 +4,22 @@ training saw (poses and landmarks from the native tracker, self-supervised losse
 their weights, the recipe), the classical references on its validation frames, and notes.
 
     .venv/bin/python models/make_card_extra.py runs/lite_v3/best.pt OUT.json \
-        [export/configs/lite_harmonic.json] [--note "what else the card must say"]
+        [export/configs/lite_harmonic.json] [--note "what else the card must say"] \
+        [--code-commit SHA] [--data-seed N]
     CARD_JSON=OUT.json models/build_shipped.sh runs/lite_v3/best.pt out/sim-calib out/sim-test-999
 
 A run that started from another run's weights (``train.init_from``) counts that run's
 optimiser steps too, and the card names the chain.
+
+The code's commit and the training data's seed come from the checkpoint (the training
+loop records them: ``acdc_export.train.provenance``). A checkpoint older than that has
+neither: give them with ``--code-commit`` and ``--data-seed`` (from the card it shipped
+with), or the card says null; the commit checked out now is never taken for the run's.
 """
 
 from __future__ import annotations
 
 import json
-import subprocess
 import sys
 from pathlib import Path
 
@@ -41,15 +46,47 @@ def chain(ckpt: dict) -> list[dict]:
     return out
 
 
+def take_option(argv: list[str], name: str) -> str | None:
+    """Remove ``name VALUE`` from ``argv`` and return VALUE (None when absent);
+    ValueError when the value is missing."""
+    if name not in argv:
+        return None
+    at = argv.index(name)
+    if at + 1 >= len(argv):
+        raise ValueError(f"{name} needs a value")
+    value = argv.pop(at + 1)
+    argv.pop(at)
+    return value
+
+
+def provenance(ckpt: dict, commit: str | None, seed: str | None) -> tuple[str | None, dict]:
+    """(the code's commit, extra card "training" fields) for ``ckpt``: what the checkpoint
+    records, else the ``--code-commit`` / ``--data-seed`` given. A value given that
+    disagrees with the checkpoint's is a ValueError."""
+    data = ckpt.get("data") if isinstance(ckpt.get("data"), dict) else {}
+    if seed is not None:
+        try:
+            seed = int(seed)
+        except ValueError:
+            raise ValueError(f"--data-seed must be an integer, got {seed!r}") from None
+    for name, given, recorded in (("--code-commit", commit, data.get("code_commit")),
+                                  ("--data-seed", seed, data.get("data_seed"))):
+        if given is not None and recorded is not None and given != recorded:
+            raise ValueError(f"{name} {given} disagrees with the checkpoint's {recorded}")
+    commit = data.get("code_commit") or commit
+    training = {} if seed is None or data.get("data_seed") is not None else {"data_seed": seed}
+    return commit, training
+
+
 def main(argv: list[str]) -> int:
-    argv, note = list(argv), None
-    if "--note" in argv:
-        at = argv.index("--note")
-        if at + 1 >= len(argv):
-            print("--note needs a text", file=sys.stderr)
-            return 2
-        note = argv.pop(at + 1)
-        argv.pop(at)
+    argv = list(argv)
+    try:
+        note = take_option(argv, "--note")
+        commit_given = take_option(argv, "--code-commit")
+        seed_given = take_option(argv, "--data-seed")
+    except ValueError as e:
+        print(e, file=sys.stderr)
+        return 2
     if len(argv) not in (2, 3):
         print(__doc__, file=sys.stderr)
         return 2
@@ -62,10 +99,13 @@ def main(argv: list[str]) -> int:
     ref_file = ckpt_path.parent / "reference.json"  # written by the training loop
     reference = json.loads(ref_file.read_text()) if ref_file.is_file() else None
     try:
-        commit = subprocess.run(["git", "rev-parse", "--short", "HEAD"], capture_output=True,
-                                text=True, check=True).stdout.strip()
-    except (OSError, subprocess.CalledProcessError):
-        commit = None
+        commit, training = provenance(ckpt, commit_given, seed_given)
+    except ValueError as e:
+        print(e, file=sys.stderr)
+        return 2
+    if commit is None:
+        print(f"{ckpt_path} records no code commit and none was given (--code-commit): "
+              "the card says null", file=sys.stderr)
     parents = chain(ckpt)
     steps = run_steps(ckpt) + sum(p["optimiser_steps"] for p in parents)
     relax = conf.get("model", {}).get("prior_relax")
@@ -77,6 +117,7 @@ def main(argv: list[str]) -> int:
              f"relaxation of its inverse depth ({relax[0]} Jacobi steps at pyramid levels "
              f"{relax[1]}-{relax[2]}: a harmonic fill, which reproduces a plane across a hole)")
     extra = {
+        **({"training": training} if training else {}),
         "exchange_report": model.exchange_report(),
         "training_signal": {
             "self_supervised": float(loss.get("w_supervised", 0.0)) == 0.0,

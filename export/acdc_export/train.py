@@ -14,6 +14,7 @@ import json
 import logging
 import os
 import random
+import subprocess
 import time
 from datetime import datetime, timezone
 from pathlib import Path
@@ -136,6 +137,27 @@ def setup_distributed() -> tuple[int, int]:
     return (dist.get_rank(), world) if world > 1 else (0, 1)
 
 
+def provenance(data) -> dict:
+    """What a model card needs to name the run's inputs, recorded in every checkpoint so
+    that a card written later, on another machine, still has it: ``data_seed``, the seed
+    in the data folder's ``splits.json`` (the simulator's, or the Middlebury set's), and
+    ``code_commit``, the short commit of the code the run (last) started from. Either is
+    None where it cannot be known (sequences given as a list; not a git checkout)."""
+    seed = None
+    if isinstance(data, (str, Path)):
+        try:
+            seed = json.loads((Path(data) / "splits.json").read_text()).get("seed")
+        except (OSError, ValueError, AttributeError):
+            seed = None
+    try:
+        commit = subprocess.run(["git", "rev-parse", "--short", "HEAD"], capture_output=True,
+                                text=True, check=True, timeout=10,
+                                cwd=Path(__file__).resolve().parent).stdout.strip() or None
+    except (OSError, subprocess.SubprocessError):
+        commit = None
+    return {"data_seed": seed, "code_commit": commit}
+
+
 def make_loaders(conf: dict, data, rank: int, world: int):
     """Loaders over ``data``: a folder of sequences (the last ones validate) or a pair
     (train sequences, val sequences) of paths or Sequence objects."""
@@ -163,7 +185,8 @@ def make_loaders(conf: dict, data, rank: int, world: int):
             "size": [train_set.framing.width, train_set.framing.height],
             "crop": list(train_set.crop) if train_set.crop else None,
             "pose_source": conf["data"]["pose_source"],
-            "sparse_source": conf["data"]["sparse_source"]}
+            "sparse_source": conf["data"]["sparse_source"],
+            **provenance(data)}
     if len(train) == 0:
         raise ValueError(f"{len(train_set)} training samples < batch size {bs}")
     return train, val, sampler, info

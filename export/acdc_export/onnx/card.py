@@ -25,8 +25,11 @@ def model_card(
     train_conf = full_conf.get("train", {}) if isinstance(full_conf, dict) else {}
     epoch = ckpt.get("epoch")
     data = ckpt.get("data")
-    data_seed = None  # the simulator seed the training data was written with
-    if isinstance(data, dict) and data.get("root"):
+    # the seed the training data was written with: recorded in the checkpoint by the
+    # training loop (acdc_export.train.provenance); read from the data folder for a
+    # checkpoint older than that, where the folder is on this machine
+    data_seed = data.get("data_seed") if isinstance(data, dict) else None
+    if isinstance(data, dict) and "data_seed" not in data and data.get("root"):
         try:
             data_seed = json.loads((Path(data["root"]) / "splits.json").read_text()).get("seed")
         except (OSError, ValueError):
@@ -72,6 +75,9 @@ def model_card(
         "notes": "",
     }
     if extra:
+        extra = dict(extra)
+        # extra "training" fields add to the checkpoint's (a seed an old checkpoint lacks)
+        card["training"].update(extra.pop("training", None) or {})
         card.update(extra)
     return card
 

@@ -1,0 +1,99 @@
+"""Where a card's training provenance comes from: the training loop records the data's
+seed and the code's commit in every checkpoint, the card and ``models/make_card_extra.py``
+take them from there, and an old checkpoint's are given by hand, never guessed from the
+commit checked out now."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+from pathlib import Path
+
+import pytest
+import torch
+from diagnostic_scripts import load
+from sim_sequences import sim_sequence
+
+from acdc_export.config import make_conf
+from acdc_export.model import AcdcNet, load_checkpoint
+from acdc_export.onnx.card import model_card
+from acdc_export.train import provenance, train
+
+REPO = Path(__file__).resolve().parents[2]
+card_extra = load("make_card_extra", REPO / "models")
+
+torch.set_num_threads(1)
+
+
+def git_head() -> str | None:
+    try:
+        return subprocess.run(["git", "rev-parse", "--short", "HEAD"], cwd=REPO, text=True,
+                              capture_output=True, check=True).stdout.strip()
+    except (OSError, subprocess.CalledProcessError):
+        return None
+
+
+def test_provenance_reads_the_folders_seed_and_the_codes_commit(tmp_path):
+    (tmp_path / "splits.json").write_text(json.dumps({"seed": 7, "train": []}))
+    assert provenance(tmp_path) == {"data_seed": 7, "code_commit": git_head()}
+    assert provenance(str(tmp_path))["data_seed"] == 7
+    (tmp_path / "splits.json").write_text("{not json")
+    assert provenance(tmp_path)["data_seed"] is None
+    assert provenance(tmp_path / "absent")["data_seed"] is None
+    assert provenance(([], []))["data_seed"] is None  # sequences given as lists
+
+
+def test_a_trained_checkpoint_carries_it_and_the_card_takes_it(tmp_path):
+    conf = make_conf(overrides={
+        "model": {"backbone": "lite", "dropblock_prob": 0.0},
+        "data": {"size": [128, 96], "augment": False, "neighbour_fallback": "nearest"},
+        "train": {"lr": 1e-3, "batch_size": 2, "threads": 1, "seed": 0, "epochs": 1,
+                  "max_steps_per_epoch": 1}})
+    train(conf, ([sim_sequence(1)], [sim_sequence(3)]), str(tmp_path))
+    model, ckpt = load_checkpoint(tmp_path / "last.pt")
+    assert ckpt["data"]["code_commit"] == git_head()
+    assert "data_seed" in ckpt["data"] and ckpt["data"]["data_seed"] is None
+    # a seed recorded in the checkpoint wins over a folder that says otherwise
+    folder = tmp_path / "data"
+    folder.mkdir()
+    (folder / "splits.json").write_text(json.dumps({"seed": 5}))
+    ckpt["data"] = {**ckpt["data"], "root": str(folder), "data_seed": 100}
+    assert model_card(model, ckpt, (96, 128))["training"]["data_seed"] == 100
+    # an old checkpoint (no data_seed key) still reads the folder
+    old = {**ckpt, "data": {k: v for k, v in ckpt["data"].items() if k != "data_seed"}}
+    assert model_card(model, old, (96, 128))["training"]["data_seed"] == 5
+    # extra "training" fields add to the card's, the others stay
+    card = model_card(model, old, (96, 128), {"training": {"data_seed": 100}, "notes": "x"})
+    assert card["training"]["data_seed"] == 100 and card["training"]["epoch"] == 0
+    assert card["notes"] == "x"
+
+
+def test_make_card_extra_takes_the_checkpoints_commit_or_the_one_given():
+    recorded = {"data": {"code_commit": "443d2f2", "data_seed": 100}}
+    assert card_extra.provenance(recorded, None, None) == ("443d2f2", {})
+    assert card_extra.provenance(recorded, "443d2f2", "100") == ("443d2f2", {})
+    with pytest.raises(ValueError, match="--code-commit abc1234 disagrees .* 443d2f2"):
+        card_extra.provenance(recorded, "abc1234", None)
+    with pytest.raises(ValueError, match="--data-seed 7 disagrees .* 100"):
+        card_extra.provenance(recorded, None, "7")
+    old = {"data": {"root": "out/sim-train"}}
+    assert card_extra.provenance(old, None, None) == (None, {})
+    assert card_extra.provenance(old, "443d2f2", "100") == ("443d2f2", {"data_seed": 100})
+    with pytest.raises(ValueError, match="--data-seed must be an integer, got 'x'"):
+        card_extra.provenance(old, None, "x")
+
+
+def test_make_card_extra_writes_them_into_its_json(tmp_path):
+    model = AcdcNet({"backbone": "lite", "pretrained": None})
+    ckpt_path = tmp_path / "old.pt"
+    torch.save({"conf": dict(model.conf), "model": model.state_dict(), "epoch": 0,
+                "data": {"root": ""}}, ckpt_path)
+    out = tmp_path / "extra.json"
+    assert card_extra.main([str(ckpt_path), str(out), "--code-commit", "443d2f2",
+                            "--data-seed", "100"]) == 0
+    extra = json.loads(out.read_text())
+    assert extra["training_signal"]["code_commit"] == "443d2f2"
+    assert extra["training"] == {"data_seed": 100}
+    assert card_extra.main([str(ckpt_path), str(out)]) == 0
+    assert json.loads(out.read_text())["training_signal"]["code_commit"] is None
+    assert card_extra.main([str(ckpt_path), str(out), "--data-seed"]) == 2
