@@ -216,7 +216,7 @@ def l_holdout(depth: torch.Tensor, depth_sd: torch.Tensor, holdout: torch.Tensor
 
 def l_select_anchor(weights: torch.Tensor, own_holes: torch.Tensor) -> torch.Tensor:
     """Select anchor (ours, self-supervised): the mean weight of the one-sided fills
-    (``weights`` (B, 2, H, W), networks/select_fill.py) over the sensor's own holes, the
+    (``weights`` (B, K, H, W), networks/select_fill.py) over the sensor's own holes, the
     pixels no target reaches (the hold-outs teach the choice where depth was hidden). It
     keeps the choice at the harmonic fill where nothing says otherwise, so that the head
     learns to tell a hole it can place (one that looks like the hidden valid depth) from

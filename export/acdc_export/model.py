@@ -190,7 +190,7 @@ class AcdcNet(nn.Module):
         self.select = check_select(conf["select"])
         self.select_head = (None if self.select is None else
                             SelectHead(channels[0], self.select["hidden"], self.select["init"],
-                                       self.select["texture"]))
+                                       self.select["texture"], self.select["nearest"]))
         self.with_confidence = False  # eval: (depth, confidence) instead of depth
         self.frozen: list[str] = []  # parts kept in eval mode in training (train.train_only)
         self.prior = None
@@ -342,15 +342,18 @@ class AcdcNet(nn.Module):
 
     def select_fill(self, feats, value, weight, harmonic, net_ir, net_size):
         """The select head's choice between the harmonic fill ``harmonic`` and the one-sided
-        fills of the prior's samples (networks/select_fill.py), as inverse depth, and the
-        one-sided fills' weights (B, 2, h, w)."""
-        near, far = one_sided_fills(value, weight, self.select["levels"], self.select["steps"],
-                                    harmonic)
+        fills of the prior's samples (networks/select_fill.py; with ``select.nearest``
+        the nearest fill too), as inverse depth, and the other fills' weights
+        (B, 2 or 3, h, w)."""
+        near, far, *mean = one_sided_fills(value, weight, self.select["levels"],
+                                           self.select["steps"], harmonic,
+                                           self.select["nearest"])
+        mean = mean[0] if mean else None
         reduced = upsample(self.combine(self.select_head.reduce(feats)), net_size)
         image, gate = head_inputs(net_ir, self.ir_stats, self.select)
-        logits = self.select_head.logits(reduced, harmonic, near, far, image)
+        logits = self.select_head.logits(reduced, harmonic, near, far, image, mean)
         weights = one_sided_weights(logits, gate)
-        return mix_fills(weights, harmonic, near, far), weights
+        return mix_fills(weights, harmonic, near, far, mean), weights
 
     def switch_off_learning(self) -> AcdcNet:
         """The learned part off, in place: the residual heads zeroed and the guide (if any)

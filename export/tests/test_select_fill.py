@@ -17,6 +17,7 @@ from acdc_export.networks.select_fill import (
     mix_fills,
     one_sided_fills,
     one_sided_weights,
+    pool_down,
 )
 from acdc_export.onnx.frames import synthetic_frames
 from acdc_export.train import freeze_except
@@ -79,6 +80,79 @@ def test_cells_that_no_step_reaches_take_the_coarser_levels_then_the_fallback():
     torch.testing.assert_close(far, fallback)
 
 
+def test_the_nearest_fill_takes_the_mean_of_the_reached_neighbours_at_each_step():
+    # a 3x3 image with samples at its corners only: one step gives each edge's middle the
+    # mean of its two corners and the centre the mean of all four, where the foreground
+    # fill takes their largest inverse depth and the background fill their smallest
+    a, b, c, d = 2.0, 1.0, 0.5, 0.25
+    inv = np.zeros((3, 3), np.float32)
+    inv[0, 0], inv[0, 2], inv[2, 0], inv[2, 2] = a, b, c, d
+    value, weight = samples(inv)
+    fallback = torch.full_like(value, 0.7)
+    near, far, mean = (f[0, 0].numpy() for f in one_sided_fills(value, weight, 0, 1,
+                                                                 fallback, nearest=True))
+    expected = np.array([[a, (a + b) / 2, b],
+                         [(a + c) / 2, (a + b + c + d) / 4, (b + d) / 2],
+                         [c, (c + d) / 2, d]], np.float32)
+    np.testing.assert_allclose(mean, expected, rtol=1e-6)
+    assert near[1, 1] == pytest.approx(a) and far[1, 1] == pytest.approx(d)
+    # without nearest the two fills are the same as with it
+    near2, far2 = one_sided_fills(value, weight, 0, 1, fallback)
+    np.testing.assert_array_equal(near2[0, 0].numpy(), near)
+    np.testing.assert_array_equal(far2[0, 0].numpy(), far)
+
+
+def test_the_nearest_fill_goes_down_the_pyramid_as_the_mean_of_the_reached_cells():
+    # one level down: of a 2x2 block with two reached cells (inverse depth 2 and 0.5),
+    # the foreground channel keeps the largest inverse depth, the background channel
+    # (depth) the largest depth, the nearest channel the mean of the reached two (not of
+    # all four); a block with none reached stays unreached (0)
+    x = torch.zeros(1, 3, 2, 4)
+    for (r, c), v in (((0, 0), 2.0), ((1, 1), 0.5)):
+        x[0, :, r, c] = torch.tensor([v, 1.0 / v, v])
+    down = pool_down(x)[0, :, 0].numpy()
+    np.testing.assert_allclose(down[:, 0], [2.0, 2.0, 1.25], rtol=1e-6)
+    np.testing.assert_array_equal(down[:, 1], [0.0, 0.0, 0.0])
+    # through the whole fill: 4x4, a at (0, 0) and b at (1, 1), one step a level. The
+    # finest step gives (0, 1) and (1, 0) the mean (a + b) / 2 and (2, 2) b; (3, 3),
+    # which no finest step reaches, takes its coarse cell's: the mean of its reached
+    # cells, (2, 2)'s b alone, in the nearest fill as in the two others
+    a, b = 2.0, 0.5
+    inv = np.zeros((4, 4), np.float32)
+    inv[0, 0], inv[1, 1] = a, b
+    value, weight = samples(inv)
+    fallback = torch.full_like(value, 0.7)
+    near, far, mean = (f[0, 0].numpy() for f in one_sided_fills(value, weight, 1, 1,
+                                                                 fallback, nearest=True))
+    assert mean[0, 1] == pytest.approx((a + b) / 2) and mean[1, 0] == pytest.approx((a + b) / 2)
+    assert mean[2, 2] == pytest.approx(b) and mean[3, 3] == pytest.approx(b)
+    assert near[0, 1] == pytest.approx(a) and far[0, 1] == pytest.approx(b)
+    # nothing reached at all: the fallback in every fill
+    empty = torch.zeros_like(value)
+    for fill in one_sided_fills(empty, empty, 1, 1, fallback, nearest=True):
+        assert torch.equal(fill, fallback)
+
+
+def test_a_head_with_the_nearest_fill_chooses_it_and_needs_it():
+    torch.manual_seed(0)
+    head = SelectHead(6, 4, init=4.0, nearest=True)
+    assert head.fills == ("harmonic", "foreground", "background", "nearest")
+    reduced = torch.randn(1, 4, 5, 7)
+    h, near, far, mean, ir = (torch.rand(1, 1, 5, 7) + 0.5 for _ in range(5))
+    head.choose("nearest")
+    torch.testing.assert_close(head(reduced, h, near, far, ir, mean=mean), mean)
+    head.switch_off()
+    assert torch.equal(head(reduced, h, near, far, ir, mean=mean), h)
+    with pytest.raises(ValueError, match="the nearest fill must be given"):
+        head(reduced, h, near, far, ir)
+    with pytest.raises(ValueError, match="the nearest fill must be given not"):
+        SelectHead(6, 4, init=4.0)(reduced, h, near, far, ir, mean=mean)
+    # the mix: harmonic + the weights times each fill's difference to it
+    w = torch.tensor([0.1, 0.2, 0.3]).view(1, 3, 1, 1).expand(1, 3, 5, 7)
+    torch.testing.assert_close(mix_fills(w, h, near, far, mean),
+                               0.4 * h + 0.1 * near + 0.2 * far + 0.3 * mean)
+
+
 def test_mixing_weights_are_the_softmax_over_zero_and_the_two_logits():
     h, n, f = (torch.full((1, 1, 2, 2), v) for v in (1.0, 2.0, 0.5))
     logits = torch.tensor([1.0, -0.5]).view(1, 2, 1, 1).expand(1, 2, 2, 2)
@@ -121,6 +195,8 @@ def test_the_head_starts_near_the_harmonic_fill_and_switches_off_to_it_exactly()
     {"levels": 2.0, "steps": 2, "hidden": 4, "init": 1.0},
     {"levels": 2, "steps": 2, "hidden": 4, "init": 1.0, "texture": 1},
     {"levels": 2, "steps": 2, "hidden": 4, "init": 1.0, "gates": None},
+    {"levels": 2, "steps": 2, "hidden": 4, "init": 1.0, "nearest": 1},
+    {"levels": 2, "steps": 2, "hidden": 4, "init": 1.0, "nearest": "yes"},
     "on",
 ])
 def test_select_config_errors_name_the_option(value):
@@ -200,13 +276,16 @@ def test_select_needs_the_prior_at_the_network_resolution():
         AcdcNet({**LITE_NET, "prior_resolution": "full", "select": SELECT})
 
 
-@pytest.mark.parametrize("texture, gate", [
-    (False, None), (True, None), (True, {"dots": 0.5, "width": 0.2, "pool": 5}),
-    (True, {"dots": 0.3, "width": 0.2, "pool": 5, "reduce": "min"})])
+@pytest.mark.parametrize("texture, gate, nearest", [
+    (False, None, False), (True, None, False),
+    (True, {"dots": 0.5, "width": 0.2, "pool": 5}, False),
+    (True, {"dots": 0.3, "width": 0.2, "pool": 5, "reduce": "min"}, False),
+    (False, None, True), (True, {"dots": 0.5, "width": 0.2, "pool": 5}, True)])
 def test_the_selecting_model_holds_parity_in_torch_the_fast_graph_and_onnxruntime(
-        texture, gate):
+        texture, gate, nearest):
     torch.manual_seed(0)
-    model = AcdcNet({**LITE_NET, "select": {**SELECT, "texture": texture, "gate": gate}}).eval()
+    model = AcdcNet({**LITE_NET, "select": {**SELECT, "texture": texture, "gate": gate,
+                                            "nearest": nearest}}).eval()
     with torch.no_grad():  # a head that depends on the image and moves the answer
         for p in model.select_head.parameters():
             p.normal_(0, 0.5)

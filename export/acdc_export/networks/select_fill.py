@@ -7,7 +7,10 @@ one side each: the *foreground* fill gives every empty cell the largest inverse 
 steps at each level of a max pyramid, :func:`one_sided_fills`), the *background* fill the
 smallest (the farthest surface; the same steps on depth instead of inverse depth).
 Where the samples around a hole agree all three fills are the same; across an edge they
-bracket the answer.
+bracket the answer. With ``select.nearest`` a fourth, the *nearest* fill, gives every
+empty cell the mean inverse depth of the reached neighbours instead of their extreme (the
+same steps, :func:`one_sided_fills`): the nearest samples' depth, which keeps the fine
+depth of a textured surface (foliage, clutter) that a smooth fill blends away.
 
 ``SelectHead`` predicts, per pixel at the network's resolution, softmax weights over the
 three fills (harmonic, foreground, background) from the decoder's finest features, the
@@ -36,6 +39,12 @@ import torch.nn.functional as F
 from torch import nn
 
 FILLS = ("harmonic", "foreground", "background")
+NEAREST = "nearest"  # the fourth fill of a head with select.nearest
+
+
+def head_fills(nearest: bool) -> tuple[str, ...]:
+    """The fills a head chooses between, the harmonic one first."""
+    return (*FILLS, NEAREST) if nearest else FILLS
 
 
 def check_select(value) -> dict | None:
@@ -43,18 +52,21 @@ def check_select(value) -> dict | None:
     steps per level, "hidden": channels >= 1, "init": how far below the harmonic fill's
     the one-sided fills' logits start, >= 0, optionally "texture": the IR's local dot
     energy as an input too (:func:`image_features`), optionally "gate": the one-sided
-    fills kept out of the holes without the projector's dots (:func:`check_gate`)}, or
-    None (off). ValueError naming the option."""
+    fills kept out of the holes without the projector's dots (:func:`check_gate`),
+    optionally "nearest": the nearest fill as a fourth choice (:func:`one_sided_fills`)},
+    or None (off). ValueError naming the option."""
     if value is None:
         return None
     keys = {"levels", "steps", "hidden", "init"}
     texture = value.get("texture", False) if isinstance(value, dict) else None
+    nearest = value.get("nearest", False) if isinstance(value, dict) else None
 
     def whole(v) -> bool:
         return isinstance(v, int) and not isinstance(v, bool)
 
-    ok = isinstance(value, dict) and keys <= set(value) <= keys | {"texture", "gate"}
-    ok = ok and isinstance(texture, bool)
+    ok = isinstance(value, dict) and keys <= set(value) <= keys | {"texture", "gate",
+                                                                     "nearest"}
+    ok = ok and isinstance(texture, bool) and isinstance(nearest, bool)
     ok = ok and whole(value["levels"]) and value["levels"] >= 1
     ok = ok and whole(value["steps"]) and value["steps"] >= 1
     ok = ok and whole(value["hidden"]) and value["hidden"] >= 1
@@ -64,11 +76,13 @@ def check_select(value) -> dict | None:
                          "dilation steps per level >= 1, 'hidden': "
                          "channels >= 1, 'init': the one-sided logits' start below the "
                          "harmonic one's >= 0, optionally 'texture': "
-                         "true/false and 'gate': {'dots', 'width', 'pool'} or null}, "
+                         "true/false, 'gate': {'dots', 'width', 'pool'} or null and "
+                         "'nearest': true/false}, "
                          f"got {value!r}")
     return {"levels": int(value["levels"]), "steps": int(value["steps"]),
             "hidden": int(value["hidden"]), "texture": texture,
-            "init": float(value["init"]), "gate": check_gate(value.get("gate"))}
+            "init": float(value["init"]), "gate": check_gate(value.get("gate")),
+            "nearest": nearest}
 
 
 def check_gate(value) -> dict | None:
@@ -131,8 +145,9 @@ def head_inputs(net_ir: torch.Tensor, ir_stats: torch.Tensor, select: dict
 
 
 def one_sided_fills(value: torch.Tensor, weight: torch.Tensor, levels: int, steps: int,
-                    fallback: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-    """The foreground and background fills of the prior's samples, as inverse depth.
+                    fallback: torch.Tensor, nearest: bool = False) -> tuple[torch.Tensor, ...]:
+    """The foreground and background fills of the prior's samples, as inverse depth, and
+    with ``nearest`` the nearest fill too.
 
     ``value`` / ``weight``: the prior's premultiplied samples (B, 1, h, w) (a cell with
     weight > 0 holds a sample of inverse depth value / weight). At each level of a 2x2
@@ -142,15 +157,20 @@ def one_sided_fills(value: torch.Tensor, weight: torch.Tensor, levels: int, step
     cell that its own level's steps did not reach takes its parent's value: a hole's rim
     fills it from the outside in, as far as ``steps`` cells at each scale, the coarser
     levels fill what is left. Cells no sample reaches take ``fallback`` (the harmonic
-    fill). A sample cell keeps its own value in both."""
+    fill). A sample cell keeps its own value in all.
+
+    The nearest fill takes the same steps with the mean of the reached neighbours (3x3
+    at each step, 2x2 going down the pyramid) instead of their extreme: where a hole's
+    rim is one surface it is that surface's nearest depth, and a hole's cell takes the
+    depth of the samples nearest to it."""
     has = (weight > 0).to(value.dtype)
     inv = value / weight.clamp_min(1e-6) * has
-    # one 2-channel tensor (near, far) through the pyramid, 0 where not reached yet (both
+    # one tensor (near, far[, mean]) through the pyramid, 0 where not reached yet (all
     # are > 0 where reached, so sign(near) marks the reached cells)
-    x = torch.cat([inv, has / inv.clamp_min(1e-6)], dim=1)
+    x = torch.cat([inv, has / inv.clamp_min(1e-6), *([inv] if nearest else [])], dim=1)
     pyramid = [dilate(x, steps)]
     for _ in range(levels):
-        pyramid.append(dilate(F.max_pool2d(pyramid[-1], 2, ceil_mode=True), steps))
+        pyramid.append(dilate(pool_down(pyramid[-1]), steps))
     x = pyramid[-1]
     for fine in reversed(pyramid[:-1]):
         r = torch.sign(fine[:, 0:1])
@@ -159,15 +179,40 @@ def one_sided_fills(value: torch.Tensor, weight: torch.Tensor, levels: int, step
     reached = torch.sign(near)
     near = near + (1.0 - reached) * fallback
     far = reached / far.clamp_min(1e-6) + (1.0 - reached) * fallback
-    return near, far
+    if not nearest:
+        return near, far
+    return near, far, x[:, 2:3] + (1.0 - reached) * fallback
+
+
+def mean_of_reached(x: torch.Tensor, r: torch.Tensor, pool) -> torch.Tensor:
+    """``pool`` (an average pooling) of ``x`` over the reached cells ``r`` (0/1) only: 0
+    where none is reached (x is 0 on unreached cells, so its pool sums the reached)."""
+    return pool(x) / pool(r).clamp_min(1e-6)
+
+
+def pool_down(x: torch.Tensor) -> torch.Tensor:
+    """One level down the pyramid: the 2x2 max of (near, far) and the 2x2 mean of the
+    reached cells' third channel (the nearest fill's) where there is one."""
+    down = F.max_pool2d(x[:, :2], 2, ceil_mode=True)
+    if x.shape[1] == 2:
+        return down
+    r = torch.sign(x[:, 0:1])
+    mean = mean_of_reached(x[:, 2:3], r, lambda t: F.avg_pool2d(t, 2, ceil_mode=True))
+    return torch.cat([down, mean], dim=1)
 
 
 def dilate(x: torch.Tensor, steps: int) -> torch.Tensor:
-    """``steps`` fill steps of (near, far): an unreached cell (0) takes the 3x3 max of its
-    neighbours (unreached ones hold 0, so only reached ones count)."""
+    """``steps`` fill steps of (near, far[, mean]): an unreached cell (0) takes the 3x3 max
+    of its neighbours in (near, far) and their mean in the third channel (unreached ones
+    hold 0, so only reached ones count)."""
     for _ in range(steps):
         r = torch.sign(x[:, 0:1])
-        x = r * x + (1.0 - r) * F.max_pool2d(x, 3, 1, 1)
+        grown = F.max_pool2d(x[:, :2] if x.shape[1] > 2 else x, 3, 1, 1)
+        if x.shape[1] > 2:
+            mean = mean_of_reached(x[:, 2:3], r, lambda t: F.avg_pool2d(
+                t, 3, 1, 1, count_include_pad=True))
+            grown = torch.cat([grown, mean], dim=1)
+        x = r * x + (1.0 - r) * grown
     return x
 
 
@@ -190,11 +235,13 @@ class SelectHead(nn.Module):
     is split so that the features' part is computed before the upsampling (a 1x1
     convolution and a bilinear upsampling commute)."""
 
-    def __init__(self, channels: int, hidden: int, init: float, texture: bool = False):
+    def __init__(self, channels: int, hidden: int, init: float, texture: bool = False,
+                 nearest: bool = False):
         super().__init__()
+        self.fills = head_fills(nearest)
         self.reduce = nn.Conv2d(channels, hidden, 1)
-        self.local = nn.Conv2d(3 + int(texture), hidden, 1, bias=False)
-        self.out = nn.Conv2d(hidden, len(FILLS) - 1, 1)
+        self.local = nn.Conv2d(len(self.fills) + int(texture), hidden, 1, bias=False)
+        self.out = nn.Conv2d(hidden, len(self.fills) - 1, 1)
         self.init = init
         with torch.no_grad():
             self.out.weight.zero_()
@@ -202,31 +249,41 @@ class SelectHead(nn.Module):
 
     def forward(self, reduced: torch.Tensor, harmonic: torch.Tensor, near: torch.Tensor,
                 far: torch.Tensor, image: torch.Tensor,
-                gate: torch.Tensor | None = None) -> torch.Tensor:
+                gate: torch.Tensor | None = None,
+                mean: torch.Tensor | None = None) -> torch.Tensor:
         """``reduced`` (B, hidden, h, w): ``reduce``'s answer upsampled to the fill's size;
-        the fills (B, 1, h, w) as inverse depth; ``image``: :func:`image_features`;
-        ``gate``: :func:`dot_gate` or None. Returns the chosen inverse depth."""
-        weights = one_sided_weights(self.logits(reduced, harmonic, near, far, image), gate)
-        return mix_fills(weights, harmonic, near, far)
+        the fills (B, 1, h, w) as inverse depth (``mean``: the nearest fill, for a head
+        with it); ``image``: :func:`image_features`; ``gate``: :func:`dot_gate` or None.
+        Returns the chosen inverse depth."""
+        weights = one_sided_weights(self.logits(reduced, harmonic, near, far, image, mean),
+                                    gate)
+        return mix_fills(weights, harmonic, near, far, mean)
 
     def logits(self, reduced: torch.Tensor, harmonic: torch.Tensor, near: torch.Tensor,
-               far: torch.Tensor, image: torch.Tensor) -> torch.Tensor:
-        """(B, 2, h, w): the one-sided fills' logits relative to the harmonic one's;
-        ``image``: :func:`image_features`."""
+               far: torch.Tensor, image: torch.Tensor,
+               mean: torch.Tensor | None = None) -> torch.Tensor:
+        """(B, 2 or 3, h, w): the other fills' logits relative to the harmonic one's;
+        ``image``: :func:`image_features`; ``mean``: the nearest fill, given exactly when
+        the head has it. ValueError otherwise."""
+        if (mean is not None) != (NEAREST in self.fills):
+            raise ValueError(f"this head chooses between {self.fills}: the nearest fill "
+                             f"must be given {'' if NEAREST in self.fills else 'not '}"
+                             "(one_sided_fills(..., nearest=True))")
         h = harmonic.clamp_min(1e-6)
-        local = torch.cat([(torch.cat([near, far], dim=1) - h) / h, image], dim=1)
+        others = torch.cat([near, far, *([mean] if mean is not None else [])], dim=1)
+        local = torch.cat([(others - h) / h, image], dim=1)
         return self.out(torch.relu(reduced + self.local(local)))
 
     def choose(self, fill: str) -> None:
-        """One of ``FILLS`` everywhere, whatever the inputs: zero weights and logits of
-        +-40, where the other fills' weights (exp(-40) and below) are under float32's
-        resolution of 1."""
-        if fill not in FILLS:
-            raise ValueError(f"fill must be one of {FILLS}, got {fill!r}")
+        """One of the head's fills (``self.fills``) everywhere, whatever the inputs: zero
+        weights and logits of +-40, where the other fills' weights (exp(-40) and below)
+        are under float32's resolution of 1."""
+        if fill not in self.fills:
+            raise ValueError(f"fill must be one of {self.fills}, got {fill!r}")
         with torch.no_grad():
             self.out.weight.zero_()
             self.out.bias.copy_(torch.tensor([40.0 if f == fill else -40.0
-                                              for f in FILLS[1:]]))
+                                              for f in self.fills[1:]]))
 
     def switch_off(self) -> None:
         """The harmonic fill's weight exactly 1 (the learned part off)."""
@@ -255,18 +312,20 @@ def dot_energy(ir: torch.Tensor) -> torch.Tensor:
 
 def one_sided_weights(logits: torch.Tensor, gate: torch.Tensor | None = None
                       ) -> torch.Tensor:
-    """(B, 2, h, w) logits relative to the harmonic fill's -> the foreground and background
-    fills' weights, softmax(0, l_fg, l_bg)[1:] (logits clamped to +-40 so that the
-    exponentials stay finite), times ``gate`` (B, 1, h, w) where given: what the gate
-    takes goes to the harmonic fill."""
+    """(B, K, h, w) logits relative to the harmonic fill's -> the other fills' weights
+    (foreground, background[, nearest]), softmax(0, l_1, ..., l_K)[1:] (logits clamped
+    to +-40 so that the exponentials stay finite), times ``gate`` (B, 1, h, w) where
+    given: what the gate takes goes to the harmonic fill."""
     e = torch.exp(logits.clamp(-40.0, 40.0))
     weights = e / (1.0 + e.sum(dim=1, keepdim=True))
     return weights if gate is None else weights * gate
 
 
 def mix_fills(weights: torch.Tensor, harmonic: torch.Tensor, near: torch.Tensor,
-              far: torch.Tensor) -> torch.Tensor:
-    """harmonic + w_fg (near - harmonic) + w_bg (far - harmonic), with ``weights`` the
-    one-sided fills' (B, 2, h, w) (:func:`one_sided_weights`): the softmax mix of the
-    three, exactly the harmonic fill where both weights vanish."""
-    return harmonic + weights[:, 0:1] * (near - harmonic) + weights[:, 1:2] * (far - harmonic)
+              far: torch.Tensor, mean: torch.Tensor | None = None) -> torch.Tensor:
+    """harmonic + w_fg (near - harmonic) + w_bg (far - harmonic) [+ w_nn (mean -
+    harmonic)], with ``weights`` the other fills' (B, 2 or 3, h, w)
+    (:func:`one_sided_weights`): the softmax mix, exactly the harmonic fill where the
+    weights vanish."""
+    out = harmonic + weights[:, 0:1] * (near - harmonic) + weights[:, 1:2] * (far - harmonic)
+    return out if mean is None else out + weights[:, 2:3] * (mean - harmonic)

@@ -303,11 +303,12 @@ class FastAcdcNet(nn.Module):
         densities = [] if self.with_confidence else None
         inv = self.prior.fill_net(value, weight, k, guide, densities)
         if self.select_head is not None:
-            near, far = one_sided_fills(value, weight, self.select["levels"],
-                                        self.select["steps"], inv)
+            near, far, *mean = one_sided_fills(value, weight, self.select["levels"],
+                                               self.select["steps"], inv,
+                                               self.select["nearest"])
             image, gate = head_inputs(net_ir, self.ir_stats, self.select)
             inv = self.select_head(self.upsample(self.select_reduce(x), net_size), inv, near,
-                                   far, image, gate)
+                                   far, image, gate, mean[0] if mean else None)
         net = prior_residual_depth(self.prior, inv, neg_residual, negated=True, inverse=True)
         inv_up = net if k == 1 else upsample(net, size)
         if self.guide is not None and self.guide["full"]:
