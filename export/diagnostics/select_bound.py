@@ -1,18 +1,21 @@
 """How much can a choice between fills gain? The bound of the select head on a dataset.
 
 A model with a select head (``model.select``, networks/select_fill.py) answers with a
-per-pixel mix of three fills of its prior's samples: the harmonic fill, the foreground
-fill and the background fill. This diagnostic runs the checkpoint's graph with each fill
-alone (the head's weights replaced by a one-hot choice), with the head as trained, and
-scores in the holes (no sensor depth, ground truth in 0.3-10 m, the paper's per-image
-mean abs_rel) each of them and the best of the three per pixel: an oracle that knows the
-ground truth, the most any choice between these fills could reach.
+per-pixel mix of the fills of its prior's samples: the harmonic fill, the foreground
+fill, the background fill and, with ``select.nearest``, the nearest fill. This diagnostic
+runs the checkpoint's graph with each fill alone (the head's weights replaced by a
+one-hot choice), with the head as trained, and scores in the holes (no sensor depth,
+ground truth in 0.3-10 m, the paper's per-image mean abs_rel) each of them and the best
+of them per pixel: an oracle that knows the ground truth, the most any choice between
+these fills could reach (for a head with the nearest fill, also the best of the first
+three, the bound without it).
 
     .venv/bin/python export/diagnostics/select_bound.py --data out/sim-test-999 --frames 60 \\
         [--checkpoint runs/lite_select/best.pt]
 
 Without ``--checkpoint`` the select recipe's untrained head on ``lite_v7``'s weights is
-used (the fills do not depend on the head).
+used (the fills do not depend on the head); ``--recipe`` names another select recipe
+(``export/configs/lite_select_middlebury_nearest.json`` for the four fills).
 """
 
 from __future__ import annotations
@@ -29,23 +32,25 @@ from acdc_export.networks.select_fill import FILLS
 from acdc_export.onnx.frames import dataset_frames
 from acdc_export.train import load_init_weights
 
-ORACLE = "best of the three per pixel (oracle)"
+ORACLE = "best of them per pixel (oracle)"
+ORACLE3 = "best of the first three per pixel (oracle)"
 
 
-def select_model(checkpoint: str | None) -> AcdcNet:
+def select_model(checkpoint: str | None, recipe: str = "export/configs/lite_select.json"
+                 ) -> AcdcNet:
     if checkpoint:
         model, _ = load_checkpoint(checkpoint)
         if model.select_head is None:
             raise SystemExit(f"{checkpoint}: the model has no select head (model.select)")
         return model
-    model = AcdcNet(make_conf("export/configs/lite_select.json")["model"])
+    model = AcdcNet(make_conf(recipe)["model"])
     init = torch.load("models/checkpoints/lite_v7/best.pt", weights_only=True)
     load_init_weights(model, init["model"], "models/checkpoints/lite_v7/best.pt")
     return model.eval()
 
 
 def with_choice(model: AcdcNet, fill: str | None, inputs) -> np.ndarray:
-    """The model's depth with the head fixed to one of ``FILLS`` (None: as trained)."""
+    """The model's depth with the head fixed to one of its fills (None: as trained)."""
     out = model.select_head.out
     saved = out.weight.detach().clone(), out.bias.detach().clone()
     with torch.no_grad():
@@ -62,11 +67,14 @@ def main() -> None:
     ap.add_argument("--data", required=True)
     ap.add_argument("--frames", type=int, default=60)
     ap.add_argument("--checkpoint", default=None)
+    ap.add_argument("--recipe", default="export/configs/lite_select.json")
     args = ap.parse_args()
     torch.set_num_threads(1)
-    model = select_model(args.checkpoint)
+    model = select_model(args.checkpoint, args.recipe)
+    fills = model.select_head.fills
+    oracles = [ORACLE] + ([ORACLE3] if len(fills) > len(FILLS) else [])
     lo, hi = GT_RANGE
-    scores: dict[str, list[float]] = {k: [] for k in [*FILLS, "as trained", ORACLE]}
+    scores: dict[str, list[float]] = {k: [] for k in [*fills, "as trained", *oracles]}
     for frame in dataset_frames(args.data, args.frames):
         h, w = frame.ir.shape
         frame = frame.cropped((h // 32 * 32, w // 32 * 32))
@@ -76,10 +84,12 @@ def main() -> None:
         inputs = frame.tensors()
         gt = frame.gt[hole]
         errors = {}
-        for name, fill in [*((f, f) for f in FILLS), ("as trained", None)]:
+        for name, fill in [*((f, f) for f in fills), ("as trained", None)]:
             pred = np.clip(with_choice(model, fill, inputs)[hole], lo, hi)
             errors[name] = np.abs(pred - gt) / gt
-        errors[ORACLE] = np.minimum.reduce([errors[k] for k in FILLS])
+        errors[ORACLE] = np.minimum.reduce([errors[k] for k in fills])
+        if ORACLE3 in oracles:
+            errors[ORACLE3] = np.minimum.reduce([errors[k] for k in FILLS])
         for name, err in errors.items():
             scores[name].append(float(err.mean()))
     base = np.mean(scores["harmonic"])
