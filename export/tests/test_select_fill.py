@@ -107,12 +107,14 @@ def test_the_nearest_fill_goes_down_the_pyramid_as_the_mean_of_the_reached_cells
     # the foreground channel keeps the largest inverse depth, the background channel
     # (depth) the largest depth, the nearest channel the mean of the reached two (not of
     # all four); a block with none reached stays unreached (0)
-    x = torch.zeros(1, 3, 2, 4)
+    pair, mean, reached = torch.zeros(1, 2, 2, 4), torch.zeros(1, 1, 2, 4), torch.zeros(1, 1, 2, 4)
     for (r, c), v in (((0, 0), 2.0), ((1, 1), 0.5)):
-        x[0, :, r, c] = torch.tensor([v, 1.0 / v, v])
-    down = pool_down(x)[0, :, 0].numpy()
-    np.testing.assert_allclose(down[:, 0], [2.0, 2.0, 1.25], rtol=1e-6)
-    np.testing.assert_array_equal(down[:, 1], [0.0, 0.0, 0.0])
+        pair[0, :, r, c] = torch.tensor([v, 1.0 / v])
+        mean[0, 0, r, c], reached[0, 0, r, c] = v, 1.0
+    pair, mean, reached = (t[0, :, 0].numpy() for t in pool_down((pair, mean, reached)))
+    np.testing.assert_allclose(pair[:, 0], [2.0, 2.0], rtol=1e-6)
+    assert mean[0, 0] == pytest.approx(1.25) and reached[0, 0] == 1.0
+    assert pair[:, 1].tolist() == [0.0, 0.0] and mean[0, 1] == 0.0 and reached[0, 1] == 0.0
     # through the whole fill: 4x4, a at (0, 0) and b at (1, 1), one step a level. The
     # finest step gives (0, 1) and (1, 0) the mean (a + b) / 2 and (2, 2) b; (3, 3),
     # which no finest step reaches, takes its coarse cell's: the mean of its reached
@@ -151,6 +153,25 @@ def test_a_head_with_the_nearest_fill_chooses_it_and_needs_it():
     w = torch.tensor([0.1, 0.2, 0.3]).view(1, 3, 1, 1).expand(1, 3, 5, 7)
     torch.testing.assert_close(mix_fills(w, h, near, far, mean),
                                0.4 * h + 0.1 * near + 0.2 * far + 0.3 * mean)
+
+
+@pytest.mark.parametrize("nearest, gated", [(False, False), (False, True), (True, False),
+                                            (True, True)])
+def test_the_flattened_head_of_the_inference_graph_is_the_same_function(nearest, gated):
+    torch.manual_seed(1)
+    head = SelectHead(6, 4, init=4.0, texture=True, nearest=nearest)
+    with torch.no_grad():
+        for p in head.parameters():
+            p.normal_(0, 0.7)
+    reduced = torch.randn(2, 4, 5, 7)
+    h, near, far, mean = (torch.rand(2, 1, 5, 7) + 0.5 for _ in range(4))
+    image = torch.randn(2, 2, 5, 7)
+    gate = torch.rand(2, 1, 5, 7) if gated else None
+    mean = mean if nearest else None
+    want = head(reduced, h, near, far, image, gate, mean)
+    got = head.flat(reduced, h, near, far, image, gate, mean)
+    assert float((want - h).abs().max()) > 1e-2  # the head moves the answer
+    torch.testing.assert_close(got, want, rtol=1e-5, atol=1e-6)
 
 
 def test_mixing_weights_are_the_softmax_over_zero_and_the_two_logits():

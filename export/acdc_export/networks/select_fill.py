@@ -165,55 +165,62 @@ def one_sided_fills(value: torch.Tensor, weight: torch.Tensor, levels: int, step
     depth of the samples nearest to it."""
     has = (weight > 0).to(value.dtype)
     inv = value / weight.clamp_min(1e-6) * has
-    # one tensor (near, far[, mean]) through the pyramid, 0 where not reached yet (all
-    # are > 0 where reached, so sign(near) marks the reached cells)
-    x = torch.cat([inv, has / inv.clamp_min(1e-6), *([inv] if nearest else [])], dim=1)
-    pyramid = [dilate(x, steps)]
+    # (near, far) as one tensor, the nearest fill's mean (or None) and the reached cells
+    # (1, else 0) apart, each 0 where not reached yet: every update is a reached cell's
+    # own value plus (1 - reached) times its new one, with no slicing or concatenation
+    # of channels at the network's resolution
+    pyramid = [dilate((torch.cat([inv, has / inv.clamp_min(1e-6)], dim=1),
+                       inv if nearest else None, has), steps)]
     for _ in range(levels):
         pyramid.append(dilate(pool_down(pyramid[-1]), steps))
-    x = pyramid[-1]
-    for fine in reversed(pyramid[:-1]):
-        r = torch.sign(fine[:, 0:1])
-        x = r * fine + (1.0 - r) * up_nearest(x, fine.shape[-2:])
-    near, far = x[:, 0:1], x[:, 1:2]
+    pair, mean, _ = pyramid[-1]
+    for fine_pair, fine_mean, fine_reached in reversed(pyramid[:-1]):
+        unreached = 1.0 - fine_reached
+        pair = fine_pair + unreached * up_nearest(pair, fine_pair.shape[-2:])
+        if mean is not None:
+            mean = fine_mean + unreached * up_nearest(mean, fine_pair.shape[-2:])
+    near, far = pair[:, 0:1], pair[:, 1:2]
     reached = torch.sign(near)
     near = near + (1.0 - reached) * fallback
     far = reached / far.clamp_min(1e-6) + (1.0 - reached) * fallback
-    if not nearest:
+    if mean is None:
         return near, far
-    return near, far, x[:, 2:3] + (1.0 - reached) * fallback
+    return near, far, mean + (1.0 - reached) * fallback
 
 
-def mean_of_reached(x: torch.Tensor, r: torch.Tensor, pool) -> torch.Tensor:
-    """``pool`` (an average pooling) of ``x`` over the reached cells ``r`` (0/1) only: 0
-    where none is reached (x is 0 on unreached cells, so its pool sums the reached)."""
-    return pool(x) / pool(r).clamp_min(1e-6)
+Level = tuple  # (near-far pair (B, 2, h, w), the nearest fill's mean (B, 1, h, w) or
+# None, the reached cells (B, 1, h, w), 1 or 0), each 0 where not reached
 
 
-def pool_down(x: torch.Tensor) -> torch.Tensor:
-    """One level down the pyramid: the 2x2 max of (near, far) and the 2x2 mean of the
-    reached cells' third channel (the nearest fill's) where there is one."""
-    down = F.max_pool2d(x[:, :2], 2, ceil_mode=True)
-    if x.shape[1] == 2:
-        return down
-    r = torch.sign(x[:, 0:1])
-    mean = mean_of_reached(x[:, 2:3], r, lambda t: F.avg_pool2d(t, 2, ceil_mode=True))
-    return torch.cat([down, mean], dim=1)
+def pool_down(level: Level) -> Level:
+    """One level down the pyramid: the 2x2 max of (near, far), the 2x2 mean of the
+    reached cells' nearest-fill value where there is one, the cells with any reached."""
+    pair, mean, reached = level
+    pair = F.max_pool2d(pair, 2, ceil_mode=True)
+    if mean is None:
+        return pair, None, F.max_pool2d(reached, 2, ceil_mode=True)
+    share = F.avg_pool2d(reached, 2, ceil_mode=True)
+    mean = F.avg_pool2d(mean, 2, ceil_mode=True) / share.clamp_min(1e-6)
+    return pair, mean, torch.sign(share)
 
 
-def dilate(x: torch.Tensor, steps: int) -> torch.Tensor:
-    """``steps`` fill steps of (near, far[, mean]): an unreached cell (0) takes the 3x3 max
-    of its neighbours in (near, far) and their mean in the third channel (unreached ones
-    hold 0, so only reached ones count)."""
+def dilate(level: Level, steps: int) -> Level:
+    """``steps`` fill steps: an unreached cell takes the 3x3 max of its reached
+    neighbours in (near, far) and their mean in the nearest fill (unreached ones hold 0,
+    so only reached ones count in the max, and the mean is the window's sum over its
+    count of reached cells)."""
+    pair, mean, reached = level
     for _ in range(steps):
-        r = torch.sign(x[:, 0:1])
-        grown = F.max_pool2d(x[:, :2] if x.shape[1] > 2 else x, 3, 1, 1)
-        if x.shape[1] > 2:
-            mean = mean_of_reached(x[:, 2:3], r, lambda t: F.avg_pool2d(
-                t, 3, 1, 1, count_include_pad=True))
-            grown = torch.cat([grown, mean], dim=1)
-        x = r * x + (1.0 - r) * grown
-    return x
+        unreached = 1.0 - reached
+        pair = pair + unreached * F.max_pool2d(pair, 3, 1, 1)
+        if mean is None:
+            reached = torch.sign(pair[:, 0:1])
+            continue
+        share = F.avg_pool2d(reached, 3, 1, 1, count_include_pad=True)
+        mean = mean + unreached * (F.avg_pool2d(mean, 3, 1, 1, count_include_pad=True)
+                                   / share.clamp_min(1e-6))
+        reached = torch.sign(share)
+    return pair, mean, reached
 
 
 def up_nearest(x: torch.Tensor, size) -> torch.Tensor:
@@ -258,6 +265,32 @@ class SelectHead(nn.Module):
         weights = one_sided_weights(self.logits(reduced, harmonic, near, far, image, mean),
                                     gate)
         return mix_fills(weights, harmonic, near, far, mean)
+
+    def flat(self, reduced: torch.Tensor, harmonic: torch.Tensor, near: torch.Tensor,
+             far: torch.Tensor, image: torch.Tensor, gate: torch.Tensor | None = None,
+             mean: torch.Tensor | None = None) -> torch.Tensor:
+        """:meth:`forward` for the inference graph, the same function: the pixels
+        flattened to (B, C, h w), the two 1x1 convolutions and the sums over the fills as
+        MatMuls. onnxruntime pads a convolution with a few channels to its blocked layout
+        of 8 or 16 and reorders around it; its MatMul takes the (C, h w) layout as it
+        is (about a third of the time for the two convolutions at 432x240)."""
+        b, _, h, w = harmonic.shape
+        n = h * w
+        hm = harmonic.clamp_min(1e-6).reshape(b, 1, n)
+        others = torch.cat([near, far, *([mean] if mean is not None else [])],
+                           dim=1).reshape(b, -1, n)
+        local = torch.cat([(others - hm) / hm, image.reshape(b, -1, n)], dim=1)
+        hidden = torch.relu(reduced.reshape(b, -1, n)
+                            + torch.matmul(self.local.weight[:, :, 0, 0], local))
+        logits = torch.matmul(self.out.weight[:, :, 0, 0], hidden) + self.out.bias[:, None]
+        e = torch.exp(logits.clamp(-40.0, 40.0))
+        ones = torch.ones(1, e.shape[1], dtype=e.dtype, device=e.device)
+        weights = e / (1.0 + torch.matmul(ones, e))
+        if gate is not None:
+            weights = weights * gate.reshape(b, 1, n)
+        h0 = harmonic.reshape(b, 1, n)
+        mixed = h0 + torch.matmul(ones, weights * (others - h0))
+        return mixed.reshape(b, 1, h, w)
 
     def logits(self, reduced: torch.Tensor, harmonic: torch.Tensor, near: torch.Tensor,
                far: torch.Tensor, image: torch.Tensor,

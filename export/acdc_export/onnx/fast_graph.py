@@ -307,8 +307,8 @@ class FastAcdcNet(nn.Module):
                                                self.select["steps"], inv,
                                                self.select["nearest"])
             image, gate = head_inputs(net_ir, self.ir_stats, self.select)
-            inv = self.select_head(self.upsample(self.select_reduce(x), net_size), inv, near,
-                                   far, image, gate, mean[0] if mean else None)
+            inv = self.select_head.flat(self.upsample(self.select_reduce(x), net_size), inv,
+                                        near, far, image, gate, mean[0] if mean else None)
         net = prior_residual_depth(self.prior, inv, neg_residual, negated=True, inverse=True)
         inv_up = net if k == 1 else upsample(net, size)
         if self.guide is not None and self.guide["full"]:
