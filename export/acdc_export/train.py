@@ -141,18 +141,22 @@ def provenance(data) -> dict:
     """What a model card needs to name the run's inputs, recorded in every checkpoint so
     that a card written later, on another machine, still has it: ``data_seed``, the seed
     in the data folder's ``splits.json`` (the simulator's, or the Middlebury set's), and
-    ``code_commit``, the short commit of the code the run (last) started from. Either is
-    None where it cannot be known (sequences given as a list; not a git checkout)."""
+    ``code_commit``, the short commit of the code the run (last) started from, with
+    "-dirty" when tracked files differed from it. Either is None where it cannot be
+    known (sequences given as a list; not a git checkout)."""
     seed = None
     if isinstance(data, (str, Path)):
         try:
             seed = json.loads((Path(data) / "splits.json").read_text()).get("seed")
         except (OSError, ValueError, AttributeError):
             seed = None
+    here = Path(__file__).resolve().parent
     try:
-        commit = subprocess.run(["git", "rev-parse", "--short", "HEAD"], capture_output=True,
-                                text=True, check=True, timeout=10,
-                                cwd=Path(__file__).resolve().parent).stdout.strip() or None
+        commit = subprocess.run(["git", "rev-parse", "--short=7", "HEAD"], capture_output=True,
+                                text=True, check=True, timeout=10, cwd=here).stdout.strip()
+        dirty = subprocess.run(["git", "diff", "--quiet", "HEAD"], capture_output=True,
+                               timeout=10, cwd=here).returncode != 0
+        commit = (f"{commit}-dirty" if dirty else commit) or None
     except (OSError, subprocess.SubprocessError):
         commit = None
     return {"data_seed": seed, "code_commit": commit}

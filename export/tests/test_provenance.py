@@ -27,8 +27,10 @@ torch.set_num_threads(1)
 
 def git_head() -> str | None:
     try:
-        return subprocess.run(["git", "rev-parse", "--short", "HEAD"], cwd=REPO, text=True,
-                              capture_output=True, check=True).stdout.strip()
+        head = subprocess.run(["git", "rev-parse", "--short=7", "HEAD"], cwd=REPO,
+                              text=True, capture_output=True, check=True).stdout.strip()
+        clean = subprocess.run(["git", "diff", "--quiet", "HEAD"], cwd=REPO).returncode == 0
+        return head if clean else f"{head}-dirty"
     except (OSError, subprocess.CalledProcessError):
         return None
 
