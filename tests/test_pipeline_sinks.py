@@ -99,6 +99,33 @@ def test_an_interrupted_png_leaves_no_trace_and_the_index_matches(tmp_path, monk
     assert rows == ["1,1.png", "3,3.png"] and sink.written == 2
 
 
+def test_a_ctrl_c_signal_inside_the_bookkeeping_waits_for_it(tmp_path):
+    """A real SIGINT that lands while the sink lists a written PNG in data.csv is raised
+    once the PNG is listed and counted, not between the two."""
+    import os
+    import signal
+
+    sink = DepthPngSink(tmp_path)
+    real_csv = sink._csv
+
+    class InterruptingCsv:
+        def write(self, text):
+            real_csv.write(text)
+            os.kill(os.getpid(), signal.SIGINT)  # Ctrl-C, between the line and the count
+
+        def flush(self):
+            real_csv.flush()
+
+    sink._csv = InterruptingCsv()
+    with pytest.raises(KeyboardInterrupt):
+        sink(completed(4, np.full((4, 6), 1.5)))
+    sink._csv = real_csv
+    sink.close()
+    rows = (tmp_path / "depth" / "data.csv").read_text().splitlines()[1:]
+    assert rows == ["4,4.png"] and sink.written == 1
+    assert sorted(p.name for p in (tmp_path / "depth").iterdir()) == ["4.png", "data.csv"]
+
+
 def test_a_background_sink_writes_every_frame_in_order_and_raises_its_errors(tmp_path):
     from acdc_edge.stream.sinks import BackgroundSink
 
