@@ -89,6 +89,49 @@ def test_holdout_blocks_put_the_asked_share_across_depth_edges():
     assert not none.any() and plain.sum() >= 0.1 * valid.sum()
 
 
+def test_blocks_across_an_edge_qualify_with_the_sensors_holes_along_it():
+    # a real sensor leaves a hole along a depth edge: here 2 px of every 12 px tile
+    # across it (83 % valid), under min_valid 0.95 and over edge_min_valid 0.8
+    h, w = 240, 424
+    depth = np.full((h, w), 2.0, np.float32)
+    depth[:, 200:] = 1.0
+    depth[:, 198:200] = 0.0  # the hole along the edge, inside the tiles of columns 192-203
+    valid = depth > 0
+    held, edges = holdout_blocks(valid, depth, HoldoutConfig(block=24, share=0.1,
+                                                             edge_share=0.5), 7)
+    b = 12
+    assert edges.sum() == (h // b) * (b * b - 2 * b)  # every tile across it, its valid px
+    assert not (held & ~valid).any()  # the sensor's own holes are never held out
+    # at edge_min_valid 0.9 no tile across the edge qualifies, and none is held out
+    held, edges = holdout_blocks(valid, depth, HoldoutConfig(
+        block=24, share=0.1, edge_share=0.5, edge_min_valid=0.9), 7)
+    assert not edges.any() and not held[:, 192:204].any()
+    for bad in (0.0, 1.5):
+        with pytest.raises(ValueError, match="edge_min_valid"):
+            HoldoutConfig(edge_min_valid=bad)
+
+
+def test_the_real_frames_hold_out_puts_about_half_across_depth_edges(shared_data):
+    folder = shared_data / "d435"
+    if not is_frame_folder(folder):
+        pytest.skip(f"{folder} holds no real frame (ir_on_left.png, depth_on.png)")
+    _, _, depth, _ = read_frame_folder(folder)
+    d = depth.astype(np.float32) * 0.001
+    shares = []
+    for i in range(4):
+        held, edges = holdout_blocks(depth > 0, d, HoldoutConfig(edge_share=0.5, seed=i), 0)
+        shares.append(edges.sum() / held.sum())
+        # each block across an edge spans more than the jump in its valid depth
+        b = 36  # 24 px at 848 wide, at 1280
+        for r in range(d.shape[0] // b):
+            for c in range(d.shape[1] // b):
+                tile = np.s_[r * b:(r + 1) * b, c * b:(c + 1) * b]
+                if edges[tile].any():
+                    lo, hi = np.percentile(d[tile][d[tile] > 0], [5, 95])
+                    assert hi > 1.25 * lo and (depth[tile] > 0).mean() >= 0.8
+    assert 0.4 < np.mean(shares) <= 0.55, shares
+
+
 def test_frame_folder_hold_out_on_the_real_d435_frame(shared_data, tmp_path):
     folder = shared_data / "d435"
     if not is_frame_folder(folder):

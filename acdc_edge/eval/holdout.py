@@ -41,6 +41,15 @@ class HoldoutConfig:
         share: blocks are added until this share of the valid pixels is held out.
         min_valid: a block qualifies when at least this share of it is valid.
         seed: the blocks of a frame depend on the seed and the frame's timestamp only.
+        edge_share: the share of the held-out pixels taken first from blocks across a
+            depth edge (where the frame's depth is given).
+        edge_jump: a block is across a depth edge when its valid depth spans more than
+            this ratio (95th over 5th percentile).
+        edge_min_valid: a block across a depth edge qualifies when at least this share
+            of it is valid. Lower than ``min_valid``: a real sensor leaves holes along
+            its depth edges, and on the real D435 frame only one 24 px block across an
+            edge is 95 % valid, 36 are 80 % valid. Only the valid pixels of a block are
+            held out and scored; the sensor's own holes in it stay holes.
     """
 
     block: int = 24
@@ -49,6 +58,7 @@ class HoldoutConfig:
     seed: int = 0
     edge_share: float = 0.0
     edge_jump: float = 1.25
+    edge_min_valid: float = 0.8
 
     def __post_init__(self) -> None:
         if self.block < 2 or not 0 < self.share < 1 or not 0 < self.min_valid <= 1:
@@ -56,6 +66,8 @@ class HoldoutConfig:
         if not 0 <= self.edge_share <= 1 or not self.edge_jump > 1:
             raise ValueError(f"need 0 <= edge_share <= 1 and edge_jump > 1, got "
                              f"{self.edge_share}, {self.edge_jump}")
+        if not 0 < self.edge_min_valid <= 1:
+            raise ValueError(f"need 0 < edge_min_valid <= 1, got {self.edge_min_valid}")
 
 
 def holdout_mask(valid: np.ndarray, config: HoldoutConfig, key: int) -> np.ndarray:
@@ -70,8 +82,9 @@ def holdout_blocks(valid: np.ndarray, depth: np.ndarray | None, config: HoldoutC
     bool. Blocks are tiles of ``config.block`` px (at 848 wide) that are at least
     ``min_valid`` valid. With ``edge_share`` > 0 and the frame's ``depth``, that share of
     the held-out pixels comes first from tiles across a depth edge: tiles whose valid
-    depth spans more than ``edge_jump`` (ratio of the 95th to the 5th percentile), the
-    holes where a fill must place an edge; the rest from any tile."""
+    depth spans more than ``edge_jump`` (ratio of the 95th to the 5th percentile) and
+    that are at least ``edge_min_valid`` valid, the holes where a fill must place an
+    edge; the rest from any tile at least ``min_valid`` valid."""
     h, w = valid.shape
     b = max(int(round(config.block * w / 848.0)), 2)
     rows, cols = h // b, w // b
@@ -79,19 +92,24 @@ def holdout_blocks(valid: np.ndarray, depth: np.ndarray | None, config: HoldoutC
     if rows == 0 or cols == 0:
         return mask, edges
     tiles = valid[:rows * b, :cols * b].reshape(rows, b, cols, b).mean(axis=(1, 3))
-    candidates = np.argwhere(tiles >= config.min_valid)
+    with_edges = config.edge_share > 0 and depth is not None
+    lowest = min(config.min_valid, config.edge_min_valid) if with_edges else config.min_valid
+    candidates = np.argwhere(tiles >= lowest)
     if len(candidates) == 0:
         return mask, edges
     rng = np.random.default_rng([config.seed, int(key) & 0xFFFFFFFF, int(key) >> 32])
     order = candidates[rng.permutation(len(candidates))]
+    share = tiles[order[:, 0], order[:, 1]]
     crossing = np.zeros(len(order), bool)
-    if config.edge_share > 0 and depth is not None:
+    if with_edges:
         crossing = np.array([_crosses_edge(depth[r * b:(r + 1) * b, c * b:(c + 1) * b],
                                            config.edge_jump) for r, c in order])
+        crossing &= share >= config.edge_min_valid
+    pick = {True: crossing, False: ~crossing & (share >= config.min_valid)}
     target = config.share * valid.sum()
     held = 0
     for is_edge, quota in ((True, config.edge_share * target), (False, target)):
-        for r, c in order[crossing == is_edge]:
+        for r, c in order[pick[is_edge]]:
             if held >= quota:
                 break
             tile = np.s_[r * b:(r + 1) * b, c * b:(c + 1) * b]
