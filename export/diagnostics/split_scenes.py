@@ -8,7 +8,14 @@ test split, the even ones train, and the last ``--val`` of those validate. Every
 mirror image of a scene lands in the same split.
 
     .venv/bin/python export/diagnostics/split_scenes.py out/active-middlebury-edgeholes \\
-        out/active-middlebury-edgeholes-split [--val 1]
+        out/active-middlebury-edgeholes-split [--val 1] [--add-train OTHER_SPLIT]
+
+``--add-train`` also links the training sequences of another split folder made the same
+way from a set of the same scenes (``out/active-middlebury-split``, the holes of the
+texture check alone), each under its name with ``--suffix`` (default ``_plain``), into
+the training split: one folder that trains on both kinds of holes, with the first set's
+validation and test scenes. Its training scenes must be the first set's, so that no
+test scene is trained on.
 """
 
 from __future__ import annotations
@@ -50,13 +57,41 @@ def split_by_scene(src: Path, dst: Path, val: int = 1) -> dict[str, list[str]]:
     return splits
 
 
+def add_training(dst: Path, other: Path, suffix: str = "_plain") -> list[str]:
+    """Links ``other``'s training sequences into the split folder ``dst`` as
+    ``<name><suffix>`` and adds them to its training split; returns their names.
+    SystemExit when ``other``'s training scenes are not ``dst``'s."""
+    info = json.loads((dst / "splits.json").read_text())
+    theirs = json.loads((other / "splits.json").read_text())
+    mine_ids = {info["scenes"][n] for n in info["train"]}
+    their_ids = {theirs["scenes"][n] for n in theirs.get("train", [])}
+    if not suffix or their_ids != mine_ids:
+        raise SystemExit(f"{other}: its training scenes {sorted(their_ids)} are not "
+                         f"{dst}'s {sorted(mine_ids)} (or --suffix is empty)")
+    added = []
+    for name in theirs["train"]:
+        link = dst / f"{name}{suffix}"
+        if not link.exists():
+            os.symlink((other / name).resolve(), link, target_is_directory=True)
+        added.append(link.name)
+        info["scenes"][link.name] = theirs["scenes"][name]
+    info["train"] = info["train"] + [n for n in added if n not in info["train"]]
+    (dst / "splits.json").write_text(json.dumps(info, indent=1))
+    return added
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("src", type=Path)
     ap.add_argument("dst", type=Path)
     ap.add_argument("--val", type=int, default=1, help="validation scenes (default 1)")
+    ap.add_argument("--add-train", type=Path, default=None, metavar="OTHER_SPLIT",
+                    help="also train on this split folder's training sequences")
+    ap.add_argument("--suffix", default="_plain", help="their names' suffix (_plain)")
     args = ap.parse_args()
     splits = split_by_scene(args.src, args.dst, args.val)
+    if args.add_train is not None:
+        splits["train"] += add_training(args.dst, args.add_train, args.suffix)
     for kind, names in splits.items():
         print(f"{kind}: {len(names)} sequences")
 
