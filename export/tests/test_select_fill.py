@@ -147,8 +147,10 @@ def test_a_head_with_the_nearest_fill_chooses_it_and_needs_it():
     assert torch.equal(head(reduced, h, near, far, ir, mean=mean), h)
     with pytest.raises(ValueError, match="the nearest fill must be given"):
         head(reduced, h, near, far, ir)
-    with pytest.raises(ValueError, match="the nearest fill must be given not"):
+    with pytest.raises(ValueError, match="the nearest fill must not be given"):
         SelectHead(6, 4, init=4.0)(reduced, h, near, far, ir, mean=mean)
+    with pytest.raises(ValueError, match="the nearest fill must be given"):
+        head.flat(reduced, h, near, far, ir)
     # the mix: harmonic + the weights times each fill's difference to it
     w = torch.tensor([0.1, 0.2, 0.3]).view(1, 3, 1, 1).expand(1, 3, 5, 7)
     torch.testing.assert_close(mix_fills(w, h, near, far, mean),

@@ -13,10 +13,10 @@ same steps, :func:`one_sided_fills`): the nearest samples' depth, which keeps th
 depth of a textured surface (foliage, clutter) that a smooth fill blends away.
 
 ``SelectHead`` predicts, per pixel at the network's resolution, softmax weights over the
-three fills (harmonic, foreground, background) from the decoder's finest features, the
-two one-sided fills' relative differences to the harmonic one and the IR image: the
-network's job becomes a choice, which side of the edge a pixel is on, instead of the
-regression of a depth residual. Its last convolution starts at zero weights and the
+three fills (harmonic, foreground, background; four with the nearest fill) from the
+decoder's finest features, the other fills' relative differences to the harmonic one and
+the IR image: the network's job becomes a choice, which side of the edge a pixel is on,
+instead of the regression of a depth residual. Its last convolution starts at zero weights and the
 one-sided fills' logits at -init, so the untrained head answers nearly the harmonic
 prior; ``switch_off`` makes the harmonic weight exactly 1 (the learned part off, the
 prior alone).
@@ -266,6 +266,14 @@ class SelectHead(nn.Module):
                                     gate)
         return mix_fills(weights, harmonic, near, far, mean)
 
+    def check_fills(self, mean: torch.Tensor | None) -> None:
+        """ValueError unless the nearest fill ``mean`` is given exactly when the head has
+        it."""
+        if (mean is not None) != (NEAREST in self.fills):
+            raise ValueError(f"this head chooses between {self.fills}: the nearest fill "
+                             f"must {'' if NEAREST in self.fills else 'not '}be given "
+                             "(one_sided_fills(..., nearest=True))")
+
     def flat(self, reduced: torch.Tensor, harmonic: torch.Tensor, near: torch.Tensor,
              far: torch.Tensor, image: torch.Tensor, gate: torch.Tensor | None = None,
              mean: torch.Tensor | None = None) -> torch.Tensor:
@@ -274,6 +282,7 @@ class SelectHead(nn.Module):
         MatMuls. onnxruntime pads a convolution with a few channels to its blocked layout
         of 8 or 16 and reorders around it; its MatMul takes the (C, h w) layout as it
         is (about a third of the time for the two convolutions at 432x240)."""
+        self.check_fills(mean)
         b, _, h, w = harmonic.shape
         n = h * w
         hm = harmonic.clamp_min(1e-6).reshape(b, 1, n)
@@ -298,10 +307,7 @@ class SelectHead(nn.Module):
         """(B, 2 or 3, h, w): the other fills' logits relative to the harmonic one's;
         ``image``: :func:`image_features`; ``mean``: the nearest fill, given exactly when
         the head has it. ValueError otherwise."""
-        if (mean is not None) != (NEAREST in self.fills):
-            raise ValueError(f"this head chooses between {self.fills}: the nearest fill "
-                             f"must be given {'' if NEAREST in self.fills else 'not '}"
-                             "(one_sided_fills(..., nearest=True))")
+        self.check_fills(mean)
         h = harmonic.clamp_min(1e-6)
         others = torch.cat([near, far, *([mean] if mean is not None else [])], dim=1)
         local = torch.cat([(others - h) / h, image], dim=1)
