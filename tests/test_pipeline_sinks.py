@@ -100,10 +100,13 @@ def test_an_interrupted_png_leaves_no_trace_and_the_index_matches(tmp_path, monk
 
 
 def test_a_ctrl_c_signal_inside_the_bookkeeping_waits_for_it(tmp_path):
-    """A real SIGINT that lands while the sink lists a written PNG in data.csv is raised
-    once the PNG is listed and counted, not between the two."""
+    """A real SIGINT that lands while the sink lists a written PNG in data.csv, in the
+    pipeline's delivery of a frame, is raised once the PNG is listed and counted, not
+    between the two."""
     import os
     import signal
+
+    from acdc_edge.stream.pipeline import deliver
 
     sink = DepthPngSink(tmp_path)
     real_csv = sink._csv
@@ -118,7 +121,7 @@ def test_a_ctrl_c_signal_inside_the_bookkeeping_waits_for_it(tmp_path):
 
     sink._csv = InterruptingCsv()
     with pytest.raises(KeyboardInterrupt):
-        sink(completed(4, np.full((4, 6), 1.5)))
+        deliver(completed(4, np.full((4, 6), 1.5)), [sink])
     sink._csv = real_csv
     sink.close()
     rows = (tmp_path / "depth" / "data.csv").read_text().splitlines()[1:]

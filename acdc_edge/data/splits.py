@@ -9,10 +9,21 @@ split in a folder, ``<root>/<split>/<seq>``.
 
 from __future__ import annotations
 
+import json
 from pathlib import Path
 
 from acdc_edge.data import layout as L
 from acdc_edge.data.reader import list_sequences, read_splits
+
+
+def dataset_seed(root: str | Path) -> int | None:
+    """The seed a dataset was written with (``seed`` in its splits.json, as ``acdc-edge
+    synth`` writes it), or None where there is no readable splits.json or no seed."""
+    try:
+        seed = json.loads((Path(root) / L.SPLITS).read_text()).get("seed")
+    except (OSError, ValueError, AttributeError):
+        return None
+    return seed if isinstance(seed, int) and not isinstance(seed, bool) else None
 
 
 def split_sequences(root: str | Path, split: str | None) -> list[Path]:

@@ -19,7 +19,9 @@ to its completed depth, and reports a status line while it runs.
 
 from __future__ import annotations
 
+import contextlib
 import logging
+import signal
 import threading
 import time
 from collections import Counter
@@ -155,16 +157,42 @@ class PipelineStats:
         }
 
 
+@contextlib.contextmanager
+def deferred_interrupt():
+    """SIGINT held back while the block runs: a Ctrl-C that lands inside is handed to the
+    handler that was in place (Python's raises KeyboardInterrupt) as the block ends, so a
+    sink's file and its bookkeeping are never split. Only the main thread can set a
+    handler (and only there does Python raise KeyboardInterrupt); elsewhere a plain
+    block."""
+    if (threading.current_thread() is not threading.main_thread()
+            or signal.getsignal(signal.SIGINT) is None):  # None: a handler set outside Python
+        yield
+        return
+    caught = []
+    previous = signal.signal(signal.SIGINT, lambda signum, frame: caught.append(frame))
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGINT, previous)
+        if caught and callable(previous):
+            previous(signal.SIGINT, caught[0])
+        elif caught and previous == signal.SIG_DFL:
+            signal.raise_signal(signal.SIGINT)
+
+
 def deliver(done: CompletedFrame, sinks: list[Callable[[CompletedFrame], None]]) -> None:
-    """``done`` to every sink in order. A KeyboardInterrupt raised in one of them is held
-    until the rest have the frame, then raised (the depth PNGs, the preview and a bag
-    end on the same frame); any other error propagates at once."""
+    """``done`` to every sink in order (the depth PNGs, the preview and a bag end on the
+    same frame, each with its bookkeeping whole). A Ctrl-C that lands meanwhile waits
+    until every sink has the frame (:func:`deferred_interrupt`); a KeyboardInterrupt that
+    a sink raises itself is held until the rest have it, then raised; any other error
+    propagates at once."""
     interrupted = None
-    for sink in sinks:
-        try:
-            sink(done)
-        except KeyboardInterrupt as exc:
-            interrupted = interrupted or exc
+    with deferred_interrupt():
+        for sink in sinks:
+            try:
+                sink(done)
+            except KeyboardInterrupt as exc:
+                interrupted = interrupted or exc
     if interrupted is not None:
         raise interrupted
 

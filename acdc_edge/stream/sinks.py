@@ -7,11 +7,9 @@ what a sink has written is complete on disk after each call, so a run that stops
 
 from __future__ import annotations
 
-import contextlib
 import logging
 import os
 import queue
-import signal
 import sys
 import threading
 from pathlib import Path
@@ -30,28 +28,6 @@ def depth_to_mm(depth_m: np.ndarray) -> np.ndarray:
     mm = np.round(np.asarray(depth_m, np.float64) * 1000.0)
     mm[~np.isfinite(mm) | (mm < 0) | (mm > 65535)] = 0
     return mm.astype(np.uint16)
-
-
-@contextlib.contextmanager
-def deferred_interrupt():
-    """SIGINT held back while the block runs: a Ctrl-C that lands inside is handed to the
-    handler that was in place (Python's raises KeyboardInterrupt) as the block ends, so a
-    file and its bookkeeping are never split. Only the main thread can set a handler
-    (and only there does Python raise KeyboardInterrupt); elsewhere a plain block."""
-    if (threading.current_thread() is not threading.main_thread()
-            or signal.getsignal(signal.SIGINT) is None):  # None: a handler set outside Python
-        yield
-        return
-    caught = []
-    previous = signal.signal(signal.SIGINT, lambda signum, frame: caught.append(frame))
-    try:
-        yield
-    finally:
-        signal.signal(signal.SIGINT, previous)
-        if caught and callable(previous):
-            previous(signal.SIGINT, caught[0])
-        elif caught and previous == signal.SIG_DFL:
-            signal.raise_signal(signal.SIGINT)
 
 
 class PngSeriesSink:
@@ -81,22 +57,20 @@ class PngSeriesSink:
         name = f"{int(done.frame.timestamp_ns)}.png"
         path = self.folder / name
         tmp = path.with_name(name + ".tmp.png")
-        # a Ctrl-C waits for the frame's PNG and its line in data.csv (a few ms); an
-        # interrupt raised inside (by a callee) still leaves no half of it
-        with deferred_interrupt():
-            try:
-                if not cv2.imwrite(str(tmp), img):
-                    raise OSError(f"could not write {path}")
-                os.replace(tmp, path)  # never a half-written PNG under the final name
-            finally:
-                # decided by what is on disk: either no trace of this frame or its PNG
-                # listed in data.csv and counted
-                if tmp.exists():
-                    tmp.unlink()
-                elif path.exists():
-                    self._csv.write(f"{int(done.frame.timestamp_ns)},{name}\n")
-                    self._csv.flush()
-                    self.written += 1
+        try:
+            if not cv2.imwrite(str(tmp), img):
+                raise OSError(f"could not write {path}")
+            os.replace(tmp, path)  # never a half-written PNG under the final name
+        finally:
+            # decided by what is on disk, so an interrupt raised anywhere in the try leaves
+            # either no trace of this frame or its PNG listed in data.csv and counted (a
+            # Ctrl-C from the keyboard waits for the whole delivery: stream.pipeline.deliver)
+            if tmp.exists():
+                tmp.unlink()
+            elif path.exists():
+                self._csv.write(f"{int(done.frame.timestamp_ns)},{name}\n")
+                self._csv.flush()
+                self.written += 1
 
     def close(self) -> None:
         if not self._csv.closed:

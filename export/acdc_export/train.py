@@ -26,6 +26,7 @@ from torch.nn.parallel import DistributedDataParallel
 from torch.utils.data import DataLoader, DistributedSampler
 
 from acdc_edge.data import train_val_sequences
+from acdc_edge.data.splits import dataset_seed
 from acdc_edge.eval import DepthMetrics
 from acdc_export.config import make_conf
 from acdc_export.data import ActiveFrames, undo_augmentation
@@ -144,21 +145,17 @@ def provenance(data) -> dict:
     ``code_commit``, the short commit of the code the run (last) started from, with
     "-dirty" when tracked files differed from it. Either is None where it cannot be
     known (sequences given as a list; not a git checkout)."""
-    seed = None
-    if isinstance(data, (str, Path)):
-        try:
-            seed = json.loads((Path(data) / "splits.json").read_text()).get("seed")
-        except (OSError, ValueError, AttributeError):
-            seed = None
+    seed = dataset_seed(data) if isinstance(data, (str, Path)) else None
     here = Path(__file__).resolve().parent
     try:
         commit = subprocess.run(["git", "rev-parse", "--short=7", "HEAD"], capture_output=True,
                                 text=True, check=True, timeout=10, cwd=here).stdout.strip()
-        dirty = subprocess.run(["git", "diff", "--quiet", "HEAD"], capture_output=True,
-                               timeout=10, cwd=here).returncode != 0
-        commit = (f"{commit}-dirty" if dirty else commit) or None
+        # git diff --quiet: 0 the same, 1 different, anything else unknown
+        diff = subprocess.run(["git", "diff", "--quiet", "HEAD"], capture_output=True,
+                              timeout=10, cwd=here).returncode
     except (OSError, subprocess.SubprocessError):
-        commit = None
+        return {"data_seed": seed, "code_commit": None}
+    commit = {0: commit, 1: f"{commit}-dirty"}.get(diff) if commit else None
     return {"data_seed": seed, "code_commit": commit}
 
 

@@ -42,6 +42,8 @@ def test_provenance_reads_the_folders_seed_and_the_codes_commit(tmp_path):
     (tmp_path / "splits.json").write_text("{not json")
     assert provenance(tmp_path)["data_seed"] is None
     assert provenance(tmp_path / "absent")["data_seed"] is None
+    (tmp_path / "splits.json").write_text(json.dumps({"seed": "7"}))
+    assert provenance(tmp_path)["data_seed"] is None  # not a seed
     assert provenance(([], []))["data_seed"] is None  # sequences given as lists
 
 

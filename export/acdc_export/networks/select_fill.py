@@ -42,11 +42,6 @@ FILLS = ("harmonic", "foreground", "background")
 NEAREST = "nearest"  # the fourth fill of a head with select.nearest
 
 
-def head_fills(nearest: bool) -> tuple[str, ...]:
-    """The fills a head chooses between, the harmonic one first."""
-    return (*FILLS, NEAREST) if nearest else FILLS
-
-
 def check_select(value) -> dict | None:
     """``model.select`` as {"levels": n >= 1 max-pyramid levels, "steps": n >= 1 dilation
     steps per level, "hidden": channels >= 1, "init": how far below the harmonic fill's
@@ -245,7 +240,7 @@ class SelectHead(nn.Module):
     def __init__(self, channels: int, hidden: int, init: float, texture: bool = False,
                  nearest: bool = False):
         super().__init__()
-        self.fills = head_fills(nearest)
+        self.fills = (*FILLS, NEAREST) if nearest else FILLS  # the harmonic one first
         self.reduce = nn.Conv2d(channels, hidden, 1)
         self.local = nn.Conv2d(len(self.fills) + int(texture), hidden, 1, bias=False)
         self.out = nn.Conv2d(hidden, len(self.fills) - 1, 1)

@@ -12,6 +12,7 @@ import onnx
 from torch import nn
 
 from acdc_edge.contract import CARD_PREFIX, CONTRACT_VERSION, SIZE_MULTIPLE
+from acdc_edge.data.splits import dataset_seed
 from acdc_export import __version__
 
 
@@ -30,10 +31,7 @@ def model_card(
     # checkpoint older than that, where the folder is on this machine
     data_seed = data.get("data_seed") if isinstance(data, dict) else None
     if isinstance(data, dict) and "data_seed" not in data and data.get("root"):
-        try:
-            data_seed = json.loads((Path(data["root"]) / "splits.json").read_text()).get("seed")
-        except (OSError, ValueError):
-            pass
+        data_seed = dataset_seed(data["root"])
     card = {
         "contract": CONTRACT_VERSION,
         "version": f"acdc-export {__version__}",
