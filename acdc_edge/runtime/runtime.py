@@ -25,7 +25,11 @@ centred in it, :mod:`acdc_edge.runtime.framing`; the feeds are built in
 - ``window``      (4,) int64, ``[top, left, height, width]``: the caller's frame in the
   model's.
 
-Output: ``depth_out`` (1, 1, height, width) float32, depth in metres on ``window``. The
+Output: ``depth_out`` (1, 1, height, width) float32, depth in metres on ``window``, and
+optionally ``confidence_out`` of the same shape in [0, 1]. A graph with the confidence may
+hold the bool switch ``with_confidence`` (an overridable initializer, default True):
+``complete`` feeds it False unless asked for the confidence, so that the confidence's own
+operators do not run (``confidence_on_demand``; ``acdc_edge.contract``). The
 conversions (uint8 / uint16 to float, the depth scale) and the crop run inside the
 graph, next to the network's first and last layers, so ``complete`` makes no full-frame
 numpy pass on an 832x480 frame and only same-dtype copies on an 848x480 one
@@ -78,7 +82,7 @@ from typing import Any
 
 import numpy as np
 
-from acdc_edge.contract import SIZE_MULTIPLE
+from acdc_edge.contract import CONFIDENCE_SWITCH, SIZE_MULTIPLE
 from acdc_edge.runtime.feeds import FeedBuilder, warm_up_feeds
 from acdc_edge.runtime.frame_checks import DEFAULT_DEPTH_SCALE
 from acdc_edge.runtime.framing import Framing
@@ -89,6 +93,7 @@ from acdc_edge.runtime.session import (
     OUTPUT_NAME,
     check_contract,
     check_fixed_size,
+    check_switch,
     check_output,
     one_line,
     open_session,
@@ -105,6 +110,8 @@ log = logging.getLogger(__name__)
 DEFAULT_INPUT_SIZE = (480, 832)  # (H, W) warm-up size of a symbolic graph
 DEFAULT_DEPTH_RANGE = (0.3, 20.0)  # metres, the network's (DESIGN): a card without one
 # providers on which binding inputs/outputs avoids host<->device staging per call
+_SWITCH_OFF = np.zeros(1, dtype=bool)  # the confidence switch's feed when not asked for
+_SWITCH_OFF.flags.writeable = False
 _IO_BINDING_PROVIDERS = {"TensorrtExecutionProvider", "CUDAExecutionProvider"}
 
 
@@ -183,6 +190,8 @@ class AcdcRuntime:
         self._use_io_binding = self.providers[0] in _IO_BINDING_PROVIDERS
         names = {o.name for o in self._session.get_outputs()}
         self._outputs = (OUTPUT_NAME,) + ((CONFIDENCE_NAME,) if CONFIDENCE_NAME in names else ())
+        # True: the graph skips its confidence's operators when fed False (checked at load)
+        self.confidence_on_demand = check_switch(self._session, self.model_path)
         lo, hi = self.model_card.get("depth_range") or DEFAULT_DEPTH_RANGE
         self._depth_range = (float(lo), float(hi))
         self._timings = StageTimings()
@@ -327,7 +336,11 @@ class AcdcRuntime:
 
     def _run(self, feeds: dict[str, np.ndarray],
              outputs: Sequence[str] = (OUTPUT_NAME,)) -> list[np.ndarray]:
-        """The session's answers for ``outputs`` (names of the contract's outputs)."""
+        """The session's answers for ``outputs`` (names of the contract's outputs); on a
+        graph with the confidence switch, the switch off unless the confidence is asked
+        for."""
+        if self.confidence_on_demand and CONFIDENCE_NAME not in outputs:
+            feeds = {**feeds, CONFIDENCE_SWITCH: _SWITCH_OFF}
         try:
             if not self._use_io_binding:
                 return self._session.run(list(outputs), feeds)
@@ -376,6 +389,13 @@ class AcdcRuntime:
         for name, out in zip(self._outputs, outs, strict=True):
             check_output(self.model_path, out, probe.answer, probe.asked, name)
         out = outs[0]
+        if self.confidence_on_demand:
+            alone = self._run(probe.feeds)[0]
+            if not np.array_equal(alone, out):
+                raise ValueError(
+                    f"model {self.model_path}: its depth_out changes when its "
+                    f"{CONFIDENCE_SWITCH!r} switch is off (by up to "
+                    f"{float(np.max(np.abs(alone - out))):.3g} m); the model is broken")
         metres = probe.units.astype(np.float32) * np.float32(0.001)
         measured = probe.units > 0
         self.keeps_sensor_depth = bool(np.array_equal(out[0, 0][measured], metres[measured]))

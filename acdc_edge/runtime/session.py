@@ -29,6 +29,7 @@ from onnxruntime.capi import onnxruntime_pybind11_state as ort_errors
 from acdc_edge.contract import (
     CARD_PREFIX,
     CONFIDENCE_NAME,
+    CONFIDENCE_SWITCH,
     CONTRACT_INPUTS,
     CONTRACT_VERSION,
     OUTPUT_NAME,
@@ -140,7 +141,7 @@ def resolve_providers(providers: str | Sequence[str]) -> tuple[list[str], bool]:
 
 def session_options(threads: int | None, spin: bool) -> ort.SessionOptions:
     """Sequential execution, ``threads`` intra-op threads (None: onnxruntime's choice,
-    one per physical core), worker spinning on or off."""
+    one per physical core), worker spinning on or off, onnxruntime's log at errors."""
     if threads is not None:
         if isinstance(threads, bool) or not isinstance(threads, (int, np.integer)):
             raise TypeError(f"threads must be a positive int or None, got {threads!r}")
@@ -149,6 +150,10 @@ def session_options(threads: int | None, spin: bool) -> ort.SessionOptions:
     if not isinstance(spin, (bool, np.bool_)):
         raise TypeError(f"spin must be True or False, got {spin!r}")
     options = ort.SessionOptions()
+    # onnxruntime's own errors only: its warnings at load are about the graph's form (a
+    # confidence switch that is an input, so not folded as a constant, is one), not
+    # about the caller's; a provider that does not initialise is logged here
+    options.log_severity_level = 3
     options.graph_optimization_level = ort.GraphOptimizationLevel.ORT_ENABLE_ALL
     options.execution_mode = ort.ExecutionMode.ORT_SEQUENTIAL
     options.inter_op_num_threads = 1
@@ -290,6 +295,23 @@ def check_fixed_size(path: Path, size: tuple[int, int], card: dict[str, Any],
             f"model {path}: fixed input {size[1]}x{size[0]} is not a multiple of "
             f"{multiple} (the network's stride); re-export it at a multiple of {multiple}"
         )
+
+
+def check_switch(session: ort.InferenceSession, path: Path) -> bool:
+    """Whether the graph holds the confidence switch ``with_confidence`` (the contract's
+    optional bool (1,) overridable initializer, :mod:`acdc_edge.contract`); ValueError
+    for one of another type or shape, or in a graph without ``confidence_out``."""
+    switch = next((i for i in session.get_overridable_initializers()
+                   if i.name == CONFIDENCE_SWITCH), None)
+    if switch is None:
+        return False
+    if switch.type != "tensor(bool)" or list(switch.shape) != [1]:
+        raise ValueError(f"model {path}: its {CONFIDENCE_SWITCH!r} switch must be a bool "
+                         f"(1,) tensor, got {switch.type} {list(switch.shape)}")
+    if CONFIDENCE_NAME not in {o.name for o in session.get_outputs()}:
+        raise ValueError(f"model {path} has a {CONFIDENCE_SWITCH!r} switch but no "
+                         f"{CONFIDENCE_NAME!r} output")
+    return True
 
 
 def check_output(path: Path, out: np.ndarray, size: tuple[int, int],

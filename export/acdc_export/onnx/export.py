@@ -192,13 +192,14 @@ def to_fp16(proto: onnx.ModelProto) -> onnx.ModelProto:
 
 
 def _toposort(graph: onnx.GraphProto) -> None:
-    """Reorder ``graph.node`` so that every node comes after the producers of its inputs."""
+    """Reorder ``graph.node`` so that every node comes after the producers of its inputs,
+    the values its subgraphs (an ``If``'s branches) read from this graph included."""
     ready = {i.name for i in graph.input} | {i.name for i in graph.initializer} | {""}
     pending, ordered = list(graph.node), []
     while pending:
         rest = []
         for node in pending:
-            if all(name in ready for name in node.input):
+            if all(name in ready for name in (*node.input, *outer_reads(node))):
                 ordered.append(node)
                 ready.update(node.output)
             else:
@@ -208,6 +209,20 @@ def _toposort(graph: onnx.GraphProto) -> None:
         pending = rest
     del graph.node[:]
     graph.node.extend(ordered)
+
+
+def outer_reads(node: onnx.NodeProto) -> set[str]:
+    """The values ``node``'s subgraphs read that they do not make themselves (from the
+    graph around: an ``If``'s branches see the outer scope)."""
+    reads: set[str] = set()
+    for attr in node.attribute:
+        for sub in ([attr.g] if attr.HasField("g") else []) + list(attr.graphs):
+            made = {i.name for i in sub.input} | {i.name for i in sub.initializer}
+            for inner in sub.node:
+                reads |= {x for x in (*inner.input, *outer_reads(inner))
+                          if x and x not in made}
+                made.update(inner.output)
+    return reads
 
 
 def export_onnx(

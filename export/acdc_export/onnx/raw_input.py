@@ -19,6 +19,13 @@ graph, where onnxruntime runs them beside the first and last layers:
   model's; the answer ``depth_out`` is that window, (1, 1, height, width) float32 metres
   (one Slice, into onnxruntime's arena: no page faults on a fresh array per call).
 
+With the confidence output, the operators that only it needs (its reach, agreement,
+upsampling and window: about a tenth of the graph's nodes and of its time) run inside an
+``If`` on ``with_confidence``, a bool initializer the caller may override
+(:func:`confidence_on_demand`): onnxruntime runs every node of a graph whichever outputs
+are asked for, so the runtime feeds False when the caller does not want the confidence,
+and the depth costs what a graph without it costs.
+
 The centring and padding stay in the runtime, on the raw dtypes: a frame of the model's
 size needs none (the session reads the caller's own arrays), and onnxruntime has no
 uint16 Pad, so padding in the graph would pad float32 after the conversion (more memory
@@ -33,7 +40,7 @@ import numpy as np
 import onnx
 from onnx import TensorProto, helper, numpy_helper
 
-from acdc_edge.contract import CONFIDENCE_NAME, OUTPUT_NAME
+from acdc_edge.contract import CONFIDENCE_NAME, CONFIDENCE_SWITCH, OUTPUT_NAME
 
 _PREFIX = "net/"  # the wrapped network's own input / output names
 
@@ -95,8 +102,62 @@ def raw_input_graph(net: onnx.ModelProto) -> onnx.ModelProto:
     body = list(graph.node)
     del graph.node[:]
     graph.node.extend(pre + body + post)
+    if CONFIDENCE_NAME in outputs:
+        confidence_on_demand(graph)
     onnx.checker.check_model(model)
     return model
+
+
+def confidence_on_demand(graph: onnx.GraphProto) -> int:
+    """Moves the nodes that only ``confidence_out`` needs into the then-branch of an
+    ``If`` on a new bool (1,) input ``with_confidence`` whose initializer (True) is its
+    default; the else-branch answers a (1, 1, 1, 1) zero. The nodes keep their order and
+    read the values of the graph around them (an ``If``'s branches see the outer scope),
+    so with the switch on the outputs are the same bit for bit, and ``depth_out`` is
+    with it off. Returns the number of nodes moved. ValueError for a graph without both
+    outputs or that holds the switch already."""
+    names = [o.name for o in graph.output]
+    if OUTPUT_NAME not in names or CONFIDENCE_NAME not in names:
+        raise ValueError(f"confidence_on_demand needs the outputs {OUTPUT_NAME!r} and "
+                         f"{CONFIDENCE_NAME!r}, got {names}")
+    if any(i.name == CONFIDENCE_SWITCH for i in graph.input):
+        raise ValueError(f"the graph has an input {CONFIDENCE_SWITCH!r} already")
+    nodes = list(graph.node)
+    own_ids = _needed(nodes, CONFIDENCE_NAME) - _needed(nodes, OUTPUT_NAME)
+    own = [x for i, x in enumerate(nodes) if i in own_ids]
+    inner = CONFIDENCE_NAME + "/then"
+    for node in own:
+        node.output[:] = [inner if x == CONFIDENCE_NAME else x for x in node.output]
+    n = helper.make_node
+    then_branch = helper.make_graph(
+        own, "confidence", [], [helper.make_tensor_value_info(inner, TensorProto.FLOAT, None)])
+    skipped = CONFIDENCE_NAME + "/skipped"
+    zero = helper.make_tensor("zero", TensorProto.FLOAT, [1, 1, 1, 1], [0.0])
+    else_branch = helper.make_graph(
+        [n("Constant", [], [skipped], value=zero)], "no_confidence", [],
+        [helper.make_tensor_value_info(skipped, TensorProto.FLOAT, None)])
+    kept = [x for i, x in enumerate(nodes) if i not in own_ids]
+    del graph.node[:]
+    graph.node.extend(kept + [n("If", [CONFIDENCE_SWITCH], [CONFIDENCE_NAME],
+                                name="confidence_on_demand", then_branch=then_branch,
+                                else_branch=else_branch)])
+    graph.input.append(helper.make_tensor_value_info(CONFIDENCE_SWITCH, TensorProto.BOOL, [1]))
+    graph.initializer.append(numpy_helper.from_array(np.array([True]), CONFIDENCE_SWITCH))
+    return len(own)
+
+
+def _needed(nodes: list, output: str) -> set[int]:
+    """The indices in ``nodes`` of those ``output`` depends on (its producer and
+    theirs)."""
+    producer = {o: i for i, node in enumerate(nodes) for o in node.output}
+    seen: set[int] = set()
+    stack = [output]
+    while stack:
+        i = producer.get(stack.pop())
+        if i is not None and i not in seen:
+            seen.add(i)
+            stack.extend(nodes[i].input)
+    return seen
 
 
 def _rename(graph: onnx.GraphProto, names: dict[str, str]) -> None:
