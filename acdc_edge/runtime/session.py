@@ -300,7 +300,9 @@ def check_fixed_size(path: Path, size: tuple[int, int], card: dict[str, Any],
 def check_switch(session: ort.InferenceSession, path: Path) -> bool:
     """Whether the graph holds the confidence switch ``with_confidence`` (the contract's
     optional bool (1,) overridable initializer, :mod:`acdc_edge.contract`); ValueError
-    for one of another type or shape, or in a graph without ``confidence_out``."""
+    for one of another type or shape. A graph whose ``confidence_out`` was cut off
+    (edited by hand) may still hold it: then it is fed False on every call, and the
+    branch that no output reads does not run."""
     switch = next((i for i in session.get_overridable_initializers()
                    if i.name == CONFIDENCE_SWITCH), None)
     if switch is None:
@@ -308,9 +310,6 @@ def check_switch(session: ort.InferenceSession, path: Path) -> bool:
     if switch.type != "tensor(bool)" or list(switch.shape) != [1]:
         raise ValueError(f"model {path}: its {CONFIDENCE_SWITCH!r} switch must be a bool "
                          f"(1,) tensor, got {switch.type} {list(switch.shape)}")
-    if CONFIDENCE_NAME not in {o.name for o in session.get_outputs()}:
-        raise ValueError(f"model {path} has a {CONFIDENCE_SWITCH!r} switch but no "
-                         f"{CONFIDENCE_NAME!r} output")
     return True
 
 

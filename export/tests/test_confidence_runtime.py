@@ -173,11 +173,6 @@ def test_a_bad_confidence_switch_is_refused_at_load_naming_it(models, tmp_path):
         (inp,) = [i for i in graph.input if i.name == CONFIDENCE_SWITCH]
         inp.CopyFrom(helper.make_tensor_value_info(CONFIDENCE_SWITCH, TensorProto.BOOL, [2]))
 
-    def without_output(graph):
-        graph.input.append(helper.make_tensor_value_info(CONFIDENCE_SWITCH, TensorProto.BOOL,
-                                                         [1]))
-        graph.initializer.append(numpy_helper.from_array(np.array([True]), CONFIDENCE_SWITCH))
-
     def depth_reads_it(graph):  # depth_out + confidence_out: changes with the switch off
         (last,) = [n for n in graph.node if OUTPUT_NAME in n.output]
         last.output[:] = ["depth_before"]
@@ -187,13 +182,31 @@ def test_a_bad_confidence_switch_is_refused_at_load_naming_it(models, tmp_path):
     path = str(models[0].path)
     with pytest.raises(ValueError, match=r"'with_confidence' switch must be a bool \(1,\)"):
         AcdcRuntime(_edited(path, tmp_path / "wide.onnx", two_wide))
-    with pytest.raises(ValueError, match="has a 'with_confidence' switch but no "
-                                         "'confidence_out' output"):
-        AcdcRuntime(_edited(str(models[1].path), tmp_path / "bare.onnx", without_output))
     with pytest.raises(ValueError, match="its depth_out changes when its 'with_confidence' "
                                          "switch is off"):
         AcdcRuntime(_edited(path, tmp_path / "reads.onnx", depth_reads_it))
     assert onnx.load(path).graph.node  # the model itself untouched
+
+
+def test_a_graph_whose_confidence_output_was_cut_off_runs_with_the_switch_off(models,
+                                                                            tmp_path):
+    """The confidence output removed by hand, the If left in the graph: it loads as a
+    model without a confidence, and the branch no output reads is switched off."""
+    def cut(graph):
+        keep = [o for o in graph.output if o.name == OUTPUT_NAME]
+        del graph.output[:]
+        graph.output.extend(keep)
+
+    rt = AcdcRuntime(_edited(str(models[0].path), tmp_path / "cut.onnx", cut), threads=1)
+    assert rt.confidence_on_demand and not rt.has_confidence
+    rt._session = _Recorder(rt._session)
+    ir = np.full(SIZE, 90, np.uint8)
+    depth = np.full(SIZE, 2000, np.uint16)
+    depth[20:60, 40:120] = 0
+    dense = rt.complete(ir, depth)
+    np.testing.assert_array_equal(dense, AcdcRuntime(models[0].path, threads=1)
+                                  .complete(ir, depth))
+    assert rt._session.fed[0][1][CONFIDENCE_SWITCH].tolist() == [False]
 
 
 def test_the_toposort_puts_what_a_branch_reads_before_the_if():
