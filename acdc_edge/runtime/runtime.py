@@ -285,13 +285,22 @@ class AcdcRuntime:
         depth: np.ndarray,
         landmarks: np.ndarray | None = None,
         depth_scale: float | None = None,
+        return_confidence: bool = False,
     ) -> dict[str, np.ndarray]:
         """The session feeds ``complete`` builds for these arguments (advanced: for
         benchmarks and debugging), as copies: name -> array, as in the graph contract
-        above. Same checks and errors as ``complete``."""
+        above, with the confidence switch (off unless ``return_confidence``) where the
+        model has one (``confidence_on_demand``). Same checks and errors as
+        ``complete``."""
+        if not isinstance(return_confidence, bool):
+            raise TypeError(f"return_confidence must be True or False, got "
+                            f"{return_confidence!r}")
         framed = self._feeds.frame_inputs(ir, depth, landmarks, depth_scale)
         self._feeds.sparse_input(framed)
-        return {name: np.array(arr, copy=True) for name, arr in framed.feeds.items()}
+        feeds = {name: np.array(arr, copy=True) for name, arr in framed.feeds.items()}
+        if self.confidence_on_demand:
+            feeds[CONFIDENCE_SWITCH] = np.array([return_confidence])
+        return feeds
 
     def framing(self, height: int, width: int) -> Framing:
         """How a ``width`` x ``height`` frame is fed to this model (advanced): its resized

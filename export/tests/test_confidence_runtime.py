@@ -152,6 +152,11 @@ def test_the_runtime_switches_the_confidence_off_unless_asked_for(models):
     assert second == [OUTPUT_NAME, CONFIDENCE_NAME] and CONFIDENCE_SWITCH not in feeds2
     np.testing.assert_array_equal(dense, dense2)
     assert conf.shape == SIZE and conf[30, 80] < 1.0
+    # model_inputs gives the feeds complete() runs with, the switch included
+    assert rt.model_inputs(ir, depth)[CONFIDENCE_SWITCH].tolist() == [False]
+    assert rt.model_inputs(ir, depth, return_confidence=True)[CONFIDENCE_SWITCH].tolist() \
+        == [True]
+    assert CONFIDENCE_SWITCH not in AcdcRuntime(models[1].path).model_inputs(ir, depth)
 
 
 def _edited(src, dst, edit):
