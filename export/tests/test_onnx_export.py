@@ -297,12 +297,19 @@ def test_fast_graph_structure():
     nodes = proto.graph.node
     ops = [n.op_type for n in nodes]
     assert "BatchNormalization" not in ops
-    # no branch batch: nothing is reshaped to (M, B, C, H, W); no Where but the exchange's
-    assert "Reshape" not in ops
+    # no branch batch in the encoder: nothing is reshaped to (M, B, C, H, W); the decoder
+    # runs once on the branches as a batch (its 4 blocks' 4 CRP pools each, not 3 times
+    # that), its answer read as (B, 3C, h, w) by the one Reshape; no Where but the
+    # exchange's
+    inits = {i.name: i for i in proto.graph.initializer}
+    shapes = [onnx.numpy_helper.to_array(inits[n.input[1]]).tolist() for n in nodes
+              if n.op_type == "Reshape"]
+    assert len(shapes) == 1 and len(shapes[0]) == 4 and shapes[0][1] == 48
+    crp_pools = [n for n in nodes if n.op_type == "MaxPool" and "crp" in n.name]
+    assert len(crp_pools) == 16
     rows = sum(int(m.any(dim=1).sum()) for m in model.exchange_masks().values())
     assert ops.count("Where") == rows
     # the head: one depthwise conv over the three branches' 16 channels, a channel sum
-    inits = {i.name: i for i in proto.graph.initializer}
     convs = [n for n in nodes if n.op_type == "Conv"]
     outs = [onnx.numpy_helper.to_array(inits[n.input[1]]).shape[0] for n in convs]
     assert 1 not in outs  # no 1-channel conv (ORT pads those to 16)

@@ -9,9 +9,11 @@ AcdcNet's eval forward with:
 
 - each branch's BN folded into its own copy of the convolution before it (one Conv with
   bias per branch; ORT then fuses the ReLU and the residual Add into it);
-- the three branches as three plain conv chains (the encoder, and the shared-weight
-  decoder run three times), joined only where a channel is exchanged (a ``Where`` on a
-  constant per-channel mask, only in layers where some channel is exchanged);
+- the three branches as three plain conv chains in the encoder, joined only where a
+  channel is exchanged (a ``Where`` on a constant per-channel mask, only in layers where
+  some channel is exchanged); the decoder, whose weights the branches share, runs once
+  on the three branches as one batch (a third of its operators, each three times the
+  work), its answer read as the branches' features side by side;
 - the input normalisation folded into the stems (IR: a constant pad with the IR mean and
   the 1 / std scale in the weights, which is exact at the image border too);
 - only the finest head, as a depthwise 3x3 over the three branches' features (each
@@ -232,7 +234,7 @@ class FastAcdcNet(nn.Module):
         with torch.no_grad():  # the head's size at this input size: one dry run
             zeros = torch.zeros(1, 1, h, w)
             net = downscale_inputs(zeros, zeros, zeros, self.conf["net_scale"])
-            lh, lw = self.features([net[1], net[0], net[2]])[0].shape[-2:]
+            lh, lw = self.features([net[1], net[0], net[2]]).shape[-2:]
         if self.net_prior:  # the residual is applied at the network's size
             h, w = net[0].shape[-2:]
         self.up_rows = interpolation_matrix(lh, h)
@@ -251,28 +253,30 @@ class FastAcdcNet(nn.Module):
                 raise ValueError(f"FastAcdcNet.fix_size({fixed}) was called; got {tuple(size)}")
         return torch.matmul(rows, torch.matmul(x, cols_t))
 
-    def features(self, xs: list[torch.Tensor]) -> list[torch.Tensor]:
-        """Per branch, the decoder's finest features (stride 4 of the network's input)."""
+    def features(self, xs: list[torch.Tensor]) -> torch.Tensor:
+        """The decoder's finest features (stride 4 of the network's input) of the three
+        branches side by side, (B, 3C, h, w) with branch m's in channels m C to (m + 1) C:
+        the decoder (shared weights, per-sample operators only) runs once on the branches
+        stacked as a batch of 3B."""
         xs = [stem(x) for stem, x in zip(self.stems, xs, strict=True)]
         feats = []
         for stage in self.stages:
             for block in stage:
                 xs = block(xs)
-            feats.append(xs)
-        out = []
-        for m in range(len(xs)):
-            x = None
-            for i in (3, 2, 1, 0):
-                x = self.blocks[i](feats[i][m], x)
-            out.append(x)
-        return out
+            feats.append(torch.cat(xs, dim=0))
+        x = None
+        for i in (3, 2, 1, 0):
+            x = self.blocks[i](feats[i], x)
+        n, c, h, w = x.shape
+        b = n // len(xs)
+        return x.reshape(len(xs), b, c, h, w).transpose(0, 1).reshape(b, len(xs) * c, h, w)
 
     def forward(self, ir: torch.Tensor, depth: torch.Tensor, sparse: torch.Tensor) -> torch.Tensor:
         size = (ir.shape[-2], ir.shape[-1])
         if self.net_prior:
             return self._forward_net_prior(ir, depth, sparse, size)
         net_ir, net_depth, net_sparse = downscale_inputs(ir, depth, sparse, self.conf["net_scale"])
-        x = torch.cat(self.features([net_depth, net_ir, net_sparse]), dim=1)
+        x = self.features([net_depth, net_ir, net_sparse])
         neg_logit = self.head(x).sum(dim=1, keepdim=True) + self.head_bias
         lo, hi = self.conf["min_depth"], self.conf["max_depth"]
         if self.prior is None:
@@ -293,7 +297,7 @@ class FastAcdcNet(nn.Module):
         net_ir = ir if k == 1 else F.avg_pool2d(ir, k)
         net_sparse = sparse if k == 1 else F.max_pool2d(sparse, k)
         net_size = tuple(net_ir.shape[-2:])
-        x = torch.cat(self.features([net_depth, net_ir, net_sparse]), dim=1)
+        x = self.features([net_depth, net_ir, net_sparse])
         neg_logit = self.head(x).sum(dim=1, keepdim=True) + self.head_bias
         neg_residual = self.upsample(neg_logit, net_size)
         a, guide = None, None
