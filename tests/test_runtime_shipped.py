@@ -60,6 +60,16 @@ def test_default_model_card(rt):
         assert card["training"]["data"]
 
 
+def test_the_shipped_model_computes_its_confidence_only_when_asked(rt):
+    """The shipped graph holds the confidence switch; the depth is the same bit for bit
+    with the confidence and without it."""
+    assert rt.has_confidence and rt.confidence_on_demand
+    ir, depth, rows = d435_frame(0)
+    dense, conf = rt.complete(ir, depth, rows, return_confidence=True)
+    np.testing.assert_array_equal(rt.complete(ir, depth, rows), dense)
+    assert conf.shape == dense.shape and (conf[depth > 0] == 1.0).mean() > 0.99
+
+
 def test_d435_frame_in_d435_frame_out(rt):
     ir, depth, rows = d435_frame(0)
     out = rt.complete(ir, depth, rows)
