@@ -120,8 +120,14 @@ def test_a_ctrl_c_signal_inside_the_bookkeeping_waits_for_it(tmp_path):
             real_csv.flush()
 
     sink._csv = InterruptingCsv()
-    with pytest.raises(KeyboardInterrupt):
-        deliver(completed(4, np.full((4, 6), 1.5)), [sink])
+    # Python's own handler, whatever the test run inherited (one started in the
+    # background has SIGINT ignored, and the interrupt would rightly be dropped)
+    before = signal.signal(signal.SIGINT, signal.default_int_handler)
+    try:
+        with pytest.raises(KeyboardInterrupt):
+            deliver(completed(4, np.full((4, 6), 1.5)), [sink])
+    finally:
+        signal.signal(signal.SIGINT, before)
     sink._csv = real_csv
     sink.close()
     rows = (tmp_path / "depth" / "data.csv").read_text().splitlines()[1:]
