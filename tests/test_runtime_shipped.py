@@ -63,11 +63,21 @@ def test_default_model_card(rt):
 def test_the_shipped_model_computes_its_confidence_only_when_asked(rt):
     """The shipped graph holds the confidence switch; the depth is the same bit for bit
     with the confidence and without it."""
+    import onnxruntime as ort
+
+    from acdc_edge.contract import CONFIDENCE_SWITCH
+
     assert rt.has_confidence and rt.confidence_on_demand
     ir, depth, rows = d435_frame(0)
     dense, conf = rt.complete(ir, depth, rows, return_confidence=True)
     np.testing.assert_array_equal(rt.complete(ir, depth, rows), dense)
     assert conf.shape == dense.shape and (conf[depth > 0] == 1.0).mean() > 0.99
+    # the reference: the whole graph in a plain session that never feeds the switch
+    feeds = rt.model_inputs(ir, depth, rows)
+    assert feeds.pop(CONFIDENCE_SWITCH).tolist() == [False]
+    sess = ort.InferenceSession(str(rt.model_path), providers=["CPUExecutionProvider"])
+    whole = sess.run(["depth_out"], feeds)[0]
+    np.testing.assert_array_equal(rt.framing(*ir.shape).from_window(whole[0, 0]), dense)
 
 
 def test_d435_frame_in_d435_frame_out(rt):

@@ -110,9 +110,16 @@ log = logging.getLogger(__name__)
 DEFAULT_INPUT_SIZE = (480, 832)  # (H, W) warm-up size of a symbolic graph
 DEFAULT_DEPTH_RANGE = (0.3, 20.0)  # metres, the network's (DESIGN): a card without one
 # providers on which binding inputs/outputs avoids host<->device staging per call
-_SWITCH_OFF = np.zeros(1, dtype=bool)  # the confidence switch's feed when not asked for
-_SWITCH_OFF.flags.writeable = False
 _IO_BINDING_PROVIDERS = {"TensorrtExecutionProvider", "CUDAExecutionProvider"}
+
+
+def _read_only(a: np.ndarray) -> np.ndarray:
+    a.flags.writeable = False
+    return a
+
+
+# the confidence switch's feeds (read-only, shared by every call)
+_SWITCH = {flag: _read_only(np.full(1, flag)) for flag in (False, True)}
 
 
 class AcdcRuntime:
@@ -297,10 +304,8 @@ class AcdcRuntime:
                             f"{return_confidence!r}")
         framed = self._feeds.frame_inputs(ir, depth, landmarks, depth_scale)
         self._feeds.sparse_input(framed)
-        feeds = {name: np.array(arr, copy=True) for name, arr in framed.feeds.items()}
-        if self.confidence_on_demand:
-            feeds[CONFIDENCE_SWITCH] = np.array([return_confidence])
-        return feeds
+        self._set_switch(framed.feeds, return_confidence)
+        return {name: np.array(arr, copy=True) for name, arr in framed.feeds.items()}
 
     def framing(self, height: int, width: int) -> Framing:
         """How a ``width`` x ``height`` frame is fed to this model (advanced): its resized
@@ -345,11 +350,10 @@ class AcdcRuntime:
 
     def _run(self, feeds: dict[str, np.ndarray],
              outputs: Sequence[str] = (OUTPUT_NAME,)) -> list[np.ndarray]:
-        """The session's answers for ``outputs`` (names of the contract's outputs); on a
-        graph with the confidence switch, the switch off unless the confidence is asked
-        for."""
-        if self.confidence_on_demand and CONFIDENCE_NAME not in outputs:
-            feeds = {**feeds, CONFIDENCE_SWITCH: _SWITCH_OFF}
+        """The session's answers for ``outputs`` (names of the contract's outputs);
+        ``feeds`` is the call's own dict (built for it), which gets the confidence
+        switch."""
+        self._set_switch(feeds, CONFIDENCE_NAME in outputs)
         try:
             if not self._use_io_binding:
                 return self._session.run(list(outputs), feeds)
@@ -365,6 +369,12 @@ class AcdcRuntime:
             raise RuntimeError(
                 f"model {str(self.model_path)!r} failed on a {w}x{h} input: {one_line(exc)}"
             ) from exc
+
+    def _set_switch(self, feeds: dict[str, np.ndarray], confidence: bool) -> None:
+        """On a graph with the confidence switch, ``feeds`` gets it: on exactly when the
+        confidence is asked for (``confidence_on_demand``)."""
+        if self.confidence_on_demand:
+            feeds[CONFIDENCE_SWITCH] = _SWITCH[confidence]
 
     def _restore_sensor_depth(self, out: np.ndarray, depth: np.ndarray,
                               depth_scale) -> np.ndarray:

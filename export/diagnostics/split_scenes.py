@@ -61,10 +61,9 @@ def add_training(dst: Path, other: Path, suffix: str = "_plain") -> list[str]:
     """Links ``other``'s training sequences into the split folder ``dst`` as
     ``<name><suffix>`` and adds them to its training split; returns their names.
     SystemExit when ``other``'s training scenes are not ``dst``'s."""
-    info = json.loads((dst / "splits.json").read_text())
-    theirs = json.loads((other / "splits.json").read_text())
+    info, theirs = _split_info(dst), _split_info(other)
     mine_ids = {info["scenes"][n] for n in info["train"]}
-    their_ids = {theirs["scenes"][n] for n in theirs.get("train", [])}
+    their_ids = {theirs["scenes"][n] for n in theirs["train"]}
     if not suffix or their_ids != mine_ids:
         raise SystemExit(f"{other}: its training scenes {sorted(their_ids)} are not "
                          f"{dst}'s {sorted(mine_ids)} (or --suffix is empty)")
@@ -78,6 +77,22 @@ def add_training(dst: Path, other: Path, suffix: str = "_plain") -> list[str]:
     info["train"] = info["train"] + [n for n in added if n not in info["train"]]
     (dst / "splits.json").write_text(json.dumps(info, indent=1))
     return added
+
+
+def _split_info(folder: Path) -> dict:
+    """``folder``'s splits.json, with a training split and the scene of each of its
+    sequences; SystemExit naming what is missing."""
+    try:
+        info = json.loads((folder / "splits.json").read_text())
+    except (OSError, ValueError) as exc:
+        raise SystemExit(f"{folder}: no readable splits.json ({type(exc).__name__})") from None
+    scenes = info.get("scenes") if isinstance(info, dict) else None
+    train = info.get("train") if isinstance(info, dict) else None
+    if not isinstance(scenes, dict) or not isinstance(train, list) or \
+            any(n not in scenes for n in train):
+        raise SystemExit(f"{folder}/splits.json has no training split with the scene of "
+                         "each sequence ('train', 'scenes'): make it with this script")
+    return info
 
 
 def main() -> None:

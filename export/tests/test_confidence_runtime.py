@@ -149,7 +149,7 @@ def test_the_runtime_switches_the_confidence_off_unless_asked_for(models):
     dense2, conf = rt.complete(ir, depth, return_confidence=True)
     (first, feeds1), (second, feeds2) = rt._session.fed
     assert first == [OUTPUT_NAME] and feeds1[CONFIDENCE_SWITCH].tolist() == [False]
-    assert second == [OUTPUT_NAME, CONFIDENCE_NAME] and CONFIDENCE_SWITCH not in feeds2
+    assert second == [OUTPUT_NAME, CONFIDENCE_NAME] and feeds2[CONFIDENCE_SWITCH].tolist() == [True]
     np.testing.assert_array_equal(dense, dense2)
     assert conf.shape == SIZE and conf[30, 80] < 1.0
     # model_inputs gives the feeds complete() runs with, the switch included
@@ -220,7 +220,7 @@ def test_the_toposort_puts_what_a_branch_reads_before_the_if():
     import onnx
     from onnx import TensorProto, helper
 
-    from acdc_export.onnx.export import _toposort, outer_reads
+    from acdc_export.onnx.export import outer_reads, toposort
 
     t = helper.make_tensor_value_info
     then_g = helper.make_graph([helper.make_node("Neg", ["late"], ["inner"]),
@@ -237,6 +237,6 @@ def test_the_toposort_puts_what_a_branch_reads_before_the_if():
     model = helper.make_model(graph, opset_imports=[helper.make_opsetid("", 17)])
     with pytest.raises(onnx.checker.ValidationError):
         onnx.checker.check_model(model)
-    _toposort(model.graph)
+    toposort(model.graph)
     assert [n.op_type for n in model.graph.node] == ["Relu", "If"]
     onnx.checker.check_model(model)

@@ -73,3 +73,9 @@ def test_the_training_sequences_of_a_second_set_of_the_same_scenes_join_the_trai
                                                    "scenes": {"S1_c0": 1}}))
     with pytest.raises(SystemExit, match="training scenes"):
         split.add_training(mixed, other)
+    # a folder that is not such a split, or has none: one line naming it
+    (other / "splits.json").write_text(json.dumps({"train": ["S1_c0"]}))
+    with pytest.raises(SystemExit, match="no training split with the scene"):
+        split.add_training(mixed, other)
+    with pytest.raises(SystemExit, match="no readable splits.json"):
+        split.add_training(mixed, tmp_path / "absent")

@@ -187,11 +187,11 @@ def to_fp16(proto: onnx.ModelProto) -> onnx.ModelProto:
     from onnxruntime.transformers.float16 import convert_float_to_float16
 
     half = convert_float_to_float16(copy.deepcopy(proto), keep_io_types=True)
-    _toposort(half.graph)  # the converter appends its boundary casts at the end
+    toposort(half.graph)  # the converter appends its boundary casts at the end
     return half
 
 
-def _toposort(graph: onnx.GraphProto) -> None:
+def toposort(graph: onnx.GraphProto) -> None:
     """Reorder ``graph.node`` so that every node comes after the producers of its inputs,
     the values its subgraphs (an ``If``'s branches) read from this graph included."""
     ready = {i.name for i in graph.input} | {i.name for i in graph.initializer} | {""}

@@ -31,7 +31,7 @@ import onnx
 
 from acdc_edge.contract import OUTPUT_NAME
 from acdc_export.onnx.card import dump_card, read_card, set_card
-from acdc_export.onnx.export import _toposort, ort_session
+from acdc_export.onnx.export import ort_session, toposort
 from acdc_export.onnx.frames import DEFAULT_SIZE, Frame, load_frames, measure_metrics
 
 log = logging.getLogger(__name__)
@@ -99,7 +99,7 @@ def quantize_int8(
     proto = onnx.load(str(out_path))
     set_card(proto, card)
     # the quantiser may place a node after an If whose branch reads its output
-    _toposort(proto.graph)
+    toposort(proto.graph)
     onnx.checker.check_model(proto)
     onnx.save(proto, str(out_path))
     return out_path
