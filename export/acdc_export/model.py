@@ -42,9 +42,9 @@ from acdc_export.networks.resnet_encoder import ResNetEncoder, load_imagenet_wei
 from acdc_export.networks.select_fill import (
     SelectHead,
     check_select,
-    head_inputs,
+    head_fills,
+    mix_delta,
     mix_fills,
-    one_sided_fills,
     one_sided_weights,
 )
 
@@ -306,10 +306,12 @@ class AcdcNet(nn.Module):
             self.combine(self.guide_head(feats)), net_size)
         guide = None if a is None else guide_levels(a, net_ir, self.guide["iterations"])
         densities = [] if self.with_confidence and not self.training else None
-        inv = self.prior.fill_net(value, weight, k, guide, densities)
+        pyramid = [] if self.select is not None and self.select["scale"] > 1 else None
+        inv = self.prior.fill_net(value, weight, k, guide, densities, pyramid)
         select_weights = None
         if self.select_head is not None:
-            inv, select_weights = self.select_fill(feats, value, weight, inv, net_ir, net_size)
+            inv, select_weights = self.select_fill(feats, value, weight, inv, net_ir, net_size,
+                                                   pyramid)
         prior = self.prior.logit(inv)
         scales = logits[:1] if not self.training else logits
         dmin, dmax = 1.0 / hi, 1.0 / lo
@@ -340,20 +342,23 @@ class AcdcNet(nn.Module):
             getattr(self, name).eval()
         return self
 
-    def select_fill(self, feats, value, weight, harmonic, net_ir, net_size):
+    def select_fill(self, feats, value, weight, harmonic, net_ir, net_size, pyramid=None):
         """The select head's choice between the harmonic fill ``harmonic`` and the one-sided
-        fills of the prior's samples (networks/select_fill.py; with ``select.nearest``
+        fills of the prior's samples (``pyramid``: the prior's levels, for a head at a
+        coarser ``select.scale``; networks/select_fill.py; with ``select.nearest``
         the nearest fill too), as inverse depth, and the other fills' weights
         (B, 2 or 3, h, w)."""
-        near, far, *mean = one_sided_fills(value, weight, self.select["levels"],
-                                           self.select["steps"], harmonic,
-                                           self.select["nearest"])
+        coarse, (near, far, *mean), image, gate = head_fills(value, weight, harmonic, net_ir,
+                                                             self.ir_stats, self.select,
+                                                             pyramid)
         mean = mean[0] if mean else None
-        reduced = upsample(self.combine(self.select_head.reduce(feats)), net_size)
-        image, gate = head_inputs(net_ir, self.ir_stats, self.select)
-        logits = self.select_head.logits(reduced, harmonic, near, far, image, mean)
+        reduced = upsample(self.combine(self.select_head.reduce(feats)), coarse.shape[-2:])
+        logits = self.select_head.logits(reduced, coarse, near, far, image, mean)
         weights = one_sided_weights(logits, gate)
-        return mix_fills(weights, harmonic, near, far, mean), weights
+        if self.select["scale"] == 1:
+            return mix_fills(weights, harmonic, near, far, mean), weights
+        return (harmonic + upsample(mix_delta(weights, coarse, near, far, mean), net_size),
+                weights)
 
     def switch_off_learning(self) -> AcdcNet:
         """The learned part off, in place: the residual heads zeroed and the guide (if any)

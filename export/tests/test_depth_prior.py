@@ -12,6 +12,7 @@ from acdc_export.networks.depth_prior import (
     DepthPrior,
     _relax,
     left_band_samples,
+    mean_pool2,
     neighbour_sum,
     pooled_sum,
     pushpull_fill,
@@ -314,3 +315,39 @@ def test_smoothed_band_rows_agree_better_than_rows_fitted_one_by_one():
                                  hi=3.4, rows=rows, tol=1.0)
         steps.append((v[0, 0, 1:, :16] - v[0, 0, :-1, :16]).abs().mean().item())
     assert steps[1] < 0.5 * steps[0], steps
+
+
+@pytest.mark.parametrize("shape", [(6, 8), (5, 7), (6, 7)])
+def test_the_2x2_mean_is_the_ceil_mode_mean_on_even_and_odd_sizes(shape):
+    x = torch.arange(shape[0] * shape[1], dtype=torch.float32).reshape(1, 1, *shape) ** 1.5
+    torch.testing.assert_close(mean_pool2(x), F.avg_pool2d(x, 2, ceil_mode=True))
+    # by hand: cell (0, 0) is the mean of the top-left 2x2 block; on an odd width the
+    # last cell of the first row holds the last column's two values only
+    assert float(mean_pool2(x)[0, 0, 0, 0]) == pytest.approx(
+        float(x[0, 0, :2, :2].mean()), rel=1e-6)
+    if shape[1] % 2:
+        assert float(mean_pool2(x)[0, 0, 0, -1]) == pytest.approx(
+            float(x[0, 0, :2, -1].mean()), rel=1e-6)
+
+
+def test_the_push_pull_pyramid_gives_each_levels_samples_and_answer():
+    torch.manual_seed(0)
+    inv = torch.rand(1, 1, 16, 24) + 0.5
+    weight = (torch.rand(1, 1, 16, 24) > 0.6).float()
+    value = inv * weight
+    pyramid = []
+    out = pushpull_fill(value, weight, 3, premultiplied=True, relax=2, pyramid=pyramid)
+    assert torch.equal(out, pushpull_fill(value, weight, 3, premultiplied=True, relax=2))
+    assert len(pyramid) == 2  # levels 1 and 2 (the coarsest is its own samples)
+    v1, w1, f1 = pyramid[0]
+    torch.testing.assert_close(v1, F.avg_pool2d(value, 2))
+    torch.testing.assert_close(w1, F.avg_pool2d(weight, 2))
+    assert pyramid[1][0].shape == (1, 1, 4, 6)
+    # level 1's answer is what the finest level pulls from: with every cell of the finest
+    # level empty, the fill there is level 1's answer upsampled
+    empty = pushpull_fill(torch.zeros_like(value), torch.zeros_like(weight), 3,
+                          premultiplied=True, empty_value=2.0, pyramid=(p := []))
+    torch.testing.assert_close(p[0][2], torch.full((1, 1, 8, 12), 2.0))
+    torch.testing.assert_close(empty, torch.full((1, 1, 16, 24), 2.0))
+    # every empty cell of level 1 lies between its reached neighbours' values
+    assert float(f1.min()) >= 0.5 - 1e-6 and float(f1.max()) <= 1.5 + 1e-6

@@ -14,6 +14,7 @@ from acdc_export.model import AcdcNet
 from acdc_export.networks.select_fill import (
     SelectHead,
     check_select,
+    head_fills,
     mix_fills,
     one_sided_fills,
     one_sided_weights,
@@ -220,6 +221,10 @@ def test_the_head_starts_near_the_harmonic_fill_and_switches_off_to_it_exactly()
     {"levels": 2, "steps": 2, "hidden": 4, "init": 1.0, "gates": None},
     {"levels": 2, "steps": 2, "hidden": 4, "init": 1.0, "nearest": 1},
     {"levels": 2, "steps": 2, "hidden": 4, "init": 1.0, "nearest": "yes"},
+    {"levels": 2, "steps": 2, "hidden": 4, "init": 1.0, "scale": 3},
+    {"levels": 2, "steps": 2, "hidden": 4, "init": 1.0, "scale": "2"},
+    {"levels": 2, "steps": 2, "hidden": 4, "init": 1.0, "scale": True},
+    {"levels": 2, "steps": 2, "hidden": 4, "init": 1.0, "scale": 2.0},
     "on",
 ])
 def test_select_config_errors_name_the_option(value):
@@ -276,14 +281,14 @@ def test_the_dot_gate_shuts_the_choice_where_the_dots_are_gone():
     assert float(g_min[7]) < 0.5 < float(g[7])
     # the head's inputs compute the energy once for both: the same gate, and the image's
     # second channel the grid's 10 / 9 inside
-    from acdc_export.networks.select_fill import head_inputs
-
     select = check_select({**SELECT, "texture": True, "gate": {**gate, "dots": 1.0}})
-    image, g_head = head_inputs(dots, torch.tensor([85.0, 55.0]), select)
+    ones = torch.ones(1, 1, 15, 15)
+    stats = torch.tensor([85.0, 55.0])
+    _, _, image, g_head = head_fills(ones, ones, ones, dots, stats, select)
     torch.testing.assert_close(g_head[0, 0, 4:11, 4:11], torch.full((7, 7), open_))
     torch.testing.assert_close(image[0, 1, 4:11, 4:11], torch.full((7, 7), 10.0 / 9.0))
-    no_gate = head_inputs(dots, torch.tensor([85.0, 55.0]), check_select(SELECT))
-    assert no_gate[1] is None and no_gate[0].shape == (1, 1, 15, 15)
+    no_gate = head_fills(ones, ones, ones, dots, stats, check_select(SELECT))
+    assert no_gate[3] is None and no_gate[2].shape == (1, 1, 15, 15)
     # what the gate takes goes to the harmonic fill: shut, the mix is exactly harmonic
     logits = torch.full((1, 2, 4, 5), 3.0)
     shut = one_sided_weights(logits, torch.zeros(1, 1, 4, 5))
@@ -294,26 +299,82 @@ def test_the_dot_gate_shuts_the_choice_where_the_dots_are_gone():
     assert torch.equal(mix_fills(shut, h, near, far), h)
 
 
+def test_a_head_at_half_the_resolution_chooses_from_the_priors_next_level():
+    from acdc_export.networks.depth_prior import mean_pool2, pushpull_fill
+    from acdc_export.networks.select_fill import dot_gate
+
+    gate = {"dots": 1.0, "width": 0.25, "pool": 5, "reduce": "min"}
+    select = check_select({**SELECT, "steps": 1, "texture": True, "gate": gate,
+                           "nearest": True, "scale": 2})
+    assert select["scale"] == 2 and check_select(SELECT)["scale"] == 1
+    # a near surface (inverse depth 2) on the left, a far one (0.25) on the right, a
+    # hole of 2 columns between (1 at half the resolution, column 5)
+    inv = np.zeros((16, 24))
+    inv[:, :10], inv[:, 12:] = 2.0, 0.25
+    value, weight = samples(inv)
+    pyramid = []
+    harmonic = pushpull_fill(value, weight, 3, premultiplied=True, relax=4, pyramid=pyramid)
+    ir = torch.zeros(1, 1, 16, 24)
+    ir[..., 1::3, 1::3] = 90.0
+    stats = torch.tensor([85.0, 55.0])
+    coarse, fills, image, g = head_fills(value, weight, harmonic, ir, stats, select, pyramid)
+    assert coarse is pyramid[0][2] and coarse.shape == (1, 1, 8, 12)
+    near, far, nearest = (f[0, 0].numpy() for f in fills)
+    # the hole's column reaches both sides in one step: the foreground fill takes the near
+    # side, the background fill the far one, the nearest fill the mean of its reached
+    # neighbours (as many on each side: (2 + 0.25) / 2); the samples keep their own
+    np.testing.assert_allclose(near[:, 5], 2.0, rtol=1e-6)
+    np.testing.assert_allclose(far[:, 5], 0.25, rtol=1e-6)
+    np.testing.assert_allclose(nearest[:, 5], 1.125, rtol=1e-6)
+    for f in (near, far, nearest):
+        np.testing.assert_allclose(f[:, :5], 2.0, rtol=1e-6)
+        np.testing.assert_allclose(f[:, 6:], 0.25, rtol=1e-6)
+    # without the pyramid the samples are pooled here: the same fills
+    alone = head_fills(value, weight, harmonic, ir, stats, select)
+    for a, b in zip(fills, alone[1], strict=True):
+        torch.testing.assert_close(a, b)
+    # the dot energy: the 2x2 mean of |IR - its 3x3 mean (inside the image)| / 16, by numpy
+    x = ir[0, 0].numpy().astype(np.float64)
+    pad = np.pad(x, 1)
+    cnt = np.pad(np.ones_like(x), 1)
+    box = sum(pad[i:i + 16, j:j + 24] for i in range(3) for j in range(3))
+    n = sum(cnt[i:i + 16, j:j + 24] for i in range(3) for j in range(3))
+    detail = np.abs(x - box / n)
+    energy = detail.reshape(8, 2, 12, 2).mean(axis=(1, 3)) / 16.0
+    np.testing.assert_allclose(image[0, 1].numpy(), energy, rtol=1e-5, atol=1e-6)
+    np.testing.assert_allclose(image[0, 0].numpy(),
+                               (x.reshape(8, 2, 12, 2).mean(axis=(1, 3)) - 85.0) / 55.0,
+                               rtol=1e-5, atol=1e-6)
+    # the gate's window at half the resolution: 5 // 2 made odd, 3
+    ref = dot_gate(mean_pool2(ir), {**gate, "pool": 3},
+                   torch.from_numpy(energy.astype(np.float32))[None, None])
+    torch.testing.assert_close(g, ref)
+
+
 def test_select_needs_the_prior_at_the_network_resolution():
     with pytest.raises(ValueError, match="select needs prior='pushpull', prior_resolution='net'"):
         AcdcNet({**LITE_NET, "prior_resolution": "full", "select": SELECT})
 
 
-@pytest.mark.parametrize("texture, gate, nearest", [
-    (False, None, False), (True, None, False),
-    (True, {"dots": 0.5, "width": 0.2, "pool": 5}, False),
-    (True, {"dots": 0.3, "width": 0.2, "pool": 5, "reduce": "min"}, False),
-    (False, None, True), (True, {"dots": 0.5, "width": 0.2, "pool": 5}, True)])
+@pytest.mark.parametrize("texture, gate, nearest, scale", [
+    (False, None, False, 1), (True, None, False, 1),
+    (True, {"dots": 0.5, "width": 0.2, "pool": 5}, False, 1),
+    (True, {"dots": 0.3, "width": 0.2, "pool": 5, "reduce": "min"}, False, 1),
+    (False, None, True, 1), (True, {"dots": 0.5, "width": 0.2, "pool": 5}, True, 1),
+    (False, None, False, 2),
+    (True, {"dots": 0.3, "width": 0.2, "pool": 5, "reduce": "min"}, True, 2)])
 def test_the_selecting_model_holds_parity_in_torch_the_fast_graph_and_onnxruntime(
-        texture, gate, nearest):
+        texture, gate, nearest, scale):
     torch.manual_seed(0)
     model = AcdcNet({**LITE_NET, "select": {**SELECT, "texture": texture, "gate": gate,
-                                            "nearest": nearest}}).eval()
+                                            "nearest": nearest, "scale": scale}}).eval()
     with torch.no_grad():  # a head that depends on the image and moves the answer
         for p in model.select_head.parameters():
             p.normal_(0, 0.5)
     model.with_confidence = True
     frame = synthetic_frames(1, (64, 96), 3)[0]
+    if scale > 1:  # a hole across the depth step, wider than a cell at half the resolution
+        frame.depth[16:48, 24:72] = 0.0
     ref = assert_torch_fast_onnx_parity(model, frame)
     # the sensor's depth is kept; the head moves the holes; switched off, the plain prior
     ok = torch.from_numpy((frame.depth >= 0.3) & (frame.depth <= 20))

@@ -29,7 +29,8 @@ def pushpull_fill(value: torch.Tensor, weight: torch.Tensor, levels: int,
                   empty_value: float | None = None, relax: int = 0,
                   relax_from: int = 1, relax_to: int | None = None,
                   premultiplied: bool = False, guide: list | None = None,
-                  guide_floor: float = 1e-3, densities: list | None = None) -> torch.Tensor:
+                  guide_floor: float = 1e-3, densities: list | None = None,
+                  pyramid: list | None = None) -> torch.Tensor:
     """Fill (B, 1, H, W) ``value`` where ``weight`` (0..1) is 0, from coarser levels.
 
     Push: value and weight averaged 2x2 down ``levels`` times (ceil-mode, any size).
@@ -57,13 +58,17 @@ def pushpull_fill(value: torch.Tensor, weight: torch.Tensor, levels: int,
     relaxation is the guided one (``guided_fill.guided_relax``, conductance floor
     ``guide_floor``) with the given edge exponents, in place of the plain one.
     ``densities``: a list that receives each level's saturated sample density
-    min(1, saturation w), finest first (what ``guided_fill.evidence_confidence`` reads)."""
+    min(1, saturation w), finest first (what ``guided_fill.evidence_confidence`` reads).
+    ``pyramid``: a list that receives, for the levels 1 to ``levels`` - 1 (finest first),
+    (the pushed premultiplied value, the pushed weight, the level's answer after its pull
+    and relaxation): what the finer levels' pull starts from, for a reader at a coarser
+    level (``select_fill.head_fills``)."""
     if binary and saturation < 1.0:
         raise ValueError(f"binary weights need saturation >= 1, got {saturation}")
     values, weights = [value if binary or premultiplied else value * weight], [weight]
     for _ in range(levels):
-        weights.append(F.avg_pool2d(weights[-1], 2, ceil_mode=True))
-        values.append(F.avg_pool2d(values[-1], 2, ceil_mode=True))
+        weights.append(mean_pool2(weights[-1]))
+        values.append(mean_pool2(values[-1]))
     filled = values[-1] / weights[-1].clamp_min(1e-6)
     if empty_value is not None:  # every level's weight is 0 exactly when the image is empty
         empty = (weights[-1].sum(dim=(1, 2, 3), keepdim=True) == 0).to(filled.dtype)
@@ -80,12 +85,16 @@ def pushpull_fill(value: torch.Tensor, weight: torch.Tensor, levels: int,
             filled = alpha * own + (1.0 - alpha) * coarse
         if densities is not None:
             densities.insert(0, alpha)
+        if pyramid is not None and i > 0:
+            pyramid.insert(0, (values[i], weights[i], None))
         if guide is not None and i < len(guide):
             ex, ey, iterations = guide[i]
             filled = guided_relax(filled, alpha * own, 1.0 - alpha, ex, ey, guide_floor,
                                   iterations)
         elif relax and relax_from <= i <= (levels if relax_to is None else relax_to):
             filled = _relax(filled, alpha * own, 1.0 - alpha, relax)
+        if pyramid is not None and i > 0:
+            pyramid[0] = (values[i], weights[i], filled)
     return filled
 
 
@@ -114,6 +123,18 @@ def _relax(x: torch.Tensor, kept: torch.Tensor, free: torch.Tensor, iterations: 
 
 # levels with fewer cells relax with the pooled neighbour sum (``_relax``)
 POOL_CELLS = 8192
+
+
+def mean_pool2(x: torch.Tensor) -> torch.Tensor:
+    """The 2x2 mean, stride 2, of (B, C, H, W) ``x``, ceil-mode (a last odd row or column
+    is its own cell) only where H or W is odd. The same values either way on an even size,
+    but onnxruntime's CPU AveragePool with ``ceil_mode`` takes a slow path (about 5x: 110
+    against 19 us from 432x240). An export traces the sizes, and the choice becomes a
+    constant of its fixed-size graph (as in :func:`small_level`)."""
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", torch.jit.TracerWarning)
+        odd = bool(x.shape[-2] % 2 or x.shape[-1] % 2)
+    return F.avg_pool2d(x, 2, ceil_mode=odd)
 
 
 def small_level(x: torch.Tensor) -> bool:
@@ -346,16 +367,18 @@ class DepthPrior(nn.Module):
         return value, weight, net_depth, ok, c
 
     def fill_net(self, value: torch.Tensor, weight: torch.Tensor, k: int,
-                 guide: list | None = None, densities: list | None = None) -> torch.Tensor:
+                 guide: list | None = None, densities: list | None = None,
+                 pyramid: list | None = None) -> torch.Tensor:
         """Push-pull with the relaxation from the network's resolution down (levels
-        counted from full size in the options, so the same config serves both)."""
+        counted from full size in the options, so the same config serves both);
+        ``densities``, ``pyramid``: as in :func:`pushpull_fill`."""
         shift = k.bit_length() - 1
         relax_to = None if self.relax_to is None else max(self.relax_to - shift, 0)
         return pushpull_fill(value, weight, self.levels - shift, self.saturation,
                              empty_value=(self.dmin * self.dmax) ** 0.5, relax=self.relax,
                              relax_from=max(self.relax_from - shift, 0), relax_to=relax_to,
                              premultiplied=True, guide=guide, guide_floor=self.guide_floor,
-                             densities=densities)
+                             densities=densities, pyramid=pyramid)
 
     def in_range(self, d: torch.Tensor) -> torch.Tensor:
         """1.0 where ``d`` is inside [min_depth, max_depth], else 0.0 (same dtype): as

@@ -21,6 +21,13 @@ one-sided fills' logits at -init, so the untrained head answers nearly the harmo
 prior; ``switch_off`` makes the harmonic weight exactly 1 (the learned part off, the
 prior alone).
 
+With ``select.scale`` 2 the one-sided fills and the choice run at half the network's
+resolution, on the prior's next level (its pushed samples and its answer there,
+:func:`head_fills`), and the choice's difference to the harmonic fill is upsampled and
+added to the harmonic fill at the network's size: a quarter of the cells for all of the
+head's work, at the cost of the finest holes (under a 2x2 cell, which keep the harmonic
+fill) and of a blurrier rim.
+
 On the real D435 frame's held-out blocks (``export/diagnostics/real_frame_fills.py``) the
 foreground fill alone is 0.64x the harmonic fill's error on the blocks across depth edges
 and 1.2x on all blocks; the best of the three per pixel (an oracle, the bound of any
@@ -38,6 +45,8 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
+from acdc_export.networks.depth_prior import mean_pool2
+
 FILLS = ("harmonic", "foreground", "background")
 NEAREST = "nearest"  # the fourth fill of a head with select.nearest
 
@@ -48,8 +57,10 @@ def check_select(value) -> dict | None:
     the one-sided fills' logits start, >= 0, optionally "texture": the IR's local dot
     energy as an input too (:func:`image_features`), optionally "gate": the one-sided
     fills kept out of the holes without the projector's dots (:func:`check_gate`),
-    optionally "nearest": the nearest fill as a fourth choice (:func:`one_sided_fills`)},
-    or None (off). ValueError naming the option."""
+    optionally "nearest": the nearest fill as a fourth choice (:func:`one_sided_fills`),
+    optionally "scale": 1 (the default) or 2, the one-sided fills and the choice made at
+    1/scale of the network's resolution (:func:`head_fills`)}, or None (off). ValueError
+    naming the option."""
     if value is None:
         return None
     keys = {"levels", "steps", "hidden", "init"}
@@ -59,9 +70,11 @@ def check_select(value) -> dict | None:
     def whole(v) -> bool:
         return isinstance(v, int) and not isinstance(v, bool)
 
+    scale = value.get("scale", 1) if isinstance(value, dict) else None
     ok = isinstance(value, dict) and keys <= set(value) <= keys | {"texture", "gate",
-                                                                     "nearest"}
+                                                                     "nearest", "scale"}
     ok = ok and isinstance(texture, bool) and isinstance(nearest, bool)
+    ok = ok and whole(scale) and scale in (1, 2)
     ok = ok and whole(value["levels"]) and value["levels"] >= 1
     ok = ok and whole(value["steps"]) and value["steps"] >= 1
     ok = ok and whole(value["hidden"]) and value["hidden"] >= 1
@@ -71,13 +84,13 @@ def check_select(value) -> dict | None:
                          "dilation steps per level >= 1, 'hidden': "
                          "channels >= 1, 'init': the one-sided logits' start below the "
                          "harmonic one's >= 0, optionally 'texture': "
-                         "true/false, 'gate': {'dots', 'width', 'pool'} or null and "
-                         "'nearest': true/false}, "
+                         "true/false, 'gate': {'dots', 'width', 'pool'} or null, "
+                         "'nearest': true/false and 'scale': 1 or 2}, "
                          f"got {value!r}")
     return {"levels": int(value["levels"]), "steps": int(value["steps"]),
             "hidden": int(value["hidden"]), "texture": texture,
             "init": float(value["init"]), "gate": check_gate(value.get("gate")),
-            "nearest": nearest}
+            "nearest": nearest, "scale": int(scale)}
 
 
 def check_gate(value) -> dict | None:
@@ -130,13 +143,40 @@ def dot_gate(net_ir: torch.Tensor, gate: dict | None,
     return torch.sigmoid((e - gate["dots"]) / gate["width"])
 
 
-def head_inputs(net_ir: torch.Tensor, ir_stats: torch.Tensor, select: dict
-                ) -> tuple[torch.Tensor, torch.Tensor | None]:
-    """The head's image inputs (:func:`image_features`) and its gate (:func:`dot_gate`)
-    for the checked ``select`` options, the dot energy computed once for both."""
-    energy = dot_energy(net_ir) if select["texture"] or select["gate"] else None
-    return (image_features(net_ir, ir_stats, select["texture"], energy),
-            dot_gate(net_ir, select["gate"], energy))
+def head_fills(value: torch.Tensor, weight: torch.Tensor, harmonic: torch.Tensor,
+               net_ir: torch.Tensor, ir_stats: torch.Tensor, select: dict,
+               pyramid: list | None = None) -> tuple:
+    """Everything the head chooses from, at its own size (1/``select["scale"]`` of the
+    network's): (harmonic, [near, far] or [near, far, nearest], image features, gate).
+
+    At scale 1 these are the network's: the prior's samples and harmonic fill as they
+    are (:func:`one_sided_fills`, :func:`image_features`, :func:`dot_gate`). At scale 2
+    they are the prior's next level (``pyramid``, from ``pushpull_fill``: its pushed
+    samples, premultiplied, so their 2x2 mean is the weighted mean inverse depth of a
+    cell's samples, and its answer there; without it the samples and the fill are
+    2x2-averaged here), the IR 2x2-averaged, and as the dot energy the 2x2 mean of the
+    network's |IR - its 3x3 mean| (the dots are 1-2 px at the network's size) over 16
+    grey levels; the gate's window is ``pool // 2`` made odd. The caller adds the
+    choice's difference to that harmonic fill (:func:`mix_delta`), upsampled, to the
+    harmonic fill at the network's size: a quarter of the cells for every level of the
+    one-sided fills, the head's convolutions and the gate."""
+    s = select["scale"]
+    gate = select["gate"]
+    if s == 1:
+        energy = dot_energy(net_ir) if select["texture"] or gate else None
+    else:
+        energy = None if not (select["texture"] or gate) else mean_pool2(
+            (net_ir - F.avg_pool2d(net_ir, 3, 1, 1, count_include_pad=False)).abs()) / 16.0
+        if pyramid:
+            value, weight, harmonic = pyramid[0]
+        else:
+            value, weight, harmonic = (mean_pool2(x) for x in (value, weight, harmonic))
+        net_ir = mean_pool2(net_ir)
+        gate = None if gate is None else {**gate, "pool": max(1, gate["pool"] // s) | 1}
+    fills = one_sided_fills(value, weight, select["levels"], select["steps"], harmonic,
+                            select["nearest"])
+    image = image_features(net_ir, ir_stats, select["texture"], energy)
+    return harmonic, list(fills), image, dot_gate(net_ir, gate, energy)
 
 
 def one_sided_fills(value: torch.Tensor, weight: torch.Tensor, levels: int, steps: int,
@@ -194,8 +234,8 @@ def pool_down(level: Level) -> Level:
     pair = F.max_pool2d(pair, 2, ceil_mode=True)
     if mean is None:
         return pair, None, F.max_pool2d(reached, 2, ceil_mode=True)
-    share = F.avg_pool2d(reached, 2, ceil_mode=True)
-    mean = F.avg_pool2d(mean, 2, ceil_mode=True) / share.clamp_min(1e-6)
+    share = mean_pool2(reached)
+    mean = mean_pool2(mean) / share.clamp_min(1e-6)
     return pair, mean, torch.sign(share)
 
 
@@ -271,12 +311,13 @@ class SelectHead(nn.Module):
 
     def flat(self, reduced: torch.Tensor, harmonic: torch.Tensor, near: torch.Tensor,
              far: torch.Tensor, image: torch.Tensor, gate: torch.Tensor | None = None,
-             mean: torch.Tensor | None = None) -> torch.Tensor:
+             mean: torch.Tensor | None = None, delta: bool = False) -> torch.Tensor:
         """:meth:`forward` for the inference graph, the same function: the pixels
         flattened to (B, C, h w), the two 1x1 convolutions and the sums over the fills as
         MatMuls. onnxruntime pads a convolution with a few channels to its blocked layout
         of 8 or 16 and reorders around it; its MatMul takes the (C, h w) layout as it
-        is (about a third of the time for the two convolutions at 432x240)."""
+        is (about a third of the time for the two convolutions at 432x240). ``delta``:
+        the chosen inverse depth less the harmonic fill (:func:`mix_delta`)."""
         self.check_fills(mean)
         b, _, h, w = harmonic.shape
         n = h * w
@@ -293,8 +334,8 @@ class SelectHead(nn.Module):
         if gate is not None:
             weights = weights * gate.reshape(b, 1, n)
         h0 = harmonic.reshape(b, 1, n)
-        mixed = h0 + torch.matmul(ones, weights * (others - h0))
-        return mixed.reshape(b, 1, h, w)
+        change = torch.matmul(ones, weights * (others - h0))
+        return (change if delta else h0 + change).reshape(b, 1, h, w)
 
     def logits(self, reduced: torch.Tensor, harmonic: torch.Tensor, near: torch.Tensor,
                far: torch.Tensor, image: torch.Tensor,
@@ -362,4 +403,13 @@ def mix_fills(weights: torch.Tensor, harmonic: torch.Tensor, near: torch.Tensor,
     (:func:`one_sided_weights`): the softmax mix, exactly the harmonic fill where the
     weights vanish."""
     out = harmonic + weights[:, 0:1] * (near - harmonic) + weights[:, 1:2] * (far - harmonic)
+    return out if mean is None else out + weights[:, 2:3] * (mean - harmonic)
+
+
+def mix_delta(weights: torch.Tensor, harmonic: torch.Tensor, near: torch.Tensor,
+              far: torch.Tensor, mean: torch.Tensor | None = None) -> torch.Tensor:
+    """:func:`mix_fills` less the harmonic fill: w_fg (near - harmonic) + w_bg (far -
+    harmonic) [+ w_nn (mean - harmonic)], what a head at a coarser scale
+    (``select.scale``) adds, upsampled, to the harmonic fill at the network's size."""
+    out = weights[:, 0:1] * (near - harmonic) + weights[:, 1:2] * (far - harmonic)
     return out if mean is None else out + weights[:, 2:3] * (mean - harmonic)

@@ -58,7 +58,7 @@ from acdc_export.model import (
 from acdc_export.networks.depth_prior import keep_sensor
 from acdc_export.networks.exchange import exchange_rows
 from acdc_export.networks.guided_fill import full_resolution_relax, sensitivities
-from acdc_export.networks.select_fill import head_inputs, one_sided_fills
+from acdc_export.networks.select_fill import head_fills
 
 __all__ = ["FastAcdcNet", "fold_bn", "interpolation_matrix"]
 
@@ -305,14 +305,19 @@ class FastAcdcNet(nn.Module):
             a = sensitivities(self.guide_head(x), net_size, self.upsample)
             guide = guide_levels(a, net_ir, self.guide["iterations"])
         densities = [] if self.with_confidence else None
-        inv = self.prior.fill_net(value, weight, k, guide, densities)
+        pyramid = [] if self.select is not None and self.select["scale"] > 1 else None
+        inv = self.prior.fill_net(value, weight, k, guide, densities, pyramid)
         if self.select_head is not None:
-            near, far, *mean = one_sided_fills(value, weight, self.select["levels"],
-                                               self.select["steps"], inv,
-                                               self.select["nearest"])
-            image, gate = head_inputs(net_ir, self.ir_stats, self.select)
-            inv = self.select_head.flat(self.upsample(self.select_reduce(x), net_size), inv,
-                                        near, far, image, gate, mean[0] if mean else None)
+            coarse, (near, far, *mean), image, gate = head_fills(
+                value, weight, inv, net_ir, self.ir_stats, self.select, pyramid)
+            mean = mean[0] if mean else None
+            if self.select["scale"] == 1:
+                inv = self.select_head.flat(self.upsample(self.select_reduce(x), net_size),
+                                            inv, near, far, image, gate, mean)
+            else:  # the choice at the head's size, its change upsampled
+                reduced = upsample(self.select_reduce(x), coarse.shape[-2:])
+                inv = inv + upsample(self.select_head.flat(reduced, coarse, near, far, image,
+                                                           gate, mean, delta=True), net_size)
         net = prior_residual_depth(self.prior, inv, neg_residual, negated=True, inverse=True)
         inv_up = net if k == 1 else upsample(net, size)
         if self.guide is not None and self.guide["full"]:
