@@ -27,7 +27,14 @@ from acdc_export.model import load_checkpoint
 
 
 def run_steps(ckpt: dict) -> int:
-    """Optimiser steps of the run that wrote ``ckpt`` (epochs x the per-epoch cap)."""
+    """Optimiser steps of the run that wrote ``ckpt``: the optimiser's own step count (a
+    run started from another's weights starts a fresh optimiser), else, for a checkpoint
+    saved without its optimiser, epochs x the per-epoch cap (an upper bound when an epoch
+    of the data has fewer batches than the cap)."""
+    steps = [float(s["step"]) for s in ckpt.get("optimizer", {}).get("state", {}).values()
+             if "step" in s]
+    if steps:
+        return int(max(steps))
     conf = ckpt.get("train_conf", {}).get("train", {})
     return (ckpt.get("epoch", -1) + 1) * (conf.get("max_steps_per_epoch") or 0)
 
@@ -41,9 +48,39 @@ def chain(ckpt: dict) -> list[dict]:
         seen.add(Path(init).resolve())
         _, parent = load_checkpoint(init)
         out.insert(0, {"checkpoint": init, "epoch": parent.get("epoch"),
-                       "optimiser_steps": run_steps(parent)})
+                       "optimiser_steps": run_steps(parent),
+                       "trained": trained_parts(parent),
+                       "data": (parent.get("data") or {}).get("root")})
         init = parent.get("train_conf", {}).get("train", {}).get("init_from")
     return out
+
+
+def trained_parts(ckpt: dict) -> list[str] | None:
+    """The model parts the run trained (``train.train_only``), None for all of them."""
+    return ckpt.get("train_conf", {}).get("train", {}).get("train_only")
+
+
+def head_data(root: str | None) -> str:
+    """What a select head's training folder ``root`` held, for the card: its
+    ``splits.json`` source and scenes (an Active Middlebury folder's views are static and
+    its landmarks come from the ground truth, acdc_edge.datasets.middlebury)."""
+    splits = Path(root or "") / "splits.json"
+    info = json.loads(splits.read_text()) if root and splits.is_file() else {}
+    if info.get("source") != "middlebury":
+        return (f"the frames of {root} (poses and landmarks from the native tracker, no "
+                "ground truth in the loss)")
+
+    def scenes(names):
+        return ", ".join(sorted({n.split("_c")[0] for n in names}))
+
+    cfg = info.get("config", {})
+    return (f"Active Middlebury scenes re-rendered as D435i frames (acdc-edge "
+            f"make-middlebury, {root}; training scenes {scenes(info.get('train', []))}, "
+            f"validation {scenes(info.get('val', []))}): static views, so their poses are "
+            f"the identity, and their landmarks are the ground-truth depth at up to "
+            f"{cfg.get('landmarks', 250)} image corners with a simulated triangulation "
+            f"error ({cfg.get('landmark_disparity_noise', 0.2)} px of disparity), which the "
+            "landmark term (w_sparse) sees too; no ground-truth depth map in any loss")
 
 
 def take_option(argv: list[str], name: str) -> str | None:
@@ -108,6 +145,7 @@ def main(argv: list[str]) -> int:
               "the card says null", file=sys.stderr)
     parents = chain(ckpt)
     steps = run_steps(ckpt) + sum(p["optimiser_steps"] for p in parents)
+    head_only = trained_parts(ckpt) == ["select_head"]
     relax = conf.get("model", {}).get("prior_relax")
     where = ("at full resolution" if conf.get("model", {}).get("prior_resolution", "full")
              == "full" else "and the residual at the network's resolution, then the sensor's "
@@ -122,6 +160,10 @@ def main(argv: list[str]) -> int:
         "training_signal": {
             "self_supervised": float(loss.get("w_supervised", 0.0)) == 0.0,
             "poses": data.get("pose_source"), "landmarks": data.get("sparse_source"),
+            **({"head": {"trained": ["select_head"], "data": head_data(data.get("root")),
+                         "optimiser_steps": run_steps(ckpt) + sum(
+                             p["optimiser_steps"] for p in parents
+                             if p["trained"] == ["select_head"])}} if head_only else {}),
             "losses": {k: loss.get(k) for k in ("w_photo", "w_sd", "w_sparse", "w_smooth",
                                                 "w_gamma", "w_holdout", "w_supervised")},
             "holdout": conf.get("data", {}).get("holdout"),
@@ -138,8 +180,13 @@ def main(argv: list[str]) -> int:
             "landmark, smoothness and gamma losses plus "
             "our hold-out term (sensor depth hidden from the input, the sensor's own depth "
             "as the target); poses and landmarks from the native tracker, no ground truth "
-            "in the loss. Still early in training (see optimiser_steps): what the learned "
-            "residual adds to its prior is measured in docs/TRAINING.md and "
+            "in the loss."
+            + (" Then, the network and its prior frozen, a learned choice between fills "
+               "(the select head, acdc_export.networks.select_fill) was trained alone "
+               "(train.train_only, training_signal.head) with the same losses on "
+               f"{head_data(data.get('root'))}." if head_only else "")
+            + " Still early in training (see optimiser_steps): what the learned "
+            "part adds to its prior is measured in docs/TRAINING.md and "
             "docs/RESULTS.md (bench/bench_inputs.py, 'prior alone')."
             + (f" {note}" if note else "")),
     }

@@ -101,3 +101,40 @@ def test_make_card_extra_writes_them_into_its_json(tmp_path):
     assert card_extra.main([str(ckpt_path), str(out)]) == 0
     assert json.loads(out.read_text())["training_signal"]["code_commit"] is None
     assert card_extra.main([str(ckpt_path), str(out), "--data-seed"]) == 2
+
+
+def test_a_runs_steps_are_its_optimisers_own_count_else_epochs_times_the_cap():
+    # a real Adam after 3 steps on a one-parameter problem: its state counts 3, whatever
+    # the recipe's per-epoch cap (200) would give for the epoch
+    w = torch.nn.Parameter(torch.zeros(2))
+    opt = torch.optim.Adam([w], lr=0.1)
+    for _ in range(3):
+        opt.zero_grad()
+        (w - 1.0).pow(2).sum().backward()
+        opt.step()
+    conf = {"train": {"max_steps_per_epoch": 200}}
+    ckpt = {"epoch": 4, "train_conf": conf, "optimizer": opt.state_dict()}
+    assert card_extra.run_steps(ckpt) == 3
+    # saved without its optimiser (a reconfigured checkpoint): epochs x the cap
+    assert card_extra.run_steps({"epoch": 4, "train_conf": conf}) == 1000
+    assert card_extra.run_steps({"epoch": 4}) == 0
+
+
+def test_a_heads_card_says_where_its_landmarks_and_poses_came_from(tmp_path):
+    mb = tmp_path / "mb"
+    mb.mkdir()
+    (mb / "splits.json").write_text(json.dumps({
+        "source": "middlebury", "train": ["Aloe_c0", "Aloe_c1_flip", "Cones_c2_plain"],
+        "val": ["Moebius_c0"], "config": {"landmarks": 120, "landmark_disparity_noise": 0.3}}))
+    text = card_extra.head_data(str(mb))
+    assert "training scenes Aloe, Cones, validation Moebius" in text
+    assert "poses are the identity" in text
+    assert "ground-truth depth at up to 120 image corners" in text and "0.3 px" in text
+    sim = tmp_path / "sim"
+    sim.mkdir()
+    (sim / "splits.json").write_text(json.dumps({"seed": 100, "train": ["scene000_robot"]}))
+    assert "from the native tracker" in card_extra.head_data(str(sim))
+    assert "from the native tracker" in card_extra.head_data(None)
+    assert card_extra.trained_parts({"train_conf": {"train": {"train_only": ["select_head"]}}}
+                                    ) == ["select_head"]
+    assert card_extra.trained_parts({}) is None

@@ -20,6 +20,7 @@ from acdc_export.networks.select_fill import (
     one_sided_weights,
     pool_down,
 )
+from acdc_export.onnx.card import model_card
 from acdc_export.onnx.frames import synthetic_frames
 from acdc_export.train import freeze_except
 
@@ -376,6 +377,8 @@ def test_the_selecting_model_holds_parity_in_torch_the_fast_graph_and_onnxruntim
     if scale > 1:  # a hole across the depth step, wider than a cell at half the resolution
         frame.depth[16:48, 24:72] = 0.0
     ref = assert_torch_fast_onnx_parity(model, frame)
+    assert model_card(model, None, None)["select"]["scale"] == scale  # the card says it
+    assert model_card(AcdcNet(LITE_NET), None, None)["select"] is None
     # the sensor's depth is kept; the head moves the holes; switched off, the plain prior
     ok = torch.from_numpy((frame.depth >= 0.3) & (frame.depth <= 20))
     plain = AcdcNet(LITE_NET).eval()

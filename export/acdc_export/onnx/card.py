@@ -48,6 +48,8 @@ def model_card(
         "prior_resolution": conf.get("prior_resolution", "full"),  # "full" | "net"
         "net_scale": conf.get("net_scale", 1.0),
         "residual_gate": conf.get("residual_gate", "none"),
+        # the learned choice between fills (networks/select_fill.py), or None
+        "select": getattr(model, "select", None) or None,
         "input_size": list(size) if size else None,
         # the runtime resizes camera frames to this height (acdc_edge.runtime.framing): the pixel
         # scale the model was trained at; by default a fixed graph's own height (480: the
