@@ -65,7 +65,12 @@ def head_data(root: str | None) -> str:
     ``splits.json`` source and scenes (an Active Middlebury folder's views are static and
     its landmarks come from the ground truth, acdc_edge.datasets.middlebury)."""
     splits = Path(root or "") / "splits.json"
-    info = json.loads(splits.read_text()) if root and splits.is_file() else {}
+    try:
+        info = json.loads(splits.read_text()) if root and splits.is_file() else {}
+    except (OSError, ValueError) as exc:
+        raise ValueError(f"{splits}: not a readable splits.json ({exc})") from None
+    if not isinstance(info, dict):
+        raise ValueError(f"{splits}: a splits.json holds a mapping, got {type(info).__name__}")
     if info.get("source") != "middlebury":
         return (f"the frames of {root} (poses and landmarks from the native tracker, no "
                 "ground truth in the loss)")
@@ -144,6 +149,12 @@ def main(argv: list[str]) -> int:
         print(f"{ckpt_path} records no code commit and none was given (--code-commit): "
               "the card says null", file=sys.stderr)
     parents = chain(ckpt)
+    if trained_parts(ckpt) == ["select_head"]:
+        try:
+            head_data(data.get("root"))
+        except ValueError as e:
+            print(e, file=sys.stderr)
+            return 2
     steps = run_steps(ckpt) + sum(p["optimiser_steps"] for p in parents)
     head_only = trained_parts(ckpt) == ["select_head"]
     relax = conf.get("model", {}).get("prior_relax")

@@ -43,6 +43,7 @@ from acdc_export.networks.select_fill import (
     SelectHead,
     check_select,
     head_fills,
+    head_pyramid,
     mix_delta,
     mix_fills,
     one_sided_weights,
@@ -306,7 +307,7 @@ class AcdcNet(nn.Module):
             self.combine(self.guide_head(feats)), net_size)
         guide = None if a is None else guide_levels(a, net_ir, self.guide["iterations"])
         densities = [] if self.with_confidence and not self.training else None
-        pyramid = [] if self.select is not None and self.select["scale"] > 1 else None
+        pyramid = head_pyramid(self.select)
         inv = self.prior.fill_net(value, weight, k, guide, densities, pyramid)
         select_weights = None
         if self.select_head is not None:

@@ -138,3 +138,11 @@ def test_a_heads_card_says_where_its_landmarks_and_poses_came_from(tmp_path):
     assert card_extra.trained_parts({"train_conf": {"train": {"train_only": ["select_head"]}}}
                                     ) == ["select_head"]
     assert card_extra.trained_parts({}) is None
+    bad = tmp_path / "bad"
+    bad.mkdir()
+    (bad / "splits.json").write_text("{not json")
+    with pytest.raises(ValueError, match="not a readable splits.json"):
+        card_extra.head_data(str(bad))
+    (bad / "splits.json").write_text("[1, 2]")
+    with pytest.raises(ValueError, match="holds a mapping, got list"):
+        card_extra.head_data(str(bad))

@@ -165,8 +165,8 @@ def head_fills(value: torch.Tensor, weight: torch.Tensor, harmonic: torch.Tensor
     if s == 1:
         energy = dot_energy(net_ir) if select["texture"] or gate else None
     else:
-        energy = None if not (select["texture"] or gate) else mean_pool2(
-            (net_ir - F.avg_pool2d(net_ir, 3, 1, 1, count_include_pad=False)).abs()) / 16.0
+        energy = None if not (select["texture"] or gate) else (
+            mean_pool2(dot_detail(net_ir)) / 16.0)
         if pyramid:
             value, weight, harmonic = pyramid[0]
         else:
@@ -381,8 +381,13 @@ def image_features(net_ir: torch.Tensor, ir_stats: torch.Tensor, texture: bool,
 def dot_energy(ir: torch.Tensor) -> torch.Tensor:
     """The IR's local dot energy (B, 1, H, W): the 3x3 mean of |IR - its 3x3 mean| over
     16 grey levels, ``ir`` in grey levels (0..255)."""
-    detail = (ir - F.avg_pool2d(ir, 3, 1, 1, count_include_pad=False)).abs()
-    return F.avg_pool2d(detail, 3, 1, 1, count_include_pad=False) / 16.0
+    return F.avg_pool2d(dot_detail(ir), 3, 1, 1, count_include_pad=False) / 16.0
+
+
+def dot_detail(ir: torch.Tensor) -> torch.Tensor:
+    """|IR - its 3x3 mean| (inside the image), in grey levels: what :func:`dot_energy`
+    averages over 3x3, and a head at half the resolution over its 2x2 cells."""
+    return (ir - F.avg_pool2d(ir, 3, 1, 1, count_include_pad=False)).abs()
 
 
 def one_sided_weights(logits: torch.Tensor, gate: torch.Tensor | None = None
@@ -402,8 +407,13 @@ def mix_fills(weights: torch.Tensor, harmonic: torch.Tensor, near: torch.Tensor,
     harmonic)], with ``weights`` the other fills' (B, 2 or 3, h, w)
     (:func:`one_sided_weights`): the softmax mix, exactly the harmonic fill where the
     weights vanish."""
-    out = harmonic + weights[:, 0:1] * (near - harmonic) + weights[:, 1:2] * (far - harmonic)
-    return out if mean is None else out + weights[:, 2:3] * (mean - harmonic)
+    return harmonic + mix_delta(weights, harmonic, near, far, mean)
+
+
+def head_pyramid(select: dict | None) -> list | None:
+    """The list ``pushpull_fill(..., pyramid=)`` fills for a head at a coarser scale
+    (:func:`head_fills` reads its first level), None where no head needs it."""
+    return [] if select is not None and select["scale"] > 1 else None
 
 
 def mix_delta(weights: torch.Tensor, harmonic: torch.Tensor, near: torch.Tensor,

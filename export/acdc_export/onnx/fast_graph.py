@@ -58,7 +58,7 @@ from acdc_export.model import (
 from acdc_export.networks.depth_prior import keep_sensor
 from acdc_export.networks.exchange import exchange_rows
 from acdc_export.networks.guided_fill import full_resolution_relax, sensitivities
-from acdc_export.networks.select_fill import head_fills
+from acdc_export.networks.select_fill import head_fills, head_pyramid
 
 __all__ = ["FastAcdcNet", "fold_bn", "interpolation_matrix"]
 
@@ -305,7 +305,7 @@ class FastAcdcNet(nn.Module):
             a = sensitivities(self.guide_head(x), net_size, self.upsample)
             guide = guide_levels(a, net_ir, self.guide["iterations"])
         densities = [] if self.with_confidence else None
-        pyramid = [] if self.select is not None and self.select["scale"] > 1 else None
+        pyramid = head_pyramid(self.select)
         inv = self.prior.fill_net(value, weight, k, guide, densities, pyramid)
         if self.select_head is not None:
             coarse, (near, far, *mean), image, gate = head_fills(
