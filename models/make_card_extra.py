@@ -28,13 +28,16 @@ from acdc_export.model import load_checkpoint
 
 def run_steps(ckpt: dict) -> int:
     """Optimiser steps of the run that wrote ``ckpt``: the optimiser's own step count (a
-    run started from another's weights starts a fresh optimiser), else, for a checkpoint
-    saved without its optimiser, epochs x the per-epoch cap (an upper bound when an epoch
-    of the data has fewer batches than the cap)."""
+    run started from another's weights starts a fresh optimiser), or the count that
+    models/reconfigure.py kept from it (``optimiser_steps``), else, for a checkpoint saved
+    without its optimiser, epochs x the per-epoch cap (an upper bound when an epoch of the
+    data has fewer batches than the cap)."""
     steps = [float(s["step"]) for s in ckpt.get("optimizer", {}).get("state", {}).values()
              if "step" in s]
     if steps:
         return int(max(steps))
+    if isinstance(ckpt.get("optimiser_steps"), int):
+        return ckpt["optimiser_steps"]
     conf = ckpt.get("train_conf", {}).get("train", {})
     return (ckpt.get("epoch", -1) + 1) * (conf.get("max_steps_per_epoch") or 0)
 

@@ -7,7 +7,8 @@ the in-graph prior's settings.
         export/configs/lite_v7.json models/checkpoints/lite_v7/best.pt
 
 The weights are loaded into the new graph strictly (a recipe that adds or drops a
-parameter is refused: that needs training), and the optimiser state is left out. The
+parameter is refused: that needs training), and the optimiser state is left out (its
+step count is kept as ``optimiser_steps``, for the card). The
 checkpoint's ``train_conf`` records the recipe, so the model card names it.
 """
 
@@ -61,6 +62,11 @@ def main(argv: list[str] | None = None) -> int:
         return 2
     out = {k: v for k, v in ckpt.items() if k != "optimizer"}
     out["conf"] = conf
+    # the optimiser's step count survives it (models/make_card_extra.py reads it)
+    steps = [float(s["step"]) for s in ckpt.get("optimizer", {}).get("state", {}).values()
+             if "step" in s]
+    if steps:
+        out["optimiser_steps"] = int(max(steps))
     # the training record stays the source's (its steps and its chain of init_from), so
     # a card counts the same optimiser steps; the new graph's recipe is named beside it
     out["train_conf"] = {**ckpt.get("train_conf", {}), "model": conf,

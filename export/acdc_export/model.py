@@ -26,7 +26,16 @@ import torch.nn.functional as F
 from torch import nn
 
 from acdc_export.config import default_conf
-from acdc_export.networks.depth_prior import DepthPrior, evidence_spread, keep_sensor
+from acdc_export.networks.bilateral_fill import (
+    bilateral_blend,
+    check_bilateral,
+    head_level_sums,
+)
+from acdc_export.networks.depth_prior import (
+    DepthPrior,
+    evidence_spread,
+    keep_sensor,
+)
 from acdc_export.networks.exchange import BranchBatchNorm2d
 from acdc_export.networks.guided_fill import (
     GuideHead,
@@ -147,6 +156,10 @@ def check_model_conf(conf: dict[str, Any]) -> dict | None:
         raise ValueError("select needs prior='pushpull', prior_resolution='net' and "
                          "fusion='branches' (it chooses between fills at the network's "
                          "resolution)")
+    if check_bilateral(conf.get("bilateral")) is not None and (
+            conf["prior"] != "pushpull" or conf["prior_resolution"] != "net"):
+        raise ValueError("bilateral needs prior='pushpull' and prior_resolution='net' (it "
+                         "reads the prior's samples at half the network's resolution)")
     return guide
 
 
@@ -189,6 +202,7 @@ class AcdcNet(nn.Module):
         self.guide_head = (None if self.guide is None
                            else GuideHead(channels[0], self.guide["init"]))
         self.select = check_select(conf["select"])
+        self.bilateral = check_bilateral(conf.get("bilateral"))
         self.select_head = (None if self.select is None else
                             SelectHead(channels[0], self.select["hidden"], self.select["init"],
                                        self.select["texture"], self.select["nearest"]))
@@ -307,12 +321,16 @@ class AcdcNet(nn.Module):
             self.combine(self.guide_head(feats)), net_size)
         guide = None if a is None else guide_levels(a, net_ir, self.guide["iterations"])
         densities = [] if self.with_confidence and not self.training else None
-        pyramid = head_pyramid(self.select)
+        pyramid = [] if self.bilateral is not None else head_pyramid(self.select)
         inv = self.prior.fill_net(value, weight, k, guide, densities, pyramid)
         select_weights = None
         if self.select_head is not None:
             inv, select_weights = self.select_fill(feats, value, weight, inv, net_ir, net_size,
                                                    pyramid)
+        if self.bilateral is not None and (self.select is None or self.select["scale"] == 1):
+            sums = upsample(torch.cat(head_level_sums(value, weight, net_ir, pyramid,
+                                                      self.bilateral), dim=1), net_size)
+            inv = self.bilateral_blend(inv, weight, sums)
         prior = self.prior.logit(inv)
         scales = logits[:1] if not self.training else logits
         dmin, dmax = 1.0 / hi, 1.0 / lo
@@ -358,8 +376,19 @@ class AcdcNet(nn.Module):
         weights = one_sided_weights(logits, gate)
         if self.select["scale"] == 1:
             return mix_fills(weights, harmonic, near, far, mean), weights
-        return (harmonic + upsample(mix_delta(weights, coarse, near, far, mean), net_size),
-                weights)
+        change = mix_delta(weights, coarse, near, far, mean)
+        if self.bilateral is None:
+            return harmonic + upsample(change, net_size), weights
+        # the bilateral fill's sums at the same level: one upsampling for the three
+        sums = head_level_sums(value, weight, net_ir, pyramid, self.bilateral)
+        up = upsample(torch.cat([change, *sums], dim=1), net_size)
+        return self.bilateral_blend(harmonic + up[:, :1], weight, up[:, 1:]), weights
+
+    def bilateral_blend(self, inv, weight, sums):
+        """networks/bilateral_fill.py: ``inv`` blended with the bilateral fill whose sums
+        (numerator, evidence) ``sums`` (B, 2, H, W) are upsampled to its size."""
+        return bilateral_blend(inv, weight, sums[:, :1], sums[:, 1:], self.prior.saturation,
+                               self.bilateral["kappa"])
 
     def switch_off_learning(self) -> AcdcNet:
         """The learned part off, in place: the residual heads zeroed and the guide (if any)

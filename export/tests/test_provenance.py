@@ -115,7 +115,9 @@ def test_a_runs_steps_are_its_optimisers_own_count_else_epochs_times_the_cap():
     conf = {"train": {"max_steps_per_epoch": 200}}
     ckpt = {"epoch": 4, "train_conf": conf, "optimizer": opt.state_dict()}
     assert card_extra.run_steps(ckpt) == 3
-    # saved without its optimiser (a reconfigured checkpoint): epochs x the cap
+    # reconfigured (models/reconfigure.py keeps the optimiser's count), or saved without
+    # its optimiser and its count: epochs x the cap
+    assert card_extra.run_steps({"epoch": 4, "train_conf": conf, "optimiser_steps": 3}) == 3
     assert card_extra.run_steps({"epoch": 4, "train_conf": conf}) == 1000
     assert card_extra.run_steps({"epoch": 4}) == 0
 

@@ -38,6 +38,17 @@ def test_the_weights_move_into_the_recipes_graph_unchanged(tmp_path):
     assert ckpt["reconfigured_from"] == str(SOURCE)
 
 
+def test_the_optimisers_step_count_survives_it(tmp_path):
+    source = REPO / "models" / "checkpoints" / "lite_v8" / "last.pt"
+    res = reconfigure(REPO / "export" / "configs" / "lite_v9.json", tmp_path / "v9.pt", source)
+    assert res.returncode == 0, res.stderr
+    _, ckpt = load_checkpoint(tmp_path / "v9.pt")
+    state = torch.load(source, map_location="cpu", weights_only=True)["optimizer"]["state"]
+    assert ckpt["optimiser_steps"] == int(max(float(s["step"]) for s in state.values()))
+    assert ckpt["optimiser_steps"] == 600  # lite_v8's last stage: 40 epochs of 15 steps
+    assert ckpt["conf"]["bilateral"]["separable"] is True
+
+
 def test_a_recipe_that_needs_new_parameters_or_names_an_unknown_option_is_refused(tmp_path):
     # the image guide adds a head: that needs training, not a new graph
     res = reconfigure(REPO / "export" / "configs" / "lite_guide.json", tmp_path / "g.pt")

@@ -50,6 +50,8 @@ def model_card(
         "residual_gate": conf.get("residual_gate", "none"),
         # the learned choice between fills (networks/select_fill.py), or None
         "select": getattr(model, "select", None) or None,
+        # the IR-guided bilateral fill (networks/bilateral_fill.py), where the model has it
+        **({"bilateral": model.bilateral} if getattr(model, "bilateral", None) else {}),
         "input_size": list(size) if size else None,
         # the runtime resizes camera frames to this height (acdc_edge.runtime.framing): the pixel
         # scale the model was trained at; by default a fixed graph's own height (480: the

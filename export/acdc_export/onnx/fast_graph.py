@@ -55,6 +55,7 @@ from acdc_export.model import (
     net_factor,
     upsample,
 )
+from acdc_export.networks.bilateral_fill import bilateral_blend, head_level_sums
 from acdc_export.networks.depth_prior import keep_sensor
 from acdc_export.networks.exchange import exchange_rows
 from acdc_export.networks.guided_fill import full_resolution_relax, sensitivities
@@ -208,6 +209,7 @@ class FastAcdcNet(nn.Module):
                                                          for w in weights], dim=1))
             self.guide_head.bias.data.copy_(g.bias.detach() * weights.sum())
         self.select = model.select
+        self.bilateral = getattr(model, "bilateral", None)
         self.select_head = None
         if model.select_head is not None:  # its 1x1 reduction as one conv over the 3C
             r = model.select_head.reduce
@@ -240,6 +242,11 @@ class FastAcdcNet(nn.Module):
         self.up_rows = interpolation_matrix(lh, h)
         self.up_cols_t = interpolation_matrix(lw, w).T.contiguous()
         return self
+
+    def bilateral_blend(self, inv, weight, sums):
+        """AcdcNet.bilateral_blend."""
+        return bilateral_blend(inv, weight, sums[:, :1], sums[:, 1:], self.prior.saturation,
+                               self.bilateral["kappa"])
 
     def upsample(self, x: torch.Tensor, size: tuple[int, int]) -> torch.Tensor:
         """``x`` (B, 1, h, w) bilinearly to ``size``: by the fix_size() matrices, else
@@ -305,7 +312,7 @@ class FastAcdcNet(nn.Module):
             a = sensitivities(self.guide_head(x), net_size, self.upsample)
             guide = guide_levels(a, net_ir, self.guide["iterations"])
         densities = [] if self.with_confidence else None
-        pyramid = head_pyramid(self.select)
+        pyramid = [] if self.bilateral is not None else head_pyramid(self.select)
         inv = self.prior.fill_net(value, weight, k, guide, densities, pyramid)
         if self.select_head is not None:
             coarse, (near, far, *mean), image, gate = head_fills(
@@ -316,8 +323,19 @@ class FastAcdcNet(nn.Module):
                                             inv, near, far, image, gate, mean)
             else:  # the choice at the head's size, its change upsampled
                 reduced = upsample(self.select_reduce(x), coarse.shape[-2:])
-                inv = inv + upsample(self.select_head.flat(reduced, coarse, near, far, image,
-                                                           gate, mean, delta=True), net_size)
+                change = self.select_head.flat(reduced, coarse, near, far, image, gate, mean,
+                                               delta=True)
+                if self.bilateral is None:
+                    inv = inv + upsample(change, net_size)
+                else:  # the bilateral fill's sums at the same level: one upsampling
+                    sums = head_level_sums(value, weight, net_ir, pyramid, self.bilateral)
+                    up = upsample(torch.cat([change, *sums], dim=1), net_size)
+                    inv = self.bilateral_blend(inv + up[:, :1], weight, up[:, 1:])
+        if self.bilateral is not None and (self.select_head is None
+                                           or self.select["scale"] == 1):
+            sums = upsample(torch.cat(head_level_sums(value, weight, net_ir, pyramid,
+                                                      self.bilateral), dim=1), net_size)
+            inv = self.bilateral_blend(inv, weight, sums)
         net = prior_residual_depth(self.prior, inv, neg_residual, negated=True, inverse=True)
         inv_up = net if k == 1 else upsample(net, size)
         if self.guide is not None and self.guide["full"]:

@@ -1,0 +1,155 @@
+"""The IR-guided bilateral fill: a hole takes the depth of the samples whose IR it shares.
+
+The harmonic prior gives a hole the smooth blend of its rim, so a hole across a depth
+edge gets a mix of the two depths. On an active camera the two sides of such an edge
+look different in the IR: the projector lights a near surface brighter than a far one
+(its dots fall off with the distance squared), and a surface keeps its own albedo.
+A joint bilateral fill (Tomasi and Manduchi 1998; Kopf et al. 2007 for the joint,
+guided form) uses that: every cell takes the mean inverse depth of the samples around
+it weighted by how alike their blurred IR is to its own,
+
+    bilateral(p) = sum_q w_q v_q / sum_q w_q,
+    w_q = weight_q exp(-|G_p - G_q| / contrast - |p - q|^2 / (2 spatial^2)),
+
+over the offsets q - p on a grid of ``step`` cells within ``radius`` (``v``: the
+samples' inverse depth, ``weight``: their share of valid pixels, G: the IR blurred by a
+3x3 binomial). It runs at the head's level (half the network's resolution, 1/4 of the
+frame's: the prior's next pyramid level, whose samples it reads), where 49 offsets
+reach 24 px of the frame; its answer is blended into the network's fill in proportion
+to its evidence, the free cells moving by s / (s + ``kappa``) towards it with
+s = sum_q w_q (upsampled): where few samples with the cell's IR are in reach, the
+harmonic fill stays.
+
+What it is worth is measured in docs/TRAINING.md ("The IR-guided bilateral fill"):
+the real frame's hidden blocks across edges, the Middlebury and simulator holes
+against their truth. The graph stacks the shifted maps of (weight, value, IR) once (one
+Pad, one Slice per offset, one Concat) and reduces over the offsets, instead of a loop
+of small operators.
+"""
+
+from __future__ import annotations
+
+import math
+import warnings
+
+import torch
+import torch.nn.functional as F
+
+from acdc_export.networks.depth_prior import mean_pool2
+
+KEYS = ("radius", "step", "contrast", "spatial", "kappa")
+
+
+def check_bilateral(value) -> dict | None:
+    """``model.bilateral`` as {"radius": the offsets' reach in cells of the head's level,
+    an integer 1..12, "step": the offsets' spacing in cells, 1..radius, "contrast": the
+    IR difference (grey levels of the blurred IR) that divides a sample's weight by e,
+    > 0, "spatial": the spatial Gaussian's sigma in cells, > 0, "kappa": the evidence at
+    which a cell moves half way to the bilateral answer, > 0}, or None (off).
+    ValueError naming the option."""
+    if value is None:
+        return None
+
+    def whole(v) -> bool:
+        return isinstance(v, int) and not isinstance(v, bool)
+
+    def positive(v) -> bool:
+        return (isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v)
+                and v > 0)
+
+    ok = isinstance(value, dict) and set(KEYS) <= set(value) <= {*KEYS, "separable"}
+    ok = ok and isinstance(value.get("separable", False), bool)
+    ok = ok and whole(value["radius"]) and 1 <= value["radius"] <= 12
+    ok = ok and whole(value["step"]) and 1 <= value["step"] <= value["radius"]
+    ok = ok and all(positive(value[k]) for k in ("contrast", "spatial", "kappa"))
+    if not ok:
+        raise ValueError("bilateral must be {'radius': cells 1..12, 'step': cells 1..radius, "
+                         "'contrast': grey levels > 0, 'spatial': cells > 0, 'kappa': > 0} "
+                         f"or null, got {value!r}")
+    return {"radius": int(value["radius"]), "step": int(value["step"]),
+            "contrast": float(value["contrast"]), "spatial": float(value["spatial"]),
+            "kappa": float(value["kappa"]), "separable": value.get("separable", False)}
+
+
+def axis_steps(conf: dict) -> list[int]:
+    """The offsets along one axis: the multiples of ``step`` within ``radius``."""
+    r, s = conf["radius"], conf["step"]
+    return list(range(-(r // s) * s, r + 1, s))
+
+
+def offsets(conf: dict) -> list[tuple[int, int]]:
+    """The (dy, dx) offsets of the bilateral's full window, row by row."""
+    steps = axis_steps(conf)
+    return [(dy, dx) for dy in steps for dx in steps]
+
+
+def constant(values: list[float], like: torch.Tensor) -> torch.Tensor:
+    """A constant of the graph (an export traces it as one; no tracer warning)."""
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", torch.jit.TracerWarning)
+        return torch.tensor(values, dtype=like.dtype, device=like.device)
+
+
+def binomial_blur(x: torch.Tensor) -> torch.Tensor:
+    """The 3x3 binomial blur ([1, 2, 1] / 4 each way), the border replicated."""
+    k = constant([0.25, 0.5, 0.25], x)
+    return F.conv2d(F.pad(x, (1, 1, 1, 1), mode="replicate"), (k[:, None] * k).view(1, 1, 3, 3))
+
+
+def bilateral_sums(value: torch.Tensor, weight: torch.Tensor, ir: torch.Tensor,
+                   conf: dict) -> tuple[torch.Tensor, torch.Tensor]:
+    """(sum_q w_q v_q, sum_q w_q), each (B, 1, h, w), at the level of ``value``
+    (premultiplied: the samples' inverse depth times ``weight``), ``weight`` and ``ir``
+    (grey levels, the same size); outside the image there are no samples. With
+    ``separable`` the window's rows first and then its columns over the rows' sums
+    (Pham and van Vliet 2005): 2 (2 r / s + 1) offsets instead of (2 r / s + 1)^2, the
+    range weight of a column's step taken between the cell and the row it reads (on
+    the real frame and the judges as good as the full window, docs/TRAINING.md)."""
+    g = binomial_blur(ir)
+    if not conf["separable"]:
+        return window_sums(value, weight, g, offsets(conf), conf)
+    steps = axis_steps(conf)
+    rows = window_sums(value, weight, g, [(0, d) for d in steps], conf)
+    return window_sums(*rows, g, [(d, 0) for d in steps], conf)
+
+
+def window_sums(value: torch.Tensor, weight: torch.Tensor, g: torch.Tensor,
+                offs: list[tuple[int, int]], conf: dict) -> tuple[torch.Tensor, torch.Tensor]:
+    """sum over ``offs`` of exp(-|G_q - G_p| / contrast - |q - p|^2 / (2 spatial^2)) times
+    ``value``_q and times ``weight``_q, ``g`` the blurred IR: the shifted maps stacked
+    once (one Pad, one Slice per offset, one Concat) and reduced over the offsets."""
+    b, _, h, w = value.shape
+    ry = max(abs(dy) for dy, _ in offs)
+    rx = max(abs(dx) for _, dx in offs)
+    padded = F.pad(torch.cat([value, weight, g], dim=1), (rx, rx, ry, ry))
+    shifted = torch.cat([padded[:, :, ry + dy:ry + dy + h, rx + dx:rx + dx + w]
+                         for dy, dx in offs], dim=1).reshape(b, len(offs), 3, h, w)
+    spatial = constant([(dy * dy + dx * dx) / (2.0 * conf["spatial"] ** 2)
+                        for dy, dx in offs], value)
+    e = torch.exp(-(shifted[:, :, 2] - g).abs() / conf["contrast"] - spatial.view(1, -1, 1, 1))
+    return ((e * shifted[:, :, 0]).sum(dim=1, keepdim=True),
+            (e * shifted[:, :, 1]).sum(dim=1, keepdim=True))
+
+
+def head_level_sums(value: torch.Tensor, weight: torch.Tensor, net_ir: torch.Tensor,
+                    pyramid: list | None, conf: dict) -> tuple[torch.Tensor, torch.Tensor]:
+    """:func:`bilateral_sums` at the head's level (half the network's resolution): its
+    samples from ``pyramid`` (``pushpull_fill``'s level 1: pushed premultiplied value and
+    weight) where the prior filled it, else the network's ``value`` and ``weight``
+    2x2-averaged; its IR ``net_ir`` 2x2-averaged."""
+    if pyramid:
+        coarse_value, coarse_weight, _ = pyramid[0]
+    else:
+        coarse_value, coarse_weight = mean_pool2(value), mean_pool2(weight)
+    return bilateral_sums(coarse_value, coarse_weight, mean_pool2(net_ir), conf)
+
+
+def bilateral_blend(inv: torch.Tensor, weight: torch.Tensor, num: torch.Tensor,
+                    den: torch.Tensor, saturation: float, kappa: float) -> torch.Tensor:
+    """The network's fill ``inv`` (B, 1, H, W, inverse depth) with its free cells moved
+    towards the bilateral answer num / den by den / (den + kappa), ``num`` and ``den``
+    upsampled to its size: inv + free (num - den inv) / (den + kappa), which needs no
+    division by den; free = 1 - min(1, ``saturation`` ``weight``), the share of a cell
+    that the prior fills (its samples' ``weight`` at the network's resolution)."""
+    free = 1.0 - (saturation * weight).clamp(max=1.0)
+    return inv + free * (num - den * inv) / (den + kappa)

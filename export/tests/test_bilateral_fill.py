@@ -1,0 +1,191 @@
+"""The IR-guided bilateral fill (networks/bilateral_fill.py) against numpy loops and
+hand-computed cases, and the model, the fast graph and onnxruntime built on it."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+import torch
+from parity import assert_torch_fast_onnx_parity
+
+from acdc_export.model import AcdcNet
+from acdc_export.networks.bilateral_fill import (
+    bilateral_blend,
+    bilateral_sums,
+    binomial_blur,
+    check_bilateral,
+    offsets,
+)
+from acdc_export.onnx.card import model_card
+from acdc_export.onnx.frames import synthetic_frames
+
+BILATERAL = {"radius": 4, "step": 2, "contrast": 2.0, "spatial": 2.0, "kappa": 0.005,
+             "separable": True}
+SELECT = {"levels": 3, "steps": 2, "hidden": 4, "init": 4.0, "texture": True,
+          "gate": {"dots": 0.3, "width": 0.2, "pool": 5, "reduce": "min"}, "nearest": True,
+          "scale": 2}
+LITE_NET = {"backbone": "lite", "prior": "pushpull", "net_scale": 0.5,
+            "residual_gate": "holes", "prior_resolution": "net", "prior_relax": [6, 1, 3]}
+
+
+def t(a: np.ndarray) -> torch.Tensor:
+    return torch.from_numpy(np.ascontiguousarray(a, dtype=np.float32))[None, None]
+
+
+def blurred(ir: np.ndarray) -> np.ndarray:
+    """The 3x3 binomial blur with the border replicated, by hand."""
+    p = np.pad(ir.astype(np.float64), 1, mode="edge")
+    k = np.array([1.0, 2.0, 1.0]) / 4.0
+    h, w = ir.shape
+    return sum(k[i] * k[j] * p[i:i + h, j:j + w] for i in range(3) for j in range(3))
+
+
+def sums_by_loops(value, weight, ir, conf, separable):
+    """sum_q w_q v_q and sum_q w_q pixel by pixel (rows then columns when separable)."""
+    g = blurred(ir)
+    h, w = value.shape
+    r, s, c, sp = conf["radius"], conf["step"], conf["contrast"], conf["spatial"]
+    steps = range(-(r // s) * s, r + 1, s)
+
+    def at(a, y, x):
+        return a[y, x] if 0 <= y < h and 0 <= x < w else 0.0
+
+    def factor(y, x, qy, qx, d2):  # outside the image G is 0 (zero padding)
+        return math.exp(-abs(at(g, qy, qx) - g[y, x]) / c - d2 / (2 * sp * sp))
+
+    if not separable:
+        num, den = np.zeros((h, w)), np.zeros((h, w))
+        for y in range(h):
+            for x in range(w):
+                for dy in steps:
+                    for dx in steps:
+                        e = factor(y, x, y + dy, x + dx, dy * dy + dx * dx)
+                        num[y, x] += e * at(value, y + dy, x + dx)
+                        den[y, x] += e * at(weight, y + dy, x + dx)
+        return num, den
+    rows_num, rows_den = np.zeros((h, w)), np.zeros((h, w))
+    for y in range(h):
+        for x in range(w):
+            for dx in steps:
+                e = factor(y, x, y, x + dx, dx * dx)
+                rows_num[y, x] += e * at(value, y, x + dx)
+                rows_den[y, x] += e * at(weight, y, x + dx)
+    num, den = np.zeros((h, w)), np.zeros((h, w))
+    for y in range(h):
+        for x in range(w):
+            for dy in steps:
+                e = factor(y, x, y + dy, x, dy * dy)
+                num[y, x] += e * at(rows_num, y + dy, x)
+                den[y, x] += e * at(rows_den, y + dy, x)
+    return num, den
+
+
+@pytest.mark.parametrize("separable", [False, True])
+def test_the_sums_are_the_weighted_sums_over_the_window(separable):
+    rng = np.random.default_rng(0)
+    weight = (rng.random((9, 11)) < 0.6) * rng.uniform(0.3, 1.0, (9, 11))
+    value = weight * rng.uniform(0.2, 2.0, (9, 11))  # premultiplied
+    ir = rng.uniform(40, 60, (9, 11))  # a few grey levels apart: weights between 0 and 1
+    conf = check_bilateral({**BILATERAL, "radius": 3, "step": 1, "contrast": 4.0,
+                            "spatial": 1.5, "separable": separable})
+    num, den = bilateral_sums(t(value), t(weight), t(ir), conf)
+    want_num, want_den = sums_by_loops(value, weight, ir, conf, separable)
+    np.testing.assert_allclose(num[0, 0].numpy(), want_num, rtol=1e-4, atol=1e-6)
+    np.testing.assert_allclose(den[0, 0].numpy(), want_den, rtol=1e-4, atol=1e-6)
+
+
+def test_the_blur_and_the_offsets():
+    ir = np.arange(20, dtype=np.float32).reshape(4, 5) ** 2
+    np.testing.assert_allclose(binomial_blur(t(ir))[0, 0].numpy(), blurred(ir), rtol=1e-5)
+    assert offsets(check_bilateral({**BILATERAL, "radius": 5, "step": 2})) == [
+        (dy, dx) for dy in (-4, -2, 0, 2, 4) for dx in (-4, -2, 0, 2, 4)]
+
+
+def test_a_hole_across_an_ir_edge_keeps_each_side():
+    """A bright near half (inverse depth 1) and a dark far half (1/3), a hole across the
+    edge: 150 grey levels between the sides give a cross weight of exp(-75), so every
+    cell more than a cell from the edge (the blur's reach) takes its own side's depth
+    exactly, where the plain mean of the window would mix the two."""
+    h, w = 16, 24
+    inv = np.where(np.arange(w)[None, :] < 12, 1.0, 1 / 3) * np.ones((h, 1))
+    ir = np.where(np.arange(w)[None, :] < 12, 200.0, 50.0) * np.ones((h, 1))
+    weight = np.ones((h, w))
+    weight[4:12, 7:17] = 0.0
+    for separable in (False, True):
+        conf = check_bilateral({**BILATERAL, "separable": separable})
+        num, den = (x[0, 0].numpy() for x in bilateral_sums(t(inv * weight), t(weight), t(ir),
+                                                              conf))
+        answer = num / den
+        hole = weight == 0
+        away = hole & (np.abs(np.arange(w) - 11.5)[None, :] > 1)
+        np.testing.assert_allclose(answer[away], inv[away], rtol=1e-5)
+        # the spatial weights alone (no IR) blend the sides in the hole's middle columns
+        flat = check_bilateral({**conf, "contrast": 1e9})
+        num, den = (x[0, 0].numpy() for x in bilateral_sums(t(inv * weight), t(weight),
+                                                              t(ir), flat))
+        assert np.abs(num / den - inv)[hole].max() > 0.1
+
+
+def test_the_blend_moves_the_free_cells_by_their_evidence():
+    inv = t(np.full((1, 3), 0.5))
+    weight = t(np.array([[0.0, 0.005, 1.0]]))  # free, half free at saturation 100, kept
+    num, den = t(np.full((1, 3), 0.3)), t(np.full((1, 3), 0.3))  # the answer 1.0, evidence 0.3
+    out = bilateral_blend(inv, weight, num, den, saturation=100.0, kappa=0.1)[0, 0, 0].numpy()
+    moved = 0.5 + (0.3 - 0.3 * 0.5) / (0.3 + 0.1)  # 0.5 + 0.75 (1 - 0.5): three quarters
+    np.testing.assert_allclose(out, [moved, 0.5 + 0.5 * (moved - 0.5), 0.5], rtol=1e-6)
+    # no evidence: the cell stays
+    none = bilateral_blend(inv, weight, 0 * num, 0 * den, 100.0, 0.1)
+    assert torch.equal(none, inv)
+
+
+@pytest.mark.parametrize("value", [
+    {}, {**BILATERAL, "radius": 0}, {**BILATERAL, "radius": 13}, {**BILATERAL, "radius": 2.0},
+    {**BILATERAL, "radius": True}, {**BILATERAL, "step": 5}, {**BILATERAL, "step": 0},
+    {**BILATERAL, "contrast": 0}, {**BILATERAL, "contrast": float("nan")},
+    {**BILATERAL, "spatial": -1.0}, {**BILATERAL, "kappa": 0.0}, {**BILATERAL, "kappa": "1"},
+    {**BILATERAL, "separable": 1}, {**BILATERAL, "size": 3}, [4, 2], "on"])
+def test_bilateral_config_errors_name_the_option(value):
+    with pytest.raises(ValueError, match="^bilateral must be"):
+        check_bilateral(value)
+
+
+def test_the_config_and_where_it_may_be_used():
+    assert check_bilateral(None) is None
+    full = {k: v for k, v in BILATERAL.items() if k != "separable"}
+    assert check_bilateral(full)["separable"] is False
+    with pytest.raises(ValueError, match="bilateral needs prior='pushpull' and "
+                                         "prior_resolution='net'"):
+        AcdcNet({**LITE_NET, "prior_resolution": "full", "bilateral": BILATERAL})
+
+
+@pytest.mark.parametrize("select", [None, {**SELECT, "scale": 1}, SELECT])
+def test_the_bilateral_model_holds_parity_in_torch_the_fast_graph_and_onnxruntime(select):
+    torch.manual_seed(0)
+    model = AcdcNet({**LITE_NET, "select": select, "bilateral": BILATERAL}).eval()
+    if model.select_head is not None:
+        with torch.no_grad():  # a head that depends on the image and moves the answer
+            for p in model.select_head.parameters():
+                p.normal_(0, 0.5)
+    model.with_confidence = True
+    frame = synthetic_frames(1, (64, 96), 3)[0]
+    frame.depth[16:48, 24:72] = 0.0  # a hole across the depth step
+    ref = assert_torch_fast_onnx_parity(model, frame)
+    card = model_card(model, None, None)
+    assert card["bilateral"] == check_bilateral(BILATERAL)  # the card says it
+    assert "bilateral" not in model_card(AcdcNet(LITE_NET), None, None)
+    # the same weights without the bilateral fill: the sensor's depth the same, the
+    # holes moved; the learned part switched off keeps the bilateral fill (it is part
+    # of the in-graph prior, not learned)
+    plain = AcdcNet({**LITE_NET, "select": select}).eval()
+    plain.load_state_dict(model.state_dict())
+    ok = torch.from_numpy((frame.depth >= 0.3) & (frame.depth <= 20))
+    with torch.no_grad():
+        base = plain(*frame.tensors())
+        assert float((ref[0][0, 0] - base[0, 0]).abs()[~ok].max()) > 1e-3
+        torch.testing.assert_close(ref[0][0, 0][ok], base[0, 0][ok])
+        model.with_confidence = False
+        off = model.switch_off_learning()(*frame.tensors())
+        plain_off = plain.switch_off_learning()(*frame.tensors())
+        assert float((off - plain_off).abs()[0, 0][~ok].max()) > 1e-3
