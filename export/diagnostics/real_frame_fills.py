@@ -26,11 +26,16 @@ depth edges), fills that no network or pyramid limits:
   alike their blurred IR is to its own, so that a block across an edge takes, deep
   inside, the side whose brightness it shares (on an active camera a near surface is
   lit brighter by the projector than a far one);
-- ``acdc``: the shipped model through ``AcdcRuntime`` (the eval's ``acdc`` method);
+- ``acdc``: the shipped model (or ``--model``) through ``AcdcRuntime`` (the eval's
+  ``acdc`` method);
 - ``nearest within 4 px, F deeper``: the nearest fill at a hole's rim, the fill F
   further in.
 
-    .venv/bin/python export/diagnostics/real_frame_fills.py [--data ../shared/data/d435] [--draws 4]
+    .venv/bin/python export/diagnostics/real_frame_fills.py [--data ../shared/data/d435] [--draws 4] \
+        [--model PATH]
+    .venv/bin/python export/diagnostics/real_frame_fills.py --gt out/sim-test-999 [--frames 20]
+    .venv/bin/python export/diagnostics/real_frame_fills.py --gt out/active-middlebury-split \
+        --split test --frames 30 [--model PATH]
 
 It prints each fill's mean Rel (mean over the draws of the per-draw mean) on all held-out
 pixels, on those of the blocks across depth edges, on the pixels within 4 px of a
@@ -194,15 +199,15 @@ def one_sided(depth: np.ndarray, foreground: bool) -> np.ndarray:
 BILATERAL = {"sigma": 4.5, "contrast": 2.0, "spatial": 12.0, "radius": 30, "step": 3}
 
 
-def acdc_method(calib):
-    """The shipped model as the eval runs it: depth in, depth out."""
+def acdc_method(calib, model: str | None = None):
+    """The model (the shipped one by default) as the eval runs it: depth in, depth out."""
     from acdc_edge.eval.methods import EvalFrame, build_method
 
-    method = build_method("acdc", calib, None)
+    method = build_method("acdc", calib, model)
     return lambda ir, d: method(EvalFrame(ir, None, d, None, calib))
 
 
-def score_gt(folder: Path, split: str | None, frames: int) -> None:
+def score_gt(folder: Path, split: str | None, frames: int, model: str | None = None) -> None:
     """The fills in the sensor's own holes of ``folder``'s sequences, against the truth."""
     from acdc_edge.data.reader import Sequence, list_sequences, read_splits
 
@@ -213,7 +218,7 @@ def score_gt(folder: Path, split: str | None, frames: int) -> None:
         seq = seqs[k % len(seqs)]
         active = seq.active_indices
         picked.append((seq, int(active[(k // len(seqs)) * len(active) // 2 % len(active)])))
-    acdc = acdc_method(seqs[0].calibration)
+    acdc = acdc_method(seqs[0].calibration, model)
     scores: dict[str, list[float]] = {}
     for seq, i in picked:
         ir = seq.ir0(i)
@@ -234,8 +239,8 @@ def score_gt(folder: Path, split: str | None, frames: int) -> None:
             "nearest within 4 px, acdc deeper": rim_then(depth, model),
         }
         for name, pred in fills.items():
-            err = np.abs(np.clip(pred, 0.3, 10.0) - gt) / gt
-            scores.setdefault(name, []).append(float(err[hole].mean()))
+            err = np.abs(np.clip(pred[hole], 0.3, 10.0) - gt[hole]) / gt[hole]
+            scores.setdefault(name, []).append(float(err.mean()))
     print(f"{folder} ({split or 'all'}): {len(picked)} frames, the sensor's holes, "
           "mean Rel against the truth")
     for name, values in scores.items():
@@ -250,9 +255,10 @@ def main() -> None:
                     help="a folder of sequences with ground truth: score its holes instead")
     ap.add_argument("--split", default=None, help="with --gt: the split of its splits.json")
     ap.add_argument("--frames", type=int, default=20, help="with --gt: frames to score")
+    ap.add_argument("--model", default=None, help="the acdc rows' model (default: shipped)")
     args = ap.parse_args()
     if args.gt is not None:
-        score_gt(args.gt, args.split, args.frames)
+        score_gt(args.gt, args.split, args.frames, args.model)
         return
     ir, _, raw, calib = read_frame_folder(Path(args.data))
     depth = raw.astype(np.float32) * np.float32(calib.depth_scale)
@@ -268,7 +274,7 @@ def main() -> None:
         "ir-bilateral": lambda d: ir_bilateral_fill(d, ir, **BILATERAL),
         "acdc": lambda d: acdc(ir, d),
     }
-    acdc = acdc_method(calib)
+    acdc = acdc_method(calib, args.model)
     scores = {name: ([], [], [], []) for name in
               [*fills, ORACLE, RIM_NEAREST + "ir-bilateral", RIM_NEAREST + "acdc"]}
     config = HoldoutConfig(edge_share=0.5)
