@@ -116,19 +116,28 @@ def bilateral_sums(value: torch.Tensor, weight: torch.Tensor, ir: torch.Tensor,
 def window_sums(value: torch.Tensor, weight: torch.Tensor, g: torch.Tensor,
                 offs: list[tuple[int, int]], conf: dict) -> tuple[torch.Tensor, torch.Tensor]:
     """sum over ``offs`` of exp(-|G_q - G_p| / contrast - |q - p|^2 / (2 spatial^2)) times
-    ``value``_q and times ``weight``_q, ``g`` the blurred IR: the shifted maps stacked
-    once (one Pad, one Slice per offset, one Concat) and reduced over the offsets."""
+    ``value``_q and times ``weight``_q, ``g`` the blurred IR. For the inference graph:
+    each map's shifted copies stacked once (one Pad, one Slice per offset, one Concat)
+    as (B, K, h w), and the sums over the K offsets as MatMuls with a row of ones
+    (onnxruntime's CPU ReduceSum over that axis took 0.7 of the 1.2 ms this took at
+    216x120; with the MatMuls and no channel split 0.8 ms in all, the same values)."""
     b, _, h, w = value.shape
+    n, k = h * w, len(offs)
     ry = max(abs(dy) for dy, _ in offs)
     rx = max(abs(dx) for _, dx in offs)
-    padded = F.pad(torch.cat([value, weight, g], dim=1), (rx, rx, ry, ry))
-    shifted = torch.cat([padded[:, :, ry + dy:ry + dy + h, rx + dx:rx + dx + w]
-                         for dy, dx in offs], dim=1).reshape(b, len(offs), 3, h, w)
-    spatial = constant([(dy * dy + dx * dx) / (2.0 * conf["spatial"] ** 2)
-                        for dy, dx in offs], value)
-    e = torch.exp(-(shifted[:, :, 2] - g).abs() / conf["contrast"] - spatial.view(1, -1, 1, 1))
-    return ((e * shifted[:, :, 0]).sum(dim=1, keepdim=True),
-            (e * shifted[:, :, 1]).sum(dim=1, keepdim=True))
+
+    def stack(x: torch.Tensor) -> torch.Tensor:
+        p = F.pad(x, (rx, rx, ry, ry))
+        return torch.cat([p[:, :, ry + dy:ry + dy + h, rx + dx:rx + dx + w] for dy, dx in offs],
+                         dim=1).reshape(b, k, n)
+
+    spatial = constant([-(dy * dy + dx * dx) / (2.0 * conf["spatial"] ** 2) for dy, dx in offs],
+                       value).view(1, k, 1)
+    g = g * (1.0 / conf["contrast"])
+    e = torch.exp(spatial - (stack(g) - g.reshape(b, 1, n)).abs())
+    ones = torch.ones(1, 1, k, dtype=value.dtype, device=value.device)
+    return (torch.matmul(ones, e * stack(value)).reshape(b, 1, h, w),
+            torch.matmul(ones, e * stack(weight)).reshape(b, 1, h, w))
 
 
 def head_level_sums(value: torch.Tensor, weight: torch.Tensor, net_ir: torch.Tensor,
