@@ -31,11 +31,7 @@ from acdc_export.networks.bilateral_fill import (
     check_bilateral,
     head_level_sums,
 )
-from acdc_export.networks.depth_prior import (
-    DepthPrior,
-    evidence_spread,
-    keep_sensor,
-)
+from acdc_export.networks.depth_prior import DepthPrior, evidence_spread, keep_sensor
 from acdc_export.networks.exchange import BranchBatchNorm2d
 from acdc_export.networks.guided_fill import (
     GuideHead,
@@ -330,7 +326,8 @@ class AcdcNet(nn.Module):
         if self.bilateral is not None and (self.select is None or self.select["scale"] == 1):
             sums = upsample(torch.cat(head_level_sums(value, weight, net_ir, pyramid,
                                                       self.bilateral), dim=1), net_size)
-            inv = self.bilateral_blend(inv, weight, sums)
+            inv = bilateral_blend(inv, weight, sums, self.prior.saturation,
+                                  self.bilateral["kappa"])
         prior = self.prior.logit(inv)
         scales = logits[:1] if not self.training else logits
         dmin, dmax = 1.0 / hi, 1.0 / lo
@@ -382,13 +379,8 @@ class AcdcNet(nn.Module):
         # the bilateral fill's sums at the same level: one upsampling for the three
         sums = head_level_sums(value, weight, net_ir, pyramid, self.bilateral)
         up = upsample(torch.cat([change, *sums], dim=1), net_size)
-        return self.bilateral_blend(harmonic + up[:, :1], weight, up[:, 1:]), weights
-
-    def bilateral_blend(self, inv, weight, sums):
-        """networks/bilateral_fill.py: ``inv`` blended with the bilateral fill whose sums
-        (numerator, evidence) ``sums`` (B, 2, H, W) are upsampled to its size."""
-        return bilateral_blend(inv, weight, sums[:, :1], sums[:, 1:], self.prior.saturation,
-                               self.bilateral["kappa"])
+        return (bilateral_blend(harmonic + up[:, :1], weight, up[:, 1:], self.prior.saturation,
+                                self.bilateral["kappa"]), weights)
 
     def switch_off_learning(self) -> AcdcNet:
         """The learned part off, in place: the residual heads zeroed and the guide (if any)

@@ -31,8 +31,8 @@ depth edges), fills that no network or pyramid limits:
 - ``nearest within 4 px, F deeper``: the nearest fill at a hole's rim, the fill F
   further in.
 
-    .venv/bin/python export/diagnostics/real_frame_fills.py [--data ../shared/data/d435] [--draws 4] \
-        [--model PATH]
+    .venv/bin/python export/diagnostics/real_frame_fills.py [--data ../shared/data/d435] \
+        [--draws 4] [--model PATH]
     .venv/bin/python export/diagnostics/real_frame_fills.py --gt out/sim-test-999 [--frames 20]
     .venv/bin/python export/diagnostics/real_frame_fills.py --gt out/active-middlebury-split \
         --split test --frames 30 [--model PATH]

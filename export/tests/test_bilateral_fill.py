@@ -132,11 +132,12 @@ def test_the_blend_moves_the_free_cells_by_their_evidence():
     inv = t(np.full((1, 3), 0.5))
     weight = t(np.array([[0.0, 0.005, 1.0]]))  # free, half free at saturation 100, kept
     num, den = t(np.full((1, 3), 0.3)), t(np.full((1, 3), 0.3))  # the answer 1.0, evidence 0.3
-    out = bilateral_blend(inv, weight, num, den, saturation=100.0, kappa=0.1)[0, 0, 0].numpy()
+    sums = torch.cat([num, den], dim=1)
+    out = bilateral_blend(inv, weight, sums, saturation=100.0, kappa=0.1)[0, 0, 0].numpy()
     moved = 0.5 + (0.3 - 0.3 * 0.5) / (0.3 + 0.1)  # 0.5 + 0.75 (1 - 0.5): three quarters
     np.testing.assert_allclose(out, [moved, 0.5 + 0.5 * (moved - 0.5), 0.5], rtol=1e-6)
     # no evidence: the cell stays
-    none = bilateral_blend(inv, weight, 0 * num, 0 * den, 100.0, 0.1)
+    none = bilateral_blend(inv, weight, 0 * sums, 100.0, 0.1)
     assert torch.equal(none, inv)
 
 

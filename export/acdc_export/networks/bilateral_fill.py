@@ -153,12 +153,14 @@ def head_level_sums(value: torch.Tensor, weight: torch.Tensor, net_ir: torch.Ten
     return bilateral_sums(coarse_value, coarse_weight, mean_pool2(net_ir), conf)
 
 
-def bilateral_blend(inv: torch.Tensor, weight: torch.Tensor, num: torch.Tensor,
-                    den: torch.Tensor, saturation: float, kappa: float) -> torch.Tensor:
+def bilateral_blend(inv: torch.Tensor, weight: torch.Tensor, sums: torch.Tensor,
+                    saturation: float, kappa: float) -> torch.Tensor:
     """The network's fill ``inv`` (B, 1, H, W, inverse depth) with its free cells moved
-    towards the bilateral answer num / den by den / (den + kappa), ``num`` and ``den``
-    upsampled to its size: inv + free (num - den inv) / (den + kappa), which needs no
-    division by den; free = 1 - min(1, ``saturation`` ``weight``), the share of a cell
-    that the prior fills (its samples' ``weight`` at the network's resolution)."""
+    towards the bilateral answer num / den by den / (den + kappa), ``sums`` (B, 2, H, W)
+    the two sums (num, den) upsampled to its size: inv + free (num - den inv) / (den +
+    kappa), which needs no division by den; free = 1 - min(1, ``saturation`` ``weight``),
+    the share of a cell that the prior fills (its samples' ``weight`` at the network's
+    resolution)."""
+    num, den = sums[:, :1], sums[:, 1:]
     free = 1.0 - (saturation * weight).clamp(max=1.0)
     return inv + free * (num - den * inv) / (den + kappa)

@@ -243,11 +243,6 @@ class FastAcdcNet(nn.Module):
         self.up_cols_t = interpolation_matrix(lw, w).T.contiguous()
         return self
 
-    def bilateral_blend(self, inv, weight, sums):
-        """AcdcNet.bilateral_blend."""
-        return bilateral_blend(inv, weight, sums[:, :1], sums[:, 1:], self.prior.saturation,
-                               self.bilateral["kappa"])
-
     def upsample(self, x: torch.Tensor, size: tuple[int, int]) -> torch.Tensor:
         """``x`` (B, 1, h, w) bilinearly to ``size``: by the fix_size() matrices, else
         F.interpolate (a symbolic export). ValueError for another size than fixed."""
@@ -330,12 +325,14 @@ class FastAcdcNet(nn.Module):
                 else:  # the bilateral fill's sums at the same level: one upsampling
                     sums = head_level_sums(value, weight, net_ir, pyramid, self.bilateral)
                     up = upsample(torch.cat([change, *sums], dim=1), net_size)
-                    inv = self.bilateral_blend(inv + up[:, :1], weight, up[:, 1:])
+                    inv = bilateral_blend(inv + up[:, :1], weight, up[:, 1:],
+                                          self.prior.saturation, self.bilateral["kappa"])
         if self.bilateral is not None and (self.select_head is None
                                            or self.select["scale"] == 1):
             sums = upsample(torch.cat(head_level_sums(value, weight, net_ir, pyramid,
                                                       self.bilateral), dim=1), net_size)
-            inv = self.bilateral_blend(inv, weight, sums)
+            inv = bilateral_blend(inv, weight, sums, self.prior.saturation,
+                                  self.bilateral["kappa"])
         net = prior_residual_depth(self.prior, inv, neg_residual, negated=True, inverse=True)
         inv_up = net if k == 1 else upsample(net, size)
         if self.guide is not None and self.guide["full"]:
