@@ -14,17 +14,17 @@ it weighted by how alike their blurred IR is to its own,
 over the offsets q - p on a grid of ``step`` cells within ``radius`` (``v``: the
 samples' inverse depth, ``weight``: their share of valid pixels, G: the IR blurred by a
 3x3 binomial). It runs at the head's level (half the network's resolution, 1/4 of the
-frame's: the prior's next pyramid level, whose samples it reads), where 49 offsets
-reach 24 px of the frame; its answer is blended into the network's fill in proportion
-to its evidence, the free cells moving by s / (s + ``kappa``) towards it with
-s = sum_q w_q (upsampled): where few samples with the cell's IR are in reach, the
+frame's: the prior's next pyramid level, whose samples it reads), where a radius of 4
+cells reaches 16 px of the frame; with ``separable`` the window's rows first, then its
+columns (:func:`bilateral_sums`). Its answer is blended into the network's fill in
+proportion to its evidence, the free cells moving by s / (s + ``kappa``) towards it
+with s = sum_q w_q (upsampled): where few samples with the cell's IR are in reach, the
 harmonic fill stays.
 
 What it is worth is measured in docs/TRAINING.md ("The IR-guided bilateral fill"):
 the real frame's hidden blocks across edges, the Middlebury and simulator holes
-against their truth. The graph stacks the shifted maps of (weight, value, IR) once (one
-Pad, one Slice per offset, one Concat) and reduces over the offsets, instead of a loop
-of small operators.
+against their truth. The graph stacks each map's shifted copies once and sums over the
+offsets with a MatMul (:func:`window_sums`), instead of a loop of small operators.
 """
 
 from __future__ import annotations
