@@ -43,9 +43,10 @@ default_conf: dict[str, Any] = {
         "select": None,  # {"levels": n, "steps": n, "hidden": c, "init": l}: a learned
         # per-pixel choice between the harmonic, foreground and background fills
         # (networks/select_fill.py; None: the harmonic fill alone)
-        "bilateral": None,  # {"radius", "step", "contrast", "spatial", "kappa"}: the
-        # holes blended with the IR-guided bilateral fill at half the network's
-        # resolution (networks/bilateral_fill.py; None: off)
+        "bilateral": None,  # {"radius", "step", "contrast", "spatial", "kappa"[,
+        # "separable", "use"]}: the holes blended with the IR-guided bilateral fill at half
+        # the network's resolution, or it as the select head's choice (use "choice";
+        # networks/bilateral_fill.py; None: off)
         "net_scale": 1.0,  # the network runs on inputs resized by this (0.5: 832x480 -> 416x240);
         # the prior and the output stay at the input size (ours: the 20 ms budget)
         "residual_gate": "none",  # 'none' | 'holes': the residual only where the sensor has

@@ -28,6 +28,7 @@ from torch import nn
 from acdc_export.config import default_conf
 from acdc_export.networks.bilateral_fill import (
     bilateral_blend,
+    blended_fill,
     check_bilateral,
     head_level_sums,
 )
@@ -156,6 +157,11 @@ def check_model_conf(conf: dict[str, Any]) -> dict | None:
             conf["prior"] != "pushpull" or conf["prior_resolution"] != "net"):
         raise ValueError("bilateral needs prior='pushpull' and prior_resolution='net' (it "
                          "reads the prior's samples at half the network's resolution)")
+    bilateral, select = check_bilateral(conf.get("bilateral")), check_select(conf["select"])
+    if bilateral is not None and bilateral.get("use") == "choice" and (
+            select is None or not select["nearest"] or select["scale"] != 2):
+        raise ValueError("bilateral.use 'choice' needs a select head with 'nearest': true "
+                         "and 'scale': 2 (the bilateral fill takes the nearest fill's place)")
     return guide
 
 
@@ -368,13 +374,17 @@ class AcdcNet(nn.Module):
                                                              self.ir_stats, self.select,
                                                              pyramid)
         mean = mean[0] if mean else None
+        choice = self.bilateral is not None and self.bilateral.get("use") == "choice"
+        if choice:  # the bilateral fill as the head's fourth choice, in the nearest's place
+            sums = torch.cat(head_level_sums(value, weight, net_ir, pyramid, self.bilateral), 1)
+            mean = blended_fill(coarse, pyramid[0][1], sums, self.bilateral["kappa"])
         reduced = upsample(self.combine(self.select_head.reduce(feats)), coarse.shape[-2:])
         logits = self.select_head.logits(reduced, coarse, near, far, image, mean)
         weights = one_sided_weights(logits, gate)
         if self.select["scale"] == 1:
             return mix_fills(weights, harmonic, near, far, mean), weights
         change = mix_delta(weights, coarse, near, far, mean)
-        if self.bilateral is None:
+        if self.bilateral is None or choice:
             return harmonic + upsample(change, net_size), weights
         # the bilateral fill's sums at the same level: one upsampling for the three
         sums = head_level_sums(value, weight, net_ir, pyramid, self.bilateral)

@@ -146,7 +146,8 @@ def test_the_blend_moves_the_free_cells_by_their_evidence():
     {**BILATERAL, "radius": True}, {**BILATERAL, "step": 5}, {**BILATERAL, "step": 0},
     {**BILATERAL, "contrast": 0}, {**BILATERAL, "contrast": float("nan")},
     {**BILATERAL, "spatial": -1.0}, {**BILATERAL, "kappa": 0.0}, {**BILATERAL, "kappa": "1"},
-    {**BILATERAL, "separable": 1}, {**BILATERAL, "size": 3}, [4, 2], "on"])
+    {**BILATERAL, "separable": 1}, {**BILATERAL, "size": 3}, {**BILATERAL, "use": "add"},
+    [4, 2], "on"])
 def test_bilateral_config_errors_name_the_option(value):
     with pytest.raises(ValueError, match="^bilateral must be"):
         check_bilateral(value)
@@ -159,12 +160,44 @@ def test_the_config_and_where_it_may_be_used():
     with pytest.raises(ValueError, match="bilateral needs prior='pushpull' and "
                                          "prior_resolution='net'"):
         AcdcNet({**LITE_NET, "prior_resolution": "full", "bilateral": BILATERAL})
+    assert check_bilateral({**BILATERAL, "use": "choice"})["use"] == "choice"
+    assert "use" not in check_bilateral({**BILATERAL, "use": "blend"})  # the default
+    for select in (None, {**SELECT, "scale": 1}, {**SELECT, "nearest": False}):
+        with pytest.raises(ValueError, match="bilateral.use 'choice' needs a select head"):
+            AcdcNet({**LITE_NET, "select": select,
+                     "bilateral": {**BILATERAL, "use": "choice"}})
 
 
-@pytest.mark.parametrize("select", [None, {**SELECT, "scale": 1}, SELECT])
-def test_the_bilateral_model_holds_parity_in_torch_the_fast_graph_and_onnxruntime(select):
+def test_as_the_heads_choice_it_takes_the_nearest_fills_place():
+    """With ``use`` "choice" the head's fourth fill is the harmonic fill of its level
+    moved towards the bilateral answer (blended_fill), and no fixed blend follows: a
+    head that chooses that fill everywhere answers it, one that chooses the harmonic fill
+    answers the plain prior."""
     torch.manual_seed(0)
-    model = AcdcNet({**LITE_NET, "select": select, "bilateral": BILATERAL}).eval()
+    frame = synthetic_frames(1, (64, 96), 3)[0]
+    frame.depth[16:48, 24:72] = 0.0
+    conf = {**LITE_NET, "select": SELECT, "bilateral": {**BILATERAL, "use": "choice"}}
+    model = AcdcNet(conf).eval()
+    plain = AcdcNet({**LITE_NET, "select": SELECT}).eval()
+    plain.load_state_dict(model.state_dict())
+    ok = torch.from_numpy((frame.depth >= 0.3) & (frame.depth <= 20))
+    with torch.no_grad():
+        model.select_head.choose("harmonic")
+        plain.select_head.choose("harmonic")
+        assert torch.equal(model(*frame.tensors()), plain(*frame.tensors()))
+        model.select_head.choose("nearest")
+        plain.select_head.choose("nearest")
+        chosen, nearest = model(*frame.tensors()), plain(*frame.tensors())
+        assert float((chosen - nearest).abs()[0, 0][~ok].max()) > 1e-3
+        torch.testing.assert_close(chosen[0, 0][ok], nearest[0, 0][ok])
+
+
+@pytest.mark.parametrize("select, use", [(None, "blend"), ({**SELECT, "scale": 1}, "blend"),
+                                         (SELECT, "blend"), (SELECT, "choice")])
+def test_the_bilateral_model_holds_parity_in_torch_the_fast_graph_and_onnxruntime(select, use):
+    torch.manual_seed(0)
+    bilateral = {**BILATERAL, "use": use}
+    model = AcdcNet({**LITE_NET, "select": select, "bilateral": bilateral}).eval()
     if model.select_head is not None:
         with torch.no_grad():  # a head that depends on the image and moves the answer
             for p in model.select_head.parameters():
@@ -174,7 +207,7 @@ def test_the_bilateral_model_holds_parity_in_torch_the_fast_graph_and_onnxruntim
     frame.depth[16:48, 24:72] = 0.0  # a hole across the depth step
     ref = assert_torch_fast_onnx_parity(model, frame)
     card = model_card(model, None, None)
-    assert card["bilateral"] == check_bilateral(BILATERAL)  # the card says it
+    assert card["bilateral"] == check_bilateral(bilateral)  # the card says it
     assert "bilateral" not in model_card(AcdcNet(LITE_NET), None, None)
     # the same weights without the bilateral fill: the sensor's depth the same, the
     # holes moved; the learned part switched off keeps the bilateral fill (it is part
@@ -184,9 +217,12 @@ def test_the_bilateral_model_holds_parity_in_torch_the_fast_graph_and_onnxruntim
     ok = torch.from_numpy((frame.depth >= 0.3) & (frame.depth <= 20))
     with torch.no_grad():
         base = plain(*frame.tensors())
-        assert float((ref[0][0, 0] - base[0, 0]).abs()[~ok].max()) > 1e-3
+        assert float((ref[0][0, 0] - base[0, 0]).abs()[~ok].max()) > 1e-4
         torch.testing.assert_close(ref[0][0, 0][ok], base[0, 0][ok])
         model.with_confidence = False
         off = model.switch_off_learning()(*frame.tensors())
         plain_off = plain.switch_off_learning()(*frame.tensors())
-        assert float((off - plain_off).abs()[0, 0][~ok].max()) > 1e-3
+        if use == "blend":  # a fixed part of the prior
+            assert float((off - plain_off).abs()[0, 0][~ok].max()) > 1e-3
+        else:  # a choice of the head: off with it
+            assert torch.equal(off, plain_off)

@@ -21,6 +21,11 @@ proportion to its evidence, the free cells moving by s / (s + ``kappa``) towards
 with s = sum_q w_q (upsampled): where few samples with the cell's IR are in reach, the
 harmonic fill stays.
 
+With ``use`` "choice" (for a select head with the nearest fill at ``scale`` 2) it is not
+blended in after the head but replaces the head's nearest fill: the head's level's
+harmonic fill moved towards it by its evidence (:func:`blended_fill`), chosen or not per
+pixel by the learned head.
+
 What it is worth is measured in docs/TRAINING.md ("The IR-guided bilateral fill"):
 the real frame's hidden blocks across edges, the Middlebury and simulator holes
 against their truth. The graph stacks each map's shifted copies once and sums over the
@@ -45,8 +50,11 @@ def check_bilateral(value) -> dict | None:
     an integer 1..12, "step": the offsets' spacing in cells, 1..radius, "contrast": the
     IR difference (grey levels of the blurred IR) that divides a sample's weight by e,
     > 0, "spatial": the spatial Gaussian's sigma in cells, > 0, "kappa": the evidence at
-    which a cell moves half way to the bilateral answer, > 0}, or None (off).
-    ValueError naming the option."""
+    which a cell moves half way to the bilateral answer, > 0, optionally "separable":
+    true / false (the default), the rows then the columns, optionally "use": "blend"
+    (the default: blended into the network's fill after the head) or "choice" (the
+    select head's fourth fill instead of its nearest fill)}, or None (off). ValueError
+    naming the option."""
     if value is None:
         return None
 
@@ -57,18 +65,21 @@ def check_bilateral(value) -> dict | None:
         return (isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v)
                 and v > 0)
 
-    ok = isinstance(value, dict) and set(KEYS) <= set(value) <= {*KEYS, "separable"}
+    ok = isinstance(value, dict) and set(KEYS) <= set(value) <= {*KEYS, "separable", "use"}
     ok = ok and isinstance(value.get("separable", False), bool)
+    ok = ok and value.get("use", "blend") in ("blend", "choice")
     ok = ok and whole(value["radius"]) and 1 <= value["radius"] <= 12
     ok = ok and whole(value["step"]) and 1 <= value["step"] <= value["radius"]
     ok = ok and all(positive(value[k]) for k in ("contrast", "spatial", "kappa"))
     if not ok:
         raise ValueError("bilateral must be {'radius': cells 1..12, 'step': cells 1..radius, "
-                         "'contrast': grey levels > 0, 'spatial': cells > 0, 'kappa': > 0} "
+                         "'contrast': grey levels > 0, 'spatial': cells > 0, 'kappa': > 0, "
+                         "optionally 'separable': true/false and 'use': 'blend' or 'choice'} "
                          f"or null, got {value!r}")
     return {"radius": int(value["radius"]), "step": int(value["step"]),
             "contrast": float(value["contrast"]), "spatial": float(value["spatial"]),
-            "kappa": float(value["kappa"]), "separable": value.get("separable", False)}
+            "kappa": float(value["kappa"]), "separable": value.get("separable", False),
+            **({"use": "choice"} if value.get("use") == "choice" else {})}
 
 
 def axis_steps(conf: dict) -> list[int]:
@@ -151,6 +162,14 @@ def head_level_sums(value: torch.Tensor, weight: torch.Tensor, net_ir: torch.Ten
     else:
         coarse_value, coarse_weight = mean_pool2(value), mean_pool2(weight)
     return bilateral_sums(coarse_value, coarse_weight, mean_pool2(net_ir), conf)
+
+
+def blended_fill(fill: torch.Tensor, weight: torch.Tensor, sums: torch.Tensor,
+                 kappa: float) -> torch.Tensor:
+    """``fill`` moved towards the bilateral answer by its evidence where ``weight`` (the
+    samples' share at that level) is 0: :func:`bilateral_blend` at the level of the sums,
+    for the select head's choice (``use`` "choice": this replaces its nearest fill)."""
+    return bilateral_blend(fill, weight, sums, 1e6, kappa)
 
 
 def bilateral_blend(inv: torch.Tensor, weight: torch.Tensor, sums: torch.Tensor,

@@ -55,7 +55,11 @@ from acdc_export.model import (
     net_factor,
     upsample,
 )
-from acdc_export.networks.bilateral_fill import bilateral_blend, head_level_sums
+from acdc_export.networks.bilateral_fill import (
+    bilateral_blend,
+    blended_fill,
+    head_level_sums,
+)
 from acdc_export.networks.depth_prior import keep_sensor
 from acdc_export.networks.exchange import exchange_rows
 from acdc_export.networks.guided_fill import full_resolution_relax, sensitivities
@@ -313,6 +317,11 @@ class FastAcdcNet(nn.Module):
             coarse, (near, far, *mean), image, gate = head_fills(
                 value, weight, inv, net_ir, self.ir_stats, self.select, pyramid)
             mean = mean[0] if mean else None
+            choice = self.bilateral is not None and self.bilateral.get("use") == "choice"
+            if choice:  # AcdcNet.select_fill: the bilateral fill in the nearest's place
+                sums = torch.cat(head_level_sums(value, weight, net_ir, pyramid,
+                                                 self.bilateral), 1)
+                mean = blended_fill(coarse, pyramid[0][1], sums, self.bilateral["kappa"])
             if self.select["scale"] == 1:
                 inv = self.select_head.flat(self.upsample(self.select_reduce(x), net_size),
                                             inv, near, far, image, gate, mean)
@@ -320,7 +329,7 @@ class FastAcdcNet(nn.Module):
                 reduced = upsample(self.select_reduce(x), coarse.shape[-2:])
                 change = self.select_head.flat(reduced, coarse, near, far, image, gate, mean,
                                                delta=True)
-                if self.bilateral is None:
+                if self.bilateral is None or choice:
                     inv = inv + upsample(change, net_size)
                 else:  # the bilateral fill's sums at the same level: one upsampling
                     sums = head_level_sums(value, weight, net_ir, pyramid, self.bilateral)
