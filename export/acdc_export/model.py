@@ -28,8 +28,8 @@ from torch import nn
 from acdc_export.config import default_conf
 from acdc_export.networks.bilateral_fill import (
     bilateral_blend,
-    blended_fill,
     check_bilateral,
+    choice_fill,
     head_level_sums,
 )
 from acdc_export.networks.depth_prior import DepthPrior, evidence_spread, keep_sensor
@@ -54,6 +54,7 @@ from acdc_export.networks.select_fill import (
     mix_fills,
     one_sided_weights,
 )
+from acdc_export.options import is_number, is_whole
 
 DECODER_CHANNELS = {  # per level, finest first
     "lite": [16, 24, 32, 48],
@@ -84,14 +85,11 @@ def check_prior_band(value) -> dict | None:
         return None
     keys, optional = {"fit", "damp", "limit", "width"}, {"rows", "tol"}
 
-    def number(v) -> bool:
-        return isinstance(v, (int, float)) and not isinstance(v, bool)
-
     ok = (isinstance(value, dict) and keys <= set(value) <= keys | optional
-          and all(number(value[k]) for k in ("fit", "damp", "limit"))
-          and (value["width"] is None or number(value["width"])))
+          and all(is_number(value[k]) for k in ("fit", "damp", "limit"))
+          and (value["width"] is None or is_number(value["width"])))
     rows, tol = (value.get("rows", 0), value.get("tol", 0.05)) if ok else (0, 0.05)
-    ok = ok and isinstance(rows, int) and not isinstance(rows, bool) and number(tol)
+    ok = ok and is_whole(rows) and is_number(tol)
     if not ok or not (value["fit"] >= 4 and 0 <= value["damp"] <= 1 and value["limit"] >= 0
                       and (value["width"] is None or value["width"] >= 1)
                       and rows >= 0 and tol > 0):
@@ -376,8 +374,7 @@ class AcdcNet(nn.Module):
         mean = mean[0] if mean else None
         choice = self.bilateral is not None and self.bilateral.get("use") == "choice"
         if choice:  # the bilateral fill as the head's fourth choice, in the nearest's place
-            sums = torch.cat(head_level_sums(value, weight, net_ir, pyramid, self.bilateral), 1)
-            mean = blended_fill(coarse, pyramid[0][1], sums, self.bilateral["kappa"])
+            mean = choice_fill(coarse, value, weight, net_ir, pyramid, self.bilateral)
         reduced = upsample(self.combine(self.select_head.reduce(feats)), coarse.shape[-2:])
         logits = self.select_head.logits(reduced, coarse, near, far, image, mean)
         weights = one_sided_weights(logits, gate)

@@ -211,13 +211,21 @@ def score_gt(folder: Path, split: str | None, frames: int, model: str | None = N
     """The fills in the sensor's own holes of ``folder``'s sequences, against the truth."""
     from acdc_edge.data.reader import Sequence, list_sequences, read_splits
 
-    names = read_splits(folder)[split] if split else [p.name for p in list_sequences(folder)]
-    picked = []  # the first active frame of each sequence, then the middle one, ...
+    splits = read_splits(folder) if split else None
+    if split and split not in splits:
+        raise SystemExit(f"{folder}: no split {split!r} in its splits.json ({sorted(splits)})")
+    names = splits[split] if split else [p.name for p in list_sequences(folder)]
     seqs = [Sequence.open(folder / n) for n in names]
+    if not seqs:
+        raise SystemExit(f"{folder}: no sequence to score")
+    # each sequence in turn, its active frames spread evenly over the passes: the first,
+    # then (two passes) the middle one, ...
+    passes = -(-frames // len(seqs))
+    picked = []
     for k in range(frames):
         seq = seqs[k % len(seqs)]
         active = seq.active_indices
-        picked.append((seq, int(active[(k // len(seqs)) * len(active) // 2 % len(active)])))
+        picked.append((seq, int(active[(k // len(seqs)) * len(active) // passes])))
     acdc = acdc_method(seqs[0].calibration, model)
     scores: dict[str, list[float]] = {}
     for seq, i in picked:
@@ -257,6 +265,8 @@ def main() -> None:
     ap.add_argument("--frames", type=int, default=20, help="with --gt: frames to score")
     ap.add_argument("--model", default=None, help="the acdc rows' model (default: shipped)")
     args = ap.parse_args()
+    if args.draws < 1 or args.frames < 1:
+        raise SystemExit(f"--draws and --frames must be >= 1, got {args.draws}, {args.frames}")
     if args.gt is not None:
         score_gt(args.gt, args.split, args.frames, args.model)
         return

@@ -9,6 +9,16 @@ import torch
 from acdc_export.onnx import export as E
 
 
+def assert_moves_only_the_holes(answer: torch.Tensor, base: torch.Tensor, frame,
+                                 at_least: float) -> None:
+    """``answer`` and ``base`` (B, 1, H, W depth) agree where ``frame``'s sensor depth is in
+    the model's range (0.3-20 m, kept), and differ by more than ``at_least`` metres
+    somewhere in its holes."""
+    ok = torch.from_numpy((frame.depth >= 0.3) & (frame.depth <= 20))
+    assert float((answer[0, 0] - base[0, 0]).abs()[~ok].max()) > at_least
+    torch.testing.assert_close(answer[0, 0][ok], base[0, 0][ok])
+
+
 def assert_torch_fast_onnx_parity(model, frame) -> tuple[torch.Tensor, ...]:
     """``model`` (eval, ``with_confidence``) on ``frame`` (onnx.frames.Frame) through torch,
     ``FastAcdcNet`` and onnxruntime (the fast graph at the frame's size): the fast graph

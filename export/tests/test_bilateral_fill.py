@@ -8,7 +8,7 @@ import math
 import numpy as np
 import pytest
 import torch
-from parity import assert_torch_fast_onnx_parity
+from parity import assert_moves_only_the_holes, assert_torch_fast_onnx_parity
 
 from acdc_export.model import AcdcNet
 from acdc_export.networks.bilateral_fill import (
@@ -170,7 +170,7 @@ def test_the_config_and_where_it_may_be_used():
 
 def test_as_the_heads_choice_it_takes_the_nearest_fills_place():
     """With ``use`` "choice" the head's fourth fill is the harmonic fill of its level
-    moved towards the bilateral answer (blended_fill), and no fixed blend follows: a
+    moved towards the bilateral answer (choice_fill), and no fixed blend follows: a
     head that chooses that fill everywhere answers it, one that chooses the harmonic fill
     answers the plain prior."""
     torch.manual_seed(0)
@@ -180,16 +180,14 @@ def test_as_the_heads_choice_it_takes_the_nearest_fills_place():
     model = AcdcNet(conf).eval()
     plain = AcdcNet({**LITE_NET, "select": SELECT}).eval()
     plain.load_state_dict(model.state_dict())
-    ok = torch.from_numpy((frame.depth >= 0.3) & (frame.depth <= 20))
     with torch.no_grad():
         model.select_head.choose("harmonic")
         plain.select_head.choose("harmonic")
         assert torch.equal(model(*frame.tensors()), plain(*frame.tensors()))
         model.select_head.choose("nearest")
         plain.select_head.choose("nearest")
-        chosen, nearest = model(*frame.tensors()), plain(*frame.tensors())
-        assert float((chosen - nearest).abs()[0, 0][~ok].max()) > 1e-3
-        torch.testing.assert_close(chosen[0, 0][ok], nearest[0, 0][ok])
+        assert_moves_only_the_holes(model(*frame.tensors()), plain(*frame.tensors()), frame,
+                                    1e-3)
 
 
 @pytest.mark.parametrize("select, use", [(None, "blend"), ({**SELECT, "scale": 1}, "blend"),
@@ -216,9 +214,7 @@ def test_the_bilateral_model_holds_parity_in_torch_the_fast_graph_and_onnxruntim
     plain.load_state_dict(model.state_dict())
     ok = torch.from_numpy((frame.depth >= 0.3) & (frame.depth <= 20))
     with torch.no_grad():
-        base = plain(*frame.tensors())
-        assert float((ref[0][0, 0] - base[0, 0]).abs()[~ok].max()) > 1e-4
-        torch.testing.assert_close(ref[0][0, 0][ok], base[0, 0][ok])
+        assert_moves_only_the_holes(ref[0], plain(*frame.tensors()), frame, 1e-4)
         model.with_confidence = False
         off = model.switch_off_learning()(*frame.tensors())
         plain_off = plain.switch_off_learning()(*frame.tensors())

@@ -8,7 +8,7 @@ import math
 import numpy as np
 import pytest
 import torch
-from parity import assert_torch_fast_onnx_parity
+from parity import assert_moves_only_the_holes, assert_torch_fast_onnx_parity
 
 from acdc_export.model import AcdcNet
 from acdc_export.networks.select_fill import (
@@ -380,14 +380,11 @@ def test_the_selecting_model_holds_parity_in_torch_the_fast_graph_and_onnxruntim
     assert model_card(model, None, None)["select"]["scale"] == scale  # the card says it
     assert model_card(AcdcNet(LITE_NET), None, None)["select"] is None
     # the sensor's depth is kept; the head moves the holes; switched off, the plain prior
-    ok = torch.from_numpy((frame.depth >= 0.3) & (frame.depth <= 20))
     plain = AcdcNet(LITE_NET).eval()
     plain.load_state_dict({k: v for k, v in model.state_dict().items()
                            if not k.startswith("select_head.")})
     with torch.no_grad():
-        base = plain(*frame.tensors())
-        assert float((ref[0][0, 0] - base[0, 0]).abs()[~ok].max()) > 1e-3
-        torch.testing.assert_close(ref[0][0, 0][ok], base[0, 0][ok])
+        assert_moves_only_the_holes(ref[0], plain(*frame.tensors()), frame, 1e-3)
         model.with_confidence = False
         off = model.switch_off_learning()(*frame.tensors())
         assert torch.equal(off, plain.switch_off_learning()(*frame.tensors()))

@@ -23,7 +23,7 @@ harmonic fill stays.
 
 With ``use`` "choice" (for a select head with the nearest fill at ``scale`` 2) it is not
 blended in after the head but replaces the head's nearest fill: the head's level's
-harmonic fill moved towards it by its evidence (:func:`blended_fill`), chosen or not per
+harmonic fill moved towards it by its evidence (:func:`choice_fill`), chosen or not per
 pixel by the learned head.
 
 What it is worth is measured in docs/TRAINING.md ("The IR-guided bilateral fill"):
@@ -34,13 +34,13 @@ offsets with a MatMul (:func:`window_sums`), instead of a loop of small operator
 
 from __future__ import annotations
 
-import math
 import warnings
 
 import torch
 import torch.nn.functional as F
 
 from acdc_export.networks.depth_prior import mean_pool2
+from acdc_export.options import is_positive, is_whole
 
 KEYS = ("radius", "step", "contrast", "spatial", "kappa")
 
@@ -58,19 +58,12 @@ def check_bilateral(value) -> dict | None:
     if value is None:
         return None
 
-    def whole(v) -> bool:
-        return isinstance(v, int) and not isinstance(v, bool)
-
-    def positive(v) -> bool:
-        return (isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v)
-                and v > 0)
-
     ok = isinstance(value, dict) and set(KEYS) <= set(value) <= {*KEYS, "separable", "use"}
     ok = ok and isinstance(value.get("separable", False), bool)
     ok = ok and value.get("use", "blend") in ("blend", "choice")
-    ok = ok and whole(value["radius"]) and 1 <= value["radius"] <= 12
-    ok = ok and whole(value["step"]) and 1 <= value["step"] <= value["radius"]
-    ok = ok and all(positive(value[k]) for k in ("contrast", "spatial", "kappa"))
+    ok = ok and is_whole(value["radius"]) and 1 <= value["radius"] <= 12
+    ok = ok and is_whole(value["step"]) and 1 <= value["step"] <= value["radius"]
+    ok = ok and all(is_positive(value[k]) for k in ("contrast", "spatial", "kappa"))
     if not ok:
         raise ValueError("bilateral must be {'radius': cells 1..12, 'step': cells 1..radius, "
                          "'contrast': grey levels > 0, 'spatial': cells > 0, 'kappa': > 0, "
@@ -164,12 +157,14 @@ def head_level_sums(value: torch.Tensor, weight: torch.Tensor, net_ir: torch.Ten
     return bilateral_sums(coarse_value, coarse_weight, mean_pool2(net_ir), conf)
 
 
-def blended_fill(fill: torch.Tensor, weight: torch.Tensor, sums: torch.Tensor,
-                 kappa: float) -> torch.Tensor:
-    """``fill`` moved towards the bilateral answer by its evidence where ``weight`` (the
-    samples' share at that level) is 0: :func:`bilateral_blend` at the level of the sums,
-    for the select head's choice (``use`` "choice": this replaces its nearest fill)."""
-    return bilateral_blend(fill, weight, sums, 1e6, kappa)
+def choice_fill(coarse: torch.Tensor, value: torch.Tensor, weight: torch.Tensor,
+                net_ir: torch.Tensor, pyramid: list, conf: dict) -> torch.Tensor:
+    """The select head's fourth fill with ``use`` "choice" (in its nearest fill's place):
+    its level's harmonic fill ``coarse`` moved towards the bilateral answer by the
+    evidence where the level's samples' weight (``pyramid``'s level 1) is 0:
+    :func:`bilateral_blend` at the level of the sums, not upsampled."""
+    sums = torch.cat(head_level_sums(value, weight, net_ir, pyramid, conf), dim=1)
+    return bilateral_blend(coarse, pyramid[0][1], sums, 1e6, conf["kappa"])
 
 
 def bilateral_blend(inv: torch.Tensor, weight: torch.Tensor, sums: torch.Tensor,

@@ -39,13 +39,12 @@ Everything is pooling, convolution and arithmetic: it exports to ONNX with stati
 
 from __future__ import annotations
 
-import math
-
 import torch
 import torch.nn.functional as F
 from torch import nn
 
 from acdc_export.networks.depth_prior import mean_pool2
+from acdc_export.options import is_positive, is_whole
 
 FILLS = ("harmonic", "foreground", "background")
 NEAREST = "nearest"  # the fourth fill of a head with select.nearest
@@ -67,17 +66,14 @@ def check_select(value) -> dict | None:
     texture = value.get("texture", False) if isinstance(value, dict) else None
     nearest = value.get("nearest", False) if isinstance(value, dict) else None
 
-    def whole(v) -> bool:
-        return isinstance(v, int) and not isinstance(v, bool)
-
     scale = value.get("scale", 1) if isinstance(value, dict) else None
     ok = isinstance(value, dict) and keys <= set(value) <= keys | {"texture", "gate",
                                                                      "nearest", "scale"}
     ok = ok and isinstance(texture, bool) and isinstance(nearest, bool)
-    ok = ok and whole(scale) and scale in (1, 2)
-    ok = ok and whole(value["levels"]) and value["levels"] >= 1
-    ok = ok and whole(value["steps"]) and value["steps"] >= 1
-    ok = ok and whole(value["hidden"]) and value["hidden"] >= 1
+    ok = ok and is_whole(scale) and scale in (1, 2)
+    ok = ok and is_whole(value["levels"]) and value["levels"] >= 1
+    ok = ok and is_whole(value["steps"]) and value["steps"] >= 1
+    ok = ok and is_whole(value["hidden"]) and value["hidden"] >= 1
     ok = ok and isinstance(value["init"], (int, float)) and not isinstance(value["init"], bool)
     if not ok or not value["init"] >= 0:
         raise ValueError("select must be {'levels': max-pyramid levels >= 1, 'steps': "
@@ -103,13 +99,9 @@ def check_gate(value) -> dict | None:
     if value is None:
         return None
 
-    def number(v) -> bool:
-        return (isinstance(v, (int, float)) and not isinstance(v, bool)
-                and math.isfinite(v) and v > 0)
-
     keys = {"dots", "width", "pool"}
     ok = isinstance(value, dict) and keys <= set(value) <= keys | {"reduce"}
-    ok = ok and number(value["dots"]) and number(value["width"])
+    ok = ok and is_positive(value["dots"]) and is_positive(value["width"])
     ok = ok and isinstance(value["pool"], int) and not isinstance(value["pool"], bool)
     ok = ok and value["pool"] >= 1 and value["pool"] % 2 == 1
     ok = ok and value.get("reduce", "mean") in ("mean", "min")

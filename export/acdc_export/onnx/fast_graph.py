@@ -57,7 +57,7 @@ from acdc_export.model import (
 )
 from acdc_export.networks.bilateral_fill import (
     bilateral_blend,
-    blended_fill,
+    choice_fill,
     head_level_sums,
 )
 from acdc_export.networks.depth_prior import keep_sensor
@@ -319,9 +319,7 @@ class FastAcdcNet(nn.Module):
             mean = mean[0] if mean else None
             choice = self.bilateral is not None and self.bilateral.get("use") == "choice"
             if choice:  # AcdcNet.select_fill: the bilateral fill in the nearest's place
-                sums = torch.cat(head_level_sums(value, weight, net_ir, pyramid,
-                                                 self.bilateral), 1)
-                mean = blended_fill(coarse, pyramid[0][1], sums, self.bilateral["kappa"])
+                mean = choice_fill(coarse, value, weight, net_ir, pyramid, self.bilateral)
             if self.select["scale"] == 1:
                 inv = self.select_head.flat(self.upsample(self.select_reduce(x), net_size),
                                             inv, near, far, image, gate, mean)
