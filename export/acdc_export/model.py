@@ -27,7 +27,9 @@ from torch import nn
 
 from acdc_export.config import default_conf
 from acdc_export.networks.bilateral_fill import (
+    BilateralHead,
     bilateral_blend,
+    bilateral_inputs,
     check_bilateral,
     choice_fill,
     head_level_sums,
@@ -160,6 +162,10 @@ def check_model_conf(conf: dict[str, Any]) -> dict | None:
             select is None or not select["nearest"] or select["scale"] != 2):
         raise ValueError("bilateral.use 'choice' needs a select head with 'nearest': true "
                          "and 'scale': 2 (the bilateral fill takes the nearest fill's place)")
+    if bilateral is not None and bilateral.get("learned") and (
+            select is None or select["scale"] != 2):
+        raise ValueError("bilateral.learned needs a select head with 'scale': 2 (its head "
+                         "reads what the select head sees at the bilateral fill's level)")
     return guide
 
 
@@ -206,6 +212,11 @@ class AcdcNet(nn.Module):
         self.select_head = (None if self.select is None else
                             SelectHead(channels[0], self.select["hidden"], self.select["init"],
                                        self.select["texture"], self.select["nearest"]))
+        self.bilateral_head = None
+        if self.bilateral is not None and self.bilateral.get("learned"):
+            inputs = (1 + int(self.select["texture"]) + 1 + len(self.select_head.fills) - 1
+                      + self.select["hidden"])
+            self.bilateral_head = BilateralHead(inputs, self.bilateral["learned"])
         self.with_confidence = False  # eval: (depth, confidence) instead of depth
         self.frozen: list[str] = []  # parts kept in eval mode in training (train.train_only)
         self.prior = None
@@ -384,7 +395,10 @@ class AcdcNet(nn.Module):
         if self.bilateral is None or choice:
             return harmonic + upsample(change, net_size), weights
         # the bilateral fill's sums at the same level: one upsampling for the three
-        sums = head_level_sums(value, weight, net_ir, pyramid, self.bilateral)
+        learned = None if self.bilateral_head is None else self.bilateral_head(
+            bilateral_inputs(coarse, [near, far, *([mean] if mean is not None else [])],
+                             image, pyramid[0][1], reduced))
+        sums = head_level_sums(value, weight, net_ir, pyramid, self.bilateral, learned)
         up = upsample(torch.cat([change, *sums], dim=1), net_size)
         return (bilateral_blend(harmonic + up[:, :1], weight, up[:, 1:], self.prior.saturation,
                                 self.bilateral["kappa"]), weights)
@@ -401,6 +415,8 @@ class AcdcNet(nn.Module):
             self.guide_head.switch_off()
         if self.select_head is not None:
             self.select_head.switch_off()
+        if self.bilateral_head is not None:
+            self.bilateral_head.switch_off()
         return self
 
     def bn_layers(self) -> dict[str, BranchBatchNorm2d]:

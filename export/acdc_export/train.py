@@ -410,7 +410,7 @@ def load_init_weights(model: torch.nn.Module, state: dict, source) -> None:
     (a head the new recipe adds, such as ``guide_head``) keeps its own initialisation;
     any other mismatch is an error naming the keys."""
     missing, unexpected = model.load_state_dict(state, strict=False)
-    new_parts = ("guide_head.", "select_head.")
+    new_parts = ("guide_head.", "select_head.", "bilateral_head.")
     others = [k for k in missing if not k.startswith(new_parts)]
     if others or unexpected:
         raise ValueError(f"train.init_from {source}: the checkpoint does not fit the model "

@@ -16,8 +16,11 @@ from acdc_export.networks.bilateral_fill import (
     bilateral_sums,
     binomial_blur,
     check_bilateral,
+    head_level_sums,
     offsets,
 )
+from acdc_export.networks.depth_prior import mean_pool2
+from acdc_export.train import load_init_weights
 from acdc_export.onnx.card import model_card
 from acdc_export.onnx.frames import synthetic_frames
 
@@ -42,9 +45,10 @@ def blurred(ir: np.ndarray) -> np.ndarray:
     return sum(k[i] * k[j] * p[i:i + h, j:j + w] for i in range(3) for j in range(3))
 
 
-def sums_by_loops(value, weight, ir, conf, separable):
-    """sum_q w_q v_q and sum_q w_q pixel by pixel (rows then columns when separable)."""
-    g = blurred(ir)
+def sums_by_loops(value, weight, ir, conf, separable, offset=None):
+    """sum_q w_q v_q and sum_q w_q pixel by pixel (rows then columns when separable);
+    ``offset``: the learned guide's offset in units of the contrast."""
+    g = blurred(ir) + (0.0 if offset is None else offset * conf["contrast"])
     h, w = value.shape
     r, s, c, sp = conf["radius"], conf["step"], conf["contrast"], conf["spatial"]
     steps = range(-(r // s) * s, r + 1, s)
@@ -83,15 +87,18 @@ def sums_by_loops(value, weight, ir, conf, separable):
 
 
 @pytest.mark.parametrize("separable", [False, True])
-def test_the_sums_are_the_weighted_sums_over_the_window(separable):
+@pytest.mark.parametrize("learned", [False, True])
+def test_the_sums_are_the_weighted_sums_over_the_window(separable, learned):
     rng = np.random.default_rng(0)
     weight = (rng.random((9, 11)) < 0.6) * rng.uniform(0.3, 1.0, (9, 11))
     value = weight * rng.uniform(0.2, 2.0, (9, 11))  # premultiplied
     ir = rng.uniform(40, 60, (9, 11))  # a few grey levels apart: weights between 0 and 1
+    offset = rng.normal(0.0, 1.0, (9, 11)) if learned else None
     conf = check_bilateral({**BILATERAL, "radius": 3, "step": 1, "contrast": 4.0,
                             "spatial": 1.5, "separable": separable})
-    num, den = bilateral_sums(t(value), t(weight), t(ir), conf)
-    want_num, want_den = sums_by_loops(value, weight, ir, conf, separable)
+    num, den = bilateral_sums(t(value), t(weight), t(ir), conf,
+                              None if offset is None else t(offset))
+    want_num, want_den = sums_by_loops(value, weight, ir, conf, separable, offset)
     np.testing.assert_allclose(num[0, 0].numpy(), want_num, rtol=1e-4, atol=1e-6)
     np.testing.assert_allclose(den[0, 0].numpy(), want_den, rtol=1e-4, atol=1e-6)
 
@@ -128,6 +135,48 @@ def test_a_hole_across_an_ir_edge_keeps_each_side():
         assert np.abs(num / den - inv)[hole].max() > 0.1
 
 
+def test_a_learned_offset_splits_a_hole_that_the_ir_does_not():
+    """The same two depths under a flat IR: the hand-made fill blends them across the
+    hole; a guide offset of 40 contrasts on the far half (what a learned head marks)
+    gives each side its own depth exactly, away from the offset's step."""
+    h, w = 16, 24
+    near = np.arange(w)[None, :] < 12
+    inv = np.where(near, 1.0, 1 / 3) * np.ones((h, 1))
+    ir = np.full((h, w), 120.0)
+    weight = np.ones((h, w))
+    weight[4:12, 7:17] = 0.0
+    hole = weight == 0
+    conf = check_bilateral(BILATERAL)
+    num, den = (x[0, 0].numpy() for x in bilateral_sums(t(inv * weight), t(weight), t(ir),
+                                                          conf))
+    assert np.abs(num / den - inv)[hole].max() > 0.1
+    offset = np.where(near, 0.0, 40.0) * np.ones((h, 1))
+    num, den = (x[0, 0].numpy() for x in bilateral_sums(t(inv * weight), t(weight), t(ir),
+                                                          conf, t(offset)))
+    np.testing.assert_allclose((num / den)[hole], inv[hole], rtol=1e-5)
+
+
+def test_the_learned_evidence_scales_both_sums():
+    """head_level_sums with a learned answer: the guide offset's sums times
+    exp(the evidence's log scale); with both maps 0 the hand-made sums exactly."""
+    rng = np.random.default_rng(1)
+    weight = (rng.random((12, 16)) < 0.5).astype(np.float64)
+    value, ir = weight * rng.uniform(0.3, 2.0, (12, 16)), rng.uniform(40, 90, (12, 16))
+    conf = check_bilateral(BILATERAL)
+    args = (t(value), t(weight), t(ir), None, conf)
+    plain = head_level_sums(*args)
+    zero = head_level_sums(*args, torch.zeros(1, 2, 6, 8))
+    assert all(torch.equal(a, b) for a, b in zip(plain, zero))
+    offset = rng.normal(0.0, 2.0, (6, 8))
+    scale = np.log(rng.uniform(0.2, 5.0, (6, 8)))
+    learned = torch.cat([t(offset), t(scale)], dim=1)
+    num, den = (x[0, 0].numpy() for x in head_level_sums(*args, learned))
+    want = [x[0, 0].numpy() for x in bilateral_sums(mean_pool2(t(value)), mean_pool2(t(weight)),
+                                                     mean_pool2(t(ir)), conf, t(offset))]
+    np.testing.assert_allclose(num, want[0] * np.exp(scale), rtol=1e-5, atol=1e-7)
+    np.testing.assert_allclose(den, want[1] * np.exp(scale), rtol=1e-5, atol=1e-7)
+
+
 def test_the_blend_moves_the_free_cells_by_their_evidence():
     inv = t(np.full((1, 3), 0.5))
     weight = t(np.array([[0.0, 0.005, 1.0]]))  # free, half free at saturation 100, kept
@@ -147,6 +196,8 @@ def test_the_blend_moves_the_free_cells_by_their_evidence():
     {**BILATERAL, "contrast": 0}, {**BILATERAL, "contrast": float("nan")},
     {**BILATERAL, "spatial": -1.0}, {**BILATERAL, "kappa": 0.0}, {**BILATERAL, "kappa": "1"},
     {**BILATERAL, "separable": 1}, {**BILATERAL, "size": 3}, {**BILATERAL, "use": "add"},
+    {**BILATERAL, "learned": 33}, {**BILATERAL, "learned": -1}, {**BILATERAL, "learned": 2.5},
+    {**BILATERAL, "learned": True}, {**BILATERAL, "learned": 4, "use": "choice"},
     [4, 2], "on"])
 def test_bilateral_config_errors_name_the_option(value):
     with pytest.raises(ValueError, match="^bilateral must be"):
@@ -166,6 +217,12 @@ def test_the_config_and_where_it_may_be_used():
         with pytest.raises(ValueError, match="bilateral.use 'choice' needs a select head"):
             AcdcNet({**LITE_NET, "select": select,
                      "bilateral": {**BILATERAL, "use": "choice"}})
+    assert check_bilateral({**BILATERAL, "learned": 8})["learned"] == 8
+    assert "learned" not in check_bilateral({**BILATERAL, "learned": 0})  # off
+    for select in (None, {**SELECT, "scale": 1}):
+        with pytest.raises(ValueError, match="bilateral.learned needs a select head with "
+                                             "'scale': 2"):
+            AcdcNet({**LITE_NET, "select": select, "bilateral": {**BILATERAL, "learned": 4}})
 
 
 def test_as_the_heads_choice_it_takes_the_nearest_fills_place():
@@ -190,16 +247,46 @@ def test_as_the_heads_choice_it_takes_the_nearest_fills_place():
                                     1e-3)
 
 
-@pytest.mark.parametrize("select, use", [(None, "blend"), ({**SELECT, "scale": 1}, "blend"),
-                                         (SELECT, "blend"), (SELECT, "choice")])
-def test_the_bilateral_model_holds_parity_in_torch_the_fast_graph_and_onnxruntime(select, use):
+def test_the_learned_head_starts_at_the_hand_made_fill_and_learns():
+    """An untrained bilateral head answers the hand-made fill bit for bit; a checkpoint
+    without it loads (the head keeps its start); in training the loss reaches its last
+    layer, and after one step it moves the holes and only them."""
     torch.manual_seed(0)
-    bilateral = {**BILATERAL, "use": use}
+    frame = synthetic_frames(1, (64, 96), 3)[0]
+    frame.depth[16:48, 24:72] = 0.0
+    hand = AcdcNet({**LITE_NET, "select": SELECT, "bilateral": BILATERAL}).eval()
+    model = AcdcNet({**LITE_NET, "select": SELECT,
+                     "bilateral": {**BILATERAL, "learned": 4}}).eval()
+    load_init_weights(model, hand.state_dict(), "hand.pt")
+    with torch.no_grad():
+        assert torch.equal(model(*frame.tensors()), hand(*frame.tensors()))
+    model.train()
+    out = model(*frame.tensors())
+    hole = torch.from_numpy(frame.depth == 0)[None, None]
+    loss = (out["depth"][0] - 2.0).abs()[hole].mean()
+    loss.backward()
+    grad = model.bilateral_head.out.weight.grad
+    assert grad is not None and float(grad.abs().sum()) > 0
+    with torch.no_grad():
+        model.bilateral_head.out.weight -= 10.0 * grad / grad.abs().max()
+    model.eval()
+    with torch.no_grad():
+        assert_moves_only_the_holes(model(*frame.tensors()), hand(*frame.tensors()), frame,
+                                    1e-4)
+
+
+@pytest.mark.parametrize("select, use, learned", [
+    (None, "blend", 0), ({**SELECT, "scale": 1}, "blend", 0), (SELECT, "blend", 0),
+    (SELECT, "choice", 0), (SELECT, "blend", 6)])
+def test_the_bilateral_model_holds_parity_in_torch_the_fast_graph_and_onnxruntime(select, use,
+                                                                                   learned):
+    torch.manual_seed(0)
+    bilateral = {**BILATERAL, "use": use, "learned": learned}
     model = AcdcNet({**LITE_NET, "select": select, "bilateral": bilateral}).eval()
-    if model.select_head is not None:
-        with torch.no_grad():  # a head that depends on the image and moves the answer
-            for p in model.select_head.parameters():
-                p.normal_(0, 0.5)
+    heads = [h for h in (model.select_head, model.bilateral_head) if h is not None]
+    with torch.no_grad():  # heads that depend on the image and move the answer
+        for p in (p for h in heads for p in h.parameters()):
+            p.normal_(0, 0.5)
     model.with_confidence = True
     frame = synthetic_frames(1, (64, 96), 3)[0]
     frame.depth[16:48, 24:72] = 0.0  # a hole across the depth step
@@ -208,10 +295,20 @@ def test_the_bilateral_model_holds_parity_in_torch_the_fast_graph_and_onnxruntim
     assert card["bilateral"] == check_bilateral(bilateral)  # the card says it
     assert "bilateral" not in model_card(AcdcNet(LITE_NET), None, None)
     # the same weights without the bilateral fill: the sensor's depth the same, the
-    # holes moved; the learned part switched off keeps the bilateral fill (it is part
-    # of the in-graph prior, not learned)
+    # holes moved; the learned part switched off keeps the hand-made bilateral fill (a
+    # part of the in-graph prior), and a learned bilateral head switches off with it
     plain = AcdcNet({**LITE_NET, "select": select}).eval()
-    plain.load_state_dict(model.state_dict())
+    plain.load_state_dict(model.state_dict(), strict=not learned)
+    if learned:
+        hand = AcdcNet({**LITE_NET, "select": select,
+                        "bilateral": {**bilateral, "learned": 0}}).eval()
+        hand.load_state_dict(model.state_dict(), strict=False)
+        with torch.no_grad():
+            model.with_confidence = False
+            assert float((model(*frame.tensors()) - hand(*frame.tensors())).abs().max()) > 1e-3
+            assert torch.equal(model.switch_off_learning()(*frame.tensors()),
+                               hand.switch_off_learning()(*frame.tensors()))
+            model.with_confidence = True
     ok = torch.from_numpy((frame.depth >= 0.3) & (frame.depth <= 20))
     with torch.no_grad():
         assert_moves_only_the_holes(ref[0], plain(*frame.tensors()), frame, 1e-4)

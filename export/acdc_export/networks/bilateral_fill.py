@@ -26,6 +26,17 @@ blended in after the head but replaces the head's nearest fill: the head's level
 harmonic fill moved towards it by its evidence (:func:`choice_fill`), chosen or not per
 pixel by the learned head.
 
+With ``learned`` (a select head at ``scale`` 2, ``use`` "blend") the fill's affinities
+and evidence are learned per cell (:class:`BilateralHead`, an edge-aware propagation in
+the CSPN / NLSPN family on the hand-made range kernel): a small convolution of what the
+select head sees at its level (the IR and its dot energy, the one-sided and nearest
+fills against the harmonic one, the samples' weight, the decoder's reduced features)
+gives an offset to each cell's guide, in units of ``contrast`` (cells whose offsets
+differ by 1 weigh each other e times less: the network marks the sides of an edge that
+the IR alone does not tell apart), and the log of a scale of its evidence (how far it
+moves to the bilateral answer). Both start at 0 (the hand-made fill exactly) and are 0
+with the learned part switched off.
+
 What it is worth is measured in docs/TRAINING.md ("The IR-guided bilateral fill"):
 the real frame's hidden blocks across edges, the Middlebury and simulator holes
 against their truth. The graph stacks each map's shifted copies once and sums over the
@@ -38,11 +49,13 @@ import warnings
 
 import torch
 import torch.nn.functional as F
+from torch import nn
 
 from acdc_export.networks.depth_prior import mean_pool2
 from acdc_export.options import is_positive, is_whole
 
 KEYS = ("radius", "step", "contrast", "spatial", "kappa")
+OPTIONAL = ("separable", "use", "learned")
 
 
 def check_bilateral(value) -> dict | None:
@@ -53,26 +66,33 @@ def check_bilateral(value) -> dict | None:
     which a cell moves half way to the bilateral answer, > 0, optionally "separable":
     true / false (the default), the rows then the columns, optionally "use": "blend"
     (the default: blended into the network's fill after the head) or "choice" (the
-    select head's fourth fill instead of its nearest fill)}, or None (off). ValueError
-    naming the option."""
+    select head's fourth fill instead of its nearest fill), optionally "learned": the
+    hidden channels of :class:`BilateralHead`, an integer 1..32 (0 or absent: the fill
+    as set, nothing learned; only with "blend")}, or None (off). ValueError naming the
+    option."""
     if value is None:
         return None
 
-    ok = isinstance(value, dict) and set(KEYS) <= set(value) <= {*KEYS, "separable", "use"}
+    ok = isinstance(value, dict) and set(KEYS) <= set(value) <= {*KEYS, *OPTIONAL}
     ok = ok and isinstance(value.get("separable", False), bool)
     ok = ok and value.get("use", "blend") in ("blend", "choice")
+    learned = value.get("learned", 0) if isinstance(value, dict) else 0
+    ok = ok and is_whole(learned) and 0 <= learned <= 32
+    ok = ok and not (learned and value.get("use") == "choice")
     ok = ok and is_whole(value["radius"]) and 1 <= value["radius"] <= 12
     ok = ok and is_whole(value["step"]) and 1 <= value["step"] <= value["radius"]
     ok = ok and all(is_positive(value[k]) for k in ("contrast", "spatial", "kappa"))
     if not ok:
         raise ValueError("bilateral must be {'radius': cells 1..12, 'step': cells 1..radius, "
                          "'contrast': grey levels > 0, 'spatial': cells > 0, 'kappa': > 0, "
-                         "optionally 'separable': true/false and 'use': 'blend' or 'choice'} "
+                         "optionally 'separable': true/false, 'use': 'blend' or 'choice' and "
+                         "'learned': hidden channels 0..32 (with 'blend')} "
                          f"or null, got {value!r}")
     return {"radius": int(value["radius"]), "step": int(value["step"]),
             "contrast": float(value["contrast"]), "spatial": float(value["spatial"]),
             "kappa": float(value["kappa"]), "separable": value.get("separable", False),
-            **({"use": "choice"} if value.get("use") == "choice" else {})}
+            **({"use": "choice"} if value.get("use") == "choice" else {}),
+            **({"learned": int(learned)} if learned else {})}
 
 
 def axis_steps(conf: dict) -> list[int]:
@@ -101,15 +121,20 @@ def binomial_blur(x: torch.Tensor) -> torch.Tensor:
 
 
 def bilateral_sums(value: torch.Tensor, weight: torch.Tensor, ir: torch.Tensor,
-                   conf: dict) -> tuple[torch.Tensor, torch.Tensor]:
+                   conf: dict, offset: torch.Tensor | None = None
+                   ) -> tuple[torch.Tensor, torch.Tensor]:
     """(sum_q w_q v_q, sum_q w_q), each (B, 1, h, w), at the level of ``value``
     (premultiplied: the samples' inverse depth times ``weight``), ``weight`` and ``ir``
     (grey levels, the same size); outside the image there are no samples. With
     ``separable`` the window's rows first and then its columns over the rows' sums
     (Pham and van Vliet 2005): 2 (2 r / s + 1) offsets instead of (2 r / s + 1)^2, the
     range weight of a column's step taken between the cell and the row it reads (on
-    the real frame and the judges as good as the full window, docs/TRAINING.md)."""
-    g = binomial_blur(ir)
+    the real frame and the judges as good as the full window, docs/TRAINING.md).
+    ``offset`` (B, 1, h, w): the learned offset of each cell's guide, in units of
+    ``contrast`` (:class:`BilateralHead`), or None."""
+    g = binomial_blur(ir) * (1.0 / conf["contrast"])
+    if offset is not None:
+        g = g + offset
     if not conf["separable"]:
         return window_sums(value, weight, g, offsets(conf), conf)
     steps = axis_steps(conf)
@@ -119,8 +144,9 @@ def bilateral_sums(value: torch.Tensor, weight: torch.Tensor, ir: torch.Tensor,
 
 def window_sums(value: torch.Tensor, weight: torch.Tensor, g: torch.Tensor,
                 offs: list[tuple[int, int]], conf: dict) -> tuple[torch.Tensor, torch.Tensor]:
-    """sum over ``offs`` of exp(-|G_q - G_p| / contrast - |q - p|^2 / (2 spatial^2)) times
-    ``value``_q and times ``weight``_q, ``g`` the blurred IR. For the inference graph:
+    """sum over ``offs`` of exp(-|g_q - g_p| - |q - p|^2 / (2 spatial^2)) times ``value``_q
+    and times ``weight``_q, ``g`` the guide (the blurred IR over ``contrast``, plus the
+    learned offset where there is one). For the inference graph:
     each map's shifted copies stacked once (one Pad, one Slice per offset, one Concat)
     as (B, K, h w), and the sums over the K offsets as MatMuls with a row of ones
     (onnxruntime's CPU ReduceSum over that axis took 0.7 of the 1.2 ms this took at
@@ -137,7 +163,6 @@ def window_sums(value: torch.Tensor, weight: torch.Tensor, g: torch.Tensor,
 
     spatial = constant([-(dy * dy + dx * dx) / (2.0 * conf["spatial"] ** 2) for dy, dx in offs],
                        value).view(1, k, 1)
-    g = g * (1.0 / conf["contrast"])
     e = torch.exp(spatial - (stack(g) - g.reshape(b, 1, n)).abs())
     ones = torch.ones(1, 1, k, dtype=value.dtype, device=value.device)
     return (torch.matmul(ones, e * stack(value)).reshape(b, 1, h, w),
@@ -145,16 +170,61 @@ def window_sums(value: torch.Tensor, weight: torch.Tensor, g: torch.Tensor,
 
 
 def head_level_sums(value: torch.Tensor, weight: torch.Tensor, net_ir: torch.Tensor,
-                    pyramid: list | None, conf: dict) -> tuple[torch.Tensor, torch.Tensor]:
+                    pyramid: list | None, conf: dict, learned: torch.Tensor | None = None
+                    ) -> tuple[torch.Tensor, torch.Tensor]:
     """:func:`bilateral_sums` at the head's level (half the network's resolution): its
     samples from ``pyramid`` (``pushpull_fill``'s level 1: pushed premultiplied value and
     weight) where the prior filled it, else the network's ``value`` and ``weight``
-    2x2-averaged; its IR ``net_ir`` 2x2-averaged."""
+    2x2-averaged; its IR ``net_ir`` 2x2-averaged. ``learned`` (B, 2, h, w): the
+    :class:`BilateralHead`'s answer (the guide's offset, the log of the evidence's
+    scale, which multiplies both sums: the bilateral answer num / den stays, the share
+    a cell moves towards it changes), or None."""
     if pyramid:
         coarse_value, coarse_weight, _ = pyramid[0]
     else:
         coarse_value, coarse_weight = mean_pool2(value), mean_pool2(weight)
-    return bilateral_sums(coarse_value, coarse_weight, mean_pool2(net_ir), conf)
+    if learned is None:
+        return bilateral_sums(coarse_value, coarse_weight, mean_pool2(net_ir), conf)
+    num, den = bilateral_sums(coarse_value, coarse_weight, mean_pool2(net_ir), conf,
+                              learned[:, :1])
+    scale = torch.exp(learned[:, 1:])
+    return num * scale, den * scale
+
+
+class BilateralHead(nn.Module):
+    """The learned part of the bilateral fill (``bilateral.learned``): a 3x3 convolution
+    to ``hidden`` channels, a ReLU and a 1x1 convolution to two maps at the head's
+    level, the guide's offset and the log of the evidence's scale
+    (:func:`head_level_sums`). Its inputs (:func:`bilateral_inputs`): the select
+    head's image features, the samples' weight, the one-sided and nearest fills
+    relative to the harmonic one, and the decoder's reduced features. The last layer
+    starts at 0: the untrained head is the hand-made fill."""
+
+    def __init__(self, inputs: int, hidden: int):
+        super().__init__()
+        self.conv = nn.Conv2d(inputs, hidden, 3, padding=1)
+        self.out = nn.Conv2d(hidden, 2, 1)
+        self.switch_off()
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        return self.out(F.relu(self.conv(x)))
+
+    def switch_off(self) -> None:
+        """The hand-made fill: both maps 0 (the last layer zeroed)."""
+        with torch.no_grad():
+            self.out.weight.zero_()
+            self.out.bias.zero_()
+
+
+def bilateral_inputs(harmonic: torch.Tensor, others: list[torch.Tensor],
+                     image: torch.Tensor, weight: torch.Tensor,
+                     reduced: torch.Tensor) -> torch.Tensor:
+    """:class:`BilateralHead`'s inputs at the head's level (B, C, h, w): the select
+    head's ``image`` features, the samples' ``weight``, each fill of ``others`` (the
+    one-sided and nearest fills, inverse depth) relative to the ``harmonic`` one, and
+    the decoder's ``reduced`` features."""
+    hm = harmonic.clamp_min(1e-6)
+    return torch.cat([image, weight, *[(x - hm) / hm for x in others], reduced], dim=1)
 
 
 def choice_fill(coarse: torch.Tensor, value: torch.Tensor, weight: torch.Tensor,

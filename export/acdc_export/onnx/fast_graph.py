@@ -57,6 +57,7 @@ from acdc_export.model import (
 )
 from acdc_export.networks.bilateral_fill import (
     bilateral_blend,
+    bilateral_inputs,
     choice_fill,
     head_level_sums,
 )
@@ -214,6 +215,7 @@ class FastAcdcNet(nn.Module):
             self.guide_head.bias.data.copy_(g.bias.detach() * weights.sum())
         self.select = model.select
         self.bilateral = getattr(model, "bilateral", None)
+        self.bilateral_head = getattr(model, "bilateral_head", None)
         self.select_head = None
         if model.select_head is not None:  # its 1x1 reduction as one conv over the 3C
             r = model.select_head.reduce
@@ -330,7 +332,12 @@ class FastAcdcNet(nn.Module):
                 if self.bilateral is None or choice:
                     inv = inv + upsample(change, net_size)
                 else:  # the bilateral fill's sums at the same level: one upsampling
-                    sums = head_level_sums(value, weight, net_ir, pyramid, self.bilateral)
+                    learned = None if self.bilateral_head is None else self.bilateral_head(
+                        bilateral_inputs(coarse, [near, far, *([mean] if mean is not None
+                                                              else [])],
+                                         image, pyramid[0][1], reduced))
+                    sums = head_level_sums(value, weight, net_ir, pyramid, self.bilateral,
+                                           learned)
                     up = upsample(torch.cat([change, *sums], dim=1), net_size)
                     inv = bilateral_blend(inv + up[:, :1], weight, up[:, 1:],
                                           self.prior.saturation, self.bilateral["kappa"])
