@@ -20,9 +20,9 @@ from acdc_export.networks.bilateral_fill import (
     offsets,
 )
 from acdc_export.networks.depth_prior import mean_pool2
-from acdc_export.train import load_init_weights
 from acdc_export.onnx.card import model_card
 from acdc_export.onnx.frames import synthetic_frames
+from acdc_export.train import load_init_weights
 
 BILATERAL = {"radius": 4, "step": 2, "contrast": 2.0, "spatial": 2.0, "kappa": 0.005,
              "separable": True}
@@ -166,7 +166,7 @@ def test_the_learned_evidence_scales_both_sums():
     args = (t(value), t(weight), t(ir), None, conf)
     plain = head_level_sums(*args)
     zero = head_level_sums(*args, torch.zeros(1, 2, 6, 8))
-    assert all(torch.equal(a, b) for a, b in zip(plain, zero))
+    assert all(torch.equal(a, b) for a, b in zip(plain, zero, strict=True))
     offset = rng.normal(0.0, 2.0, (6, 8))
     scale = np.log(rng.uniform(0.2, 5.0, (6, 8)))
     learned = torch.cat([t(offset), t(scale)], dim=1)
