@@ -8,7 +8,10 @@ one-hot choice), with the head as trained, and scores in the holes (no sensor de
 ground truth in 0.3-10 m, the paper's per-image mean abs_rel) each of them and the best
 of them per pixel: an oracle that knows the ground truth, the most any choice between
 these fills could reach (for a head with the nearest fill, also the best of the first
-three, the bound without it).
+three, the bound without it). For a model with the IR-guided bilateral fill
+(``model.bilateral``, blended after the choice) each fill is scored blended with it, as
+the model answers, and the bilateral answer alone (the blend's ``kappa`` near 0: every
+cell with samples in reach takes it) is one more candidate of the oracle.
 
     .venv/bin/python export/diagnostics/select_bound.py --data out/sim-test-999 --frames 60 \\
         [--checkpoint runs/lite_select/best.pt]
@@ -34,6 +37,7 @@ from acdc_export.train import load_init_weights
 
 ORACLE = "best of them per pixel (oracle)"
 ORACLE3 = "best of the first three per pixel (oracle)"
+ALONE = "the bilateral answer alone"
 
 
 def select_model(checkpoint: str | None, recipe: str = "export/configs/lite_select.json"
@@ -50,15 +54,21 @@ def select_model(checkpoint: str | None, recipe: str = "export/configs/lite_sele
 
 
 def with_choice(model: AcdcNet, fill: str | None, inputs) -> np.ndarray:
-    """The model's depth with the head fixed to one of its fills (None: as trained)."""
+    """The model's depth with the head fixed to one of its fills (None: as trained;
+    ``ALONE``: the harmonic fill moved all the way to the bilateral answer)."""
     out = model.select_head.out
     saved = out.weight.detach().clone(), out.bias.detach().clone()
+    bilateral = model.bilateral
     with torch.no_grad():
-        if fill is not None:
+        if fill == ALONE:
+            model.bilateral = {**bilateral, "kappa": 1e-9}
+            model.select_head.choose("harmonic")
+        elif fill is not None:
             model.select_head.choose(fill)
         depth = model(*inputs)[0, 0].numpy()
         out.weight.copy_(saved[0])
         out.bias.copy_(saved[1])
+    model.bilateral = bilateral
     return depth
 
 
@@ -72,6 +82,8 @@ def main() -> None:
     torch.set_num_threads(1)
     model = select_model(args.checkpoint, args.recipe)
     fills = model.select_head.fills
+    if model.bilateral is not None and model.bilateral.get("use") != "choice":
+        fills = (*fills, ALONE)
     oracles = [ORACLE] + ([ORACLE3] if len(fills) > len(FILLS) else [])
     lo, hi = GT_RANGE
     scores: dict[str, list[float]] = {k: [] for k in [*fills, "as trained", *oracles]}
