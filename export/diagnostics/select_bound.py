@@ -14,7 +14,7 @@ the model answers, and the bilateral answer alone (the blend's ``kappa`` near 0:
 cell with samples in reach takes it) is one more candidate of the oracle.
 
     .venv/bin/python export/diagnostics/select_bound.py --data out/sim-test-999 --frames 60 \\
-        [--checkpoint runs/lite_select/best.pt]
+        [--split test] [--checkpoint runs/lite_select/best.pt]
 
 Without ``--checkpoint`` the select recipe's untrained head on ``lite_v7``'s weights is
 used (the fills do not depend on the head); ``--recipe`` names another select recipe
@@ -76,6 +76,7 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--data", required=True)
     ap.add_argument("--frames", type=int, default=60)
+    ap.add_argument("--split", default=None, help="the split of the folder's splits.json")
     ap.add_argument("--checkpoint", default=None)
     ap.add_argument("--recipe", default="export/configs/lite_select.json")
     args = ap.parse_args()
@@ -87,7 +88,7 @@ def main() -> None:
     oracles = [ORACLE] + ([ORACLE3] if len(fills) > len(FILLS) else [])
     lo, hi = GT_RANGE
     scores: dict[str, list[float]] = {k: [] for k in [*fills, "as trained", *oracles]}
-    for frame in dataset_frames(args.data, args.frames):
+    for frame in dataset_frames(args.data, args.frames, split=args.split):
         h, w = frame.ir.shape
         frame = frame.cropped((h // 32 * 32, w // 32 * 32))
         hole = (frame.depth <= 0) & (frame.gt > lo) & (frame.gt < hi)
@@ -105,7 +106,8 @@ def main() -> None:
         for name, err in errors.items():
             scores[name].append(float(err.mean()))
     base = np.mean(scores["harmonic"])
-    print(f"{args.data}: {len(scores['harmonic'])} frames, abs_rel in the holes")
+    print(f"{args.data} ({args.split or 'all'}): {len(scores['harmonic'])} frames, "
+          "abs_rel in the holes")
     for name, values in scores.items():
         print(f"  {name:40s} {np.mean(values):.4f}  ({np.mean(values) / base:.3f}x harmonic)")
 
