@@ -10,6 +10,14 @@ The weights are loaded into the new graph strictly (a recipe that adds or drops 
 parameter is refused: that needs training), and the optimiser state is left out (its
 step count is kept as ``optimiser_steps``, for the card). The
 checkpoint's ``train_conf`` records the recipe, so the model card names it.
+
+With ``--learning-off`` the checkpoint written is the model with its learned part
+switched off (``AcdcNet.switch_off_learning``: the residual heads zeroed, the select head
+on the harmonic fill, a learned guide or bilateral head off): its in-graph prior alone,
+for the ablation "without the learned part" on any judge, e.g. the real frame:
+
+    .venv/bin/python models/reconfigure.py models/checkpoints/lite_v9/last.pt \
+        export/configs/lite_v9.json /tmp/lite_v9_off.pt --learning-off
 """
 
 from __future__ import annotations
@@ -29,6 +37,8 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("checkpoint", help="the trained AcdcNet checkpoint (.pt)")
     p.add_argument("recipe", help="the recipe (export/configs/*.json) whose model config to use")
     p.add_argument("out", help="the checkpoint to write")
+    p.add_argument("--learning-off", action="store_true",
+                   help="write the model with its learned part switched off (its prior alone)")
     args = p.parse_args(argv)
     try:
         ckpt = torch.load(args.checkpoint, map_location="cpu", weights_only=True)
@@ -60,8 +70,13 @@ def main(argv: list[str] | None = None) -> int:
         print(f"{args.recipe}: its graph does not take these weights: "
               f"{str(e).splitlines()[0]}", file=sys.stderr)
         return 2
+    if args.learning_off:
+        model.switch_off_learning()
     out = {k: v for k, v in ckpt.items() if k != "optimizer"}
     out["conf"] = conf
+    out["model"] = model.state_dict()
+    if args.learning_off:
+        out["learning_off"] = True
     # the optimiser's step count survives it (models/make_card_extra.py reads it)
     steps = [float(s["step"]) for s in ckpt.get("optimizer", {}).get("state", {}).values()
              if "step" in s]
@@ -76,7 +91,7 @@ def main(argv: list[str] | None = None) -> int:
     torch.save(out, args.out)
     changed = sorted(k for k in conf if conf[k] != ckpt["conf"].get(k))
     print(f"{args.out}: {args.checkpoint}'s weights with {', '.join(changed) or 'nothing'} "
-          f"from {args.recipe}")
+          f"from {args.recipe}{', the learned part switched off' if args.learning_off else ''}")
     return 0
 
 

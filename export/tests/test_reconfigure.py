@@ -15,9 +15,11 @@ REPO = Path(__file__).resolve().parents[2]
 SOURCE = REPO / "models" / "checkpoints" / "lite_v5" / "best.pt"
 
 
-def reconfigure(recipe: Path, out: Path, source: Path = SOURCE) -> subprocess.CompletedProcess:
+def reconfigure(recipe: Path, out: Path, source: Path = SOURCE,
+                *flags: str) -> subprocess.CompletedProcess:
     return subprocess.run([sys.executable, str(REPO / "models" / "reconfigure.py"), str(source),
-                           str(recipe), str(out)], capture_output=True, text=True, timeout=300)
+                           str(recipe), str(out), *flags], capture_output=True, text=True,
+                          timeout=300)
 
 
 def test_the_weights_move_into_the_recipes_graph_unchanged(tmp_path):
@@ -47,6 +49,30 @@ def test_the_optimisers_step_count_survives_it(tmp_path):
     assert ckpt["optimiser_steps"] == int(max(float(s["step"]) for s in state.values()))
     assert ckpt["optimiser_steps"] == 600  # lite_v8's last stage: 40 epochs of 15 steps
     assert ckpt["conf"]["bilateral"]["separable"] is True
+
+
+def test_learning_off_writes_the_prior_alone(tmp_path):
+    """--learning-off: the same graph with the learned part switched off, bit for bit what
+    AcdcNet.switch_off_learning answers; the other weights the source's."""
+    source = REPO / "models" / "checkpoints" / "lite_v9" / "last.pt"
+    recipe = REPO / "export" / "configs" / "lite_v9.json"
+    res = reconfigure(recipe, tmp_path / "off.pt", source, "--learning-off")
+    assert res.returncode == 0, res.stderr
+    assert "the learned part switched off" in res.stdout
+    off, ckpt = load_checkpoint(tmp_path / "off.pt")
+    assert ckpt["learning_off"] is True
+    model, _ = load_checkpoint(source)
+    state = torch.load(source, map_location="cpu", weights_only=True)["model"]
+    changed = [k for k, v in off.state_dict().items() if not torch.equal(v, state[k])]
+    assert changed and all(k.startswith(("decoder.heads", "select_head.out")) for k in changed)
+    model.switch_off_learning()
+    torch.manual_seed(0)
+    ir = torch.rand(1, 1, 96, 160) * 255
+    depth = torch.rand(1, 1, 96, 160) * 3 + 0.5
+    depth[:, :, 30:70, 40:120] = 0
+    sparse = torch.zeros_like(depth)
+    with torch.no_grad():
+        assert torch.equal(off(ir, depth, sparse), model(ir, depth, sparse))
 
 
 def test_a_recipe_that_needs_new_parameters_or_names_an_unknown_option_is_refused(tmp_path):
