@@ -27,6 +27,7 @@ from torch import nn
 
 from acdc_export.config import default_conf
 from acdc_export.networks.bilateral_fill import (
+    LEARN,
     BilateralHead,
     bilateral_blend,
     bilateral_inputs,
@@ -216,7 +217,9 @@ class AcdcNet(nn.Module):
         if self.bilateral is not None and self.bilateral.get("learned"):
             inputs = (1 + int(self.select["texture"]) + 1 + len(self.select_head.fills) - 1
                       + self.select["hidden"])
-            self.bilateral_head = BilateralHead(inputs, self.bilateral["learned"])
+            self.bilateral_head = BilateralHead(
+                inputs, self.bilateral["learned"],
+                len(LEARN[self.bilateral.get("learn", "both")]))
         self.with_confidence = False  # eval: (depth, confidence) instead of depth
         self.frozen: list[str] = []  # parts kept in eval mode in training (train.train_only)
         self.prior = None

@@ -175,6 +175,18 @@ def test_the_learned_evidence_scales_both_sums():
                                                      mean_pool2(t(ir)), conf, t(offset))]
     np.testing.assert_allclose(num, want[0] * np.exp(scale), rtol=1e-5, atol=1e-7)
     np.testing.assert_allclose(den, want[1] * np.exp(scale), rtol=1e-5, atol=1e-7)
+    # one map alone ("learn"): the evidence's scale on the hand-made sums, or the offset
+    hand = [x[0, 0].numpy() for x in plain]
+    num, den = (x[0, 0].numpy() for x in head_level_sums(
+        *args[:-1], check_bilateral({**BILATERAL, "learned": 4, "learn": "evidence"}),
+        t(scale)))
+    np.testing.assert_allclose(num, hand[0] * np.exp(scale), rtol=1e-5, atol=1e-7)
+    np.testing.assert_allclose(den, hand[1] * np.exp(scale), rtol=1e-5, atol=1e-7)
+    num, den = (x[0, 0].numpy() for x in head_level_sums(
+        *args[:-1], check_bilateral({**BILATERAL, "learned": 4, "learn": "guide"}),
+        t(offset)))
+    np.testing.assert_allclose(num, want[0], rtol=1e-5, atol=1e-7)
+    np.testing.assert_allclose(den, want[1], rtol=1e-5, atol=1e-7)
 
 
 def test_the_blend_moves_the_free_cells_by_their_evidence():
@@ -198,6 +210,7 @@ def test_the_blend_moves_the_free_cells_by_their_evidence():
     {**BILATERAL, "separable": 1}, {**BILATERAL, "size": 3}, {**BILATERAL, "use": "add"},
     {**BILATERAL, "learned": 33}, {**BILATERAL, "learned": -1}, {**BILATERAL, "learned": 2.5},
     {**BILATERAL, "learned": True}, {**BILATERAL, "learned": 4, "use": "choice"},
+    {**BILATERAL, "learn": "evidence"}, {**BILATERAL, "learned": 4, "learn": "kappa"},
     [4, 2], "on"])
 def test_bilateral_config_errors_name_the_option(value):
     with pytest.raises(ValueError, match="^bilateral must be"):
@@ -219,6 +232,8 @@ def test_the_config_and_where_it_may_be_used():
                      "bilateral": {**BILATERAL, "use": "choice"}})
     assert check_bilateral({**BILATERAL, "learned": 8})["learned"] == 8
     assert "learned" not in check_bilateral({**BILATERAL, "learned": 0})  # off
+    assert check_bilateral({**BILATERAL, "learned": 8, "learn": "evidence"})["learn"] == "evidence"
+    assert "learn" not in check_bilateral({**BILATERAL, "learned": 8, "learn": "both"})
     for select in (None, {**SELECT, "scale": 1}):
         with pytest.raises(ValueError, match="bilateral.learned needs a select head with "
                                              "'scale': 2"):
@@ -275,13 +290,15 @@ def test_the_learned_head_starts_at_the_hand_made_fill_and_learns():
                                     1e-4)
 
 
-@pytest.mark.parametrize("select, use, learned", [
-    (None, "blend", 0), ({**SELECT, "scale": 1}, "blend", 0), (SELECT, "blend", 0),
-    (SELECT, "choice", 0), (SELECT, "blend", 6)])
+@pytest.mark.parametrize("select, use, learned, learn", [
+    (None, "blend", 0, None), ({**SELECT, "scale": 1}, "blend", 0, None),
+    (SELECT, "blend", 0, None), (SELECT, "choice", 0, None), (SELECT, "blend", 6, "both"),
+    (SELECT, "blend", 6, "evidence")])
 def test_the_bilateral_model_holds_parity_in_torch_the_fast_graph_and_onnxruntime(select, use,
-                                                                                   learned):
+                                                                                   learned, learn):
     torch.manual_seed(0)
-    bilateral = {**BILATERAL, "use": use, "learned": learned}
+    bilateral = {**BILATERAL, "use": use, "learned": learned, **({"learn": learn} if learn
+                                                                  else {})}
     model = AcdcNet({**LITE_NET, "select": select, "bilateral": bilateral}).eval()
     heads = [h for h in (model.select_head, model.bilateral_head) if h is not None]
     with torch.no_grad():  # heads that depend on the image and move the answer
@@ -301,7 +318,8 @@ def test_the_bilateral_model_holds_parity_in_torch_the_fast_graph_and_onnxruntim
     plain.load_state_dict(model.state_dict(), strict=not learned)
     if learned:
         hand = AcdcNet({**LITE_NET, "select": select,
-                        "bilateral": {**bilateral, "learned": 0}}).eval()
+                        "bilateral": {k: v for k, v in bilateral.items() if k != "learn"}
+                        | {"learned": 0}}).eval()
         hand.load_state_dict(model.state_dict(), strict=False)
         with torch.no_grad():
             model.with_confidence = False

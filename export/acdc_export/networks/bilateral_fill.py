@@ -55,7 +55,8 @@ from acdc_export.networks.depth_prior import mean_pool2
 from acdc_export.options import is_positive, is_whole
 
 KEYS = ("radius", "step", "contrast", "spatial", "kappa")
-OPTIONAL = ("separable", "use", "learned")
+OPTIONAL = ("separable", "use", "learned", "learn")
+LEARN = {"both": ("guide", "evidence"), "guide": ("guide",), "evidence": ("evidence",)}
 
 
 def check_bilateral(value) -> dict | None:
@@ -68,7 +69,9 @@ def check_bilateral(value) -> dict | None:
     (the default: blended into the network's fill after the head) or "choice" (the
     select head's fourth fill instead of its nearest fill), optionally "learned": the
     hidden channels of :class:`BilateralHead`, an integer 1..32 (0 or absent: the fill
-    as set, nothing learned; only with "blend")}, or None (off). ValueError naming the
+    as set, nothing learned; only with "blend"), and with it optionally "learn": what
+    the head learns, "both" (the default), "guide" (the guide's offset alone) or
+    "evidence" (the evidence's scale alone)}, or None (off). ValueError naming the
     option."""
     if value is None:
         return None
@@ -79,6 +82,7 @@ def check_bilateral(value) -> dict | None:
     learned = value.get("learned", 0) if isinstance(value, dict) else 0
     ok = ok and is_whole(learned) and 0 <= learned <= 32
     ok = ok and not (learned and value.get("use") == "choice")
+    ok = ok and value.get("learn", "both") in LEARN and not ("learn" in value and not learned)
     ok = ok and is_whole(value["radius"]) and 1 <= value["radius"] <= 12
     ok = ok and is_whole(value["step"]) and 1 <= value["step"] <= value["radius"]
     ok = ok and all(is_positive(value[k]) for k in ("contrast", "spatial", "kappa"))
@@ -86,13 +90,16 @@ def check_bilateral(value) -> dict | None:
         raise ValueError("bilateral must be {'radius': cells 1..12, 'step': cells 1..radius, "
                          "'contrast': grey levels > 0, 'spatial': cells > 0, 'kappa': > 0, "
                          "optionally 'separable': true/false, 'use': 'blend' or 'choice' and "
-                         "'learned': hidden channels 0..32 (with 'blend')} "
+                         "'learned': hidden channels 0..32 (with 'blend') and with it 'learn': "
+                         "'both', 'guide' or 'evidence'} "
                          f"or null, got {value!r}")
     return {"radius": int(value["radius"]), "step": int(value["step"]),
             "contrast": float(value["contrast"]), "spatial": float(value["spatial"]),
             "kappa": float(value["kappa"]), "separable": value.get("separable", False),
             **({"use": "choice"} if value.get("use") == "choice" else {}),
-            **({"learned": int(learned)} if learned else {})}
+            **({"learned": int(learned)} if learned else {}),
+            **({"learn": value["learn"]} if learned and value.get("learn", "both") != "both"
+               else {})}
 
 
 def axis_steps(conf: dict) -> list[int]:
@@ -175,42 +182,46 @@ def head_level_sums(value: torch.Tensor, weight: torch.Tensor, net_ir: torch.Ten
     """:func:`bilateral_sums` at the head's level (half the network's resolution): its
     samples from ``pyramid`` (``pushpull_fill``'s level 1: pushed premultiplied value and
     weight) where the prior filled it, else the network's ``value`` and ``weight``
-    2x2-averaged; its IR ``net_ir`` 2x2-averaged. ``learned`` (B, 2, h, w): the
-    :class:`BilateralHead`'s answer (the guide's offset, the log of the evidence's
-    scale, which multiplies both sums: the bilateral answer num / den stays, the share
-    a cell moves towards it changes), or None."""
+    2x2-averaged; its IR ``net_ir`` 2x2-averaged. ``learned`` (B, 1 or 2, h, w): the
+    :class:`BilateralHead`'s answer, the maps ``conf["learn"]`` names (the guide's
+    offset; the log of the evidence's scale, which multiplies both sums: the bilateral
+    answer num / den stays, the share a cell moves towards it changes), or None."""
     if pyramid:
         coarse_value, coarse_weight, _ = pyramid[0]
     else:
         coarse_value, coarse_weight = mean_pool2(value), mean_pool2(weight)
     if learned is None:
         return bilateral_sums(coarse_value, coarse_weight, mean_pool2(net_ir), conf)
-    num, den = bilateral_sums(coarse_value, coarse_weight, mean_pool2(net_ir), conf,
-                              learned[:, :1])
-    scale = torch.exp(learned[:, 1:])
+    maps = LEARN[conf.get("learn", "both")]
+    offset = learned[:, :1] if "guide" in maps else None
+    num, den = bilateral_sums(coarse_value, coarse_weight, mean_pool2(net_ir), conf, offset)
+    if "evidence" not in maps:
+        return num, den
+    scale = torch.exp(learned[:, -1:])
     return num * scale, den * scale
 
 
 class BilateralHead(nn.Module):
     """The learned part of the bilateral fill (``bilateral.learned``): a 3x3 convolution
-    to ``hidden`` channels, a ReLU and a 1x1 convolution to two maps at the head's
-    level, the guide's offset and the log of the evidence's scale
-    (:func:`head_level_sums`). Its inputs (:func:`bilateral_inputs`): the select
-    head's image features, the samples' weight, the one-sided and nearest fills
-    relative to the harmonic one, and the decoder's reduced features. The last layer
-    starts at 0: the untrained head is the hand-made fill."""
+    to ``hidden`` channels, a ReLU and a 1x1 convolution to ``outputs`` maps at the
+    head's level, the guide's offset and / or the log of the evidence's scale
+    (``bilateral.learn``, :func:`head_level_sums`). Its inputs
+    (:func:`bilateral_inputs`): the select head's image features, the samples' weight,
+    the one-sided and nearest fills relative to the harmonic one, and the decoder's
+    reduced features. The last layer starts at 0: the untrained head is the hand-made
+    fill."""
 
-    def __init__(self, inputs: int, hidden: int):
+    def __init__(self, inputs: int, hidden: int, outputs: int = 2):
         super().__init__()
         self.conv = nn.Conv2d(inputs, hidden, 3, padding=1)
-        self.out = nn.Conv2d(hidden, 2, 1)
+        self.out = nn.Conv2d(hidden, outputs, 1)
         self.switch_off()
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
         return self.out(F.relu(self.conv(x)))
 
     def switch_off(self) -> None:
-        """The hand-made fill: both maps 0 (the last layer zeroed)."""
+        """The hand-made fill: every map 0 (the last layer zeroed)."""
         with torch.no_grad():
             self.out.weight.zero_()
             self.out.bias.zero_()
