@@ -44,10 +44,10 @@ default_conf: dict[str, Any] = {
         # per-pixel choice between the harmonic, foreground and background fills
         # (networks/select_fill.py; None: the harmonic fill alone)
         "bilateral": None,  # {"radius", "step", "contrast", "spatial", "kappa"[,
-        # "separable", "use", "learned"]}: the holes blended with the IR-guided bilateral
-        # fill at half the network's resolution, or it as the select head's choice (use
-        # "choice"), its guide and evidence learned per cell with "learned" (hidden
-        # channels; networks/bilateral_fill.py; None: off)
+        # "separable", "use", "learned", "learn"]}: the holes blended with the IR-guided
+        # bilateral fill at half the network's resolution, or it as the select head's
+        # choice (use "choice"), its guide and / or evidence ("learn") learned per cell
+        # with "learned" (hidden channels; networks/bilateral_fill.py; None: off)
         "net_scale": 1.0,  # the network runs on inputs resized by this (0.5: 832x480 -> 416x240);
         # the prior and the output stay at the input size (ours: the 20 ms budget)
         "residual_gate": "none",  # 'none' | 'holes': the residual only where the sensor has

@@ -30,10 +30,10 @@ from acdc_export.networks.bilateral_fill import (
     LEARN,
     BilateralHead,
     bilateral_blend,
-    bilateral_inputs,
     check_bilateral,
     choice_fill,
     head_level_sums,
+    learned_maps,
 )
 from acdc_export.networks.depth_prior import DepthPrior, evidence_spread, keep_sensor
 from acdc_export.networks.exchange import BranchBatchNorm2d
@@ -398,9 +398,8 @@ class AcdcNet(nn.Module):
         if self.bilateral is None or choice:
             return harmonic + upsample(change, net_size), weights
         # the bilateral fill's sums at the same level: one upsampling for the three
-        learned = None if self.bilateral_head is None else self.bilateral_head(
-            bilateral_inputs(coarse, [near, far, *([mean] if mean is not None else [])],
-                             image, pyramid[0][1], reduced))
+        learned = learned_maps(self.bilateral_head, coarse, [near, far, mean], image,
+                               pyramid[0][1], reduced)
         sums = head_level_sums(value, weight, net_ir, pyramid, self.bilateral, learned)
         up = upsample(torch.cat([change, *sums], dim=1), net_size)
         return (bilateral_blend(harmonic + up[:, :1], weight, up[:, 1:], self.prior.saturation,

@@ -211,6 +211,7 @@ def test_the_blend_moves_the_free_cells_by_their_evidence():
     {**BILATERAL, "learned": 33}, {**BILATERAL, "learned": -1}, {**BILATERAL, "learned": 2.5},
     {**BILATERAL, "learned": True}, {**BILATERAL, "learned": 4, "use": "choice"},
     {**BILATERAL, "learn": "evidence"}, {**BILATERAL, "learned": 4, "learn": "kappa"},
+    {**BILATERAL, "learned": 4, "learn": ["guide"]},
     [4, 2], "on"])
 def test_bilateral_config_errors_name_the_option(value):
     with pytest.raises(ValueError, match="^bilateral must be"):

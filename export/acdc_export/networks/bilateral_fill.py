@@ -34,8 +34,9 @@ fills against the harmonic one, the samples' weight, the decoder's reduced featu
 gives an offset to each cell's guide, in units of ``contrast`` (cells whose offsets
 differ by 1 weigh each other e times less: the network marks the sides of an edge that
 the IR alone does not tell apart), and the log of a scale of its evidence (how far it
-moves to the bilateral answer). Both start at 0 (the hand-made fill exactly) and are 0
-with the learned part switched off.
+moves to the bilateral answer); ``learn`` keeps one of the two ("guide", "evidence").
+Both start at 0 (the hand-made fill exactly) and are 0 with the learned part switched
+off.
 
 What it is worth is measured in docs/TRAINING.md ("The IR-guided bilateral fill"):
 the real frame's hidden blocks across edges, the Middlebury and simulator holes
@@ -82,7 +83,9 @@ def check_bilateral(value) -> dict | None:
     learned = value.get("learned", 0) if isinstance(value, dict) else 0
     ok = ok and is_whole(learned) and 0 <= learned <= 32
     ok = ok and not (learned and value.get("use") == "choice")
-    ok = ok and value.get("learn", "both") in LEARN and not ("learn" in value and not learned)
+    learn = value.get("learn", "both") if isinstance(value, dict) else "both"
+    ok = ok and isinstance(learn, str) and learn in LEARN and not ("learn" in value
+                                                                    and not learned)
     ok = ok and is_whole(value["radius"]) and 1 <= value["radius"] <= 12
     ok = ok and is_whole(value["step"]) and 1 <= value["step"] <= value["radius"]
     ok = ok and all(is_positive(value[k]) for k in ("contrast", "spatial", "kappa"))
@@ -225,6 +228,18 @@ class BilateralHead(nn.Module):
         with torch.no_grad():
             self.out.weight.zero_()
             self.out.bias.zero_()
+
+
+def learned_maps(head: BilateralHead | None, harmonic: torch.Tensor,
+                 others: list[torch.Tensor | None], image: torch.Tensor,
+                 weight: torch.Tensor, reduced: torch.Tensor) -> torch.Tensor | None:
+    """``head``'s answer on :func:`bilateral_inputs` (the fills of ``others`` that are
+    not None), or None without a head: what :func:`head_level_sums` takes as
+    ``learned``, for the torch model and the fast graph alike."""
+    if head is None:
+        return None
+    return head(bilateral_inputs(harmonic, [x for x in others if x is not None], image,
+                                 weight, reduced))
 
 
 def bilateral_inputs(harmonic: torch.Tensor, others: list[torch.Tensor],

@@ -57,9 +57,9 @@ from acdc_export.model import (
 )
 from acdc_export.networks.bilateral_fill import (
     bilateral_blend,
-    bilateral_inputs,
     choice_fill,
     head_level_sums,
+    learned_maps,
 )
 from acdc_export.networks.depth_prior import keep_sensor
 from acdc_export.networks.exchange import exchange_rows
@@ -332,10 +332,8 @@ class FastAcdcNet(nn.Module):
                 if self.bilateral is None or choice:
                     inv = inv + upsample(change, net_size)
                 else:  # the bilateral fill's sums at the same level: one upsampling
-                    learned = None if self.bilateral_head is None else self.bilateral_head(
-                        bilateral_inputs(coarse, [near, far, *([mean] if mean is not None
-                                                              else [])],
-                                         image, pyramid[0][1], reduced))
+                    learned = learned_maps(self.bilateral_head, coarse, [near, far, mean],
+                                           image, pyramid[0][1], reduced)
                     sums = head_level_sums(value, weight, net_ir, pyramid, self.bilateral,
                                            learned)
                     up = upsample(torch.cat([change, *sums], dim=1), net_size)
