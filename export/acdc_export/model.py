@@ -30,6 +30,7 @@ from acdc_export.networks.bilateral_fill import (
     LEARN,
     BilateralHead,
     bilateral_blend,
+    bilateral_input_channels,
     check_bilateral,
     choice_fill,
     head_level_sums,
@@ -215,10 +216,8 @@ class AcdcNet(nn.Module):
                                        self.select["texture"], self.select["nearest"]))
         self.bilateral_head = None
         if self.bilateral is not None and self.bilateral.get("learned"):
-            inputs = (1 + int(self.select["texture"]) + 1 + len(self.select_head.fills) - 1
-                      + self.select["hidden"])
             self.bilateral_head = BilateralHead(
-                inputs, self.bilateral["learned"],
+                bilateral_input_channels(self.select), self.bilateral["learned"],
                 len(LEARN[self.bilateral.get("learn", "both")]))
         self.with_confidence = False  # eval: (depth, confidence) instead of depth
         self.frozen: list[str] = []  # parts kept in eval mode in training (train.train_only)

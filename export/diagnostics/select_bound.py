@@ -60,16 +60,17 @@ def with_choice(model: AcdcNet, fill: str | None, inputs) -> np.ndarray:
     saved = out.weight.detach().clone(), out.bias.detach().clone()
     bilateral = model.bilateral
     with torch.no_grad():
-        if fill == ALONE:
-            model.bilateral = {**bilateral, "kappa": 1e-9}
-            model.select_head.choose("harmonic")
-        elif fill is not None:
-            model.select_head.choose(fill)
-        depth = model(*inputs)[0, 0].numpy()
-        out.weight.copy_(saved[0])
-        out.bias.copy_(saved[1])
-    model.bilateral = bilateral
-    return depth
+        try:  # the head and the bilateral settings come back even if the model raises
+            if fill == ALONE:
+                model.bilateral = {**bilateral, "kappa": 1e-9}
+                model.select_head.choose("harmonic")
+            elif fill is not None:
+                model.select_head.choose(fill)
+            return model(*inputs)[0, 0].numpy()
+        finally:
+            out.weight.copy_(saved[0])
+            out.bias.copy_(saved[1])
+            model.bilateral = bilateral
 
 
 def main() -> None:
@@ -80,15 +81,25 @@ def main() -> None:
     ap.add_argument("--checkpoint", default=None)
     ap.add_argument("--recipe", default="export/configs/lite_select.json")
     args = ap.parse_args()
+    if args.frames < 1:
+        raise SystemExit(f"--frames must be >= 1, got {args.frames}")
+    try:
+        frames = dataset_frames(args.data, args.frames, split=args.split)
+    except (OSError, KeyError, ValueError) as e:  # no folder, no such split: one line
+        raise SystemExit(f"{args.data}: cannot read its frames ({type(e).__name__}: {e})") from None
     torch.set_num_threads(1)
-    model = select_model(args.checkpoint, args.recipe)
+    try:
+        model = select_model(args.checkpoint, args.recipe)
+    except (OSError, ValueError, RuntimeError) as e:  # a missing or foreign file: one line
+        raise SystemExit(f"{args.checkpoint or args.recipe}: cannot build the model "
+                         f"({type(e).__name__}: {e})") from None
     fills = model.select_head.fills
     if model.bilateral is not None and model.bilateral.get("use") != "choice":
         fills = (*fills, ALONE)
     oracles = [ORACLE] + ([ORACLE3] if len(fills) > len(FILLS) else [])
     lo, hi = GT_RANGE
     scores: dict[str, list[float]] = {k: [] for k in [*fills, "as trained", *oracles]}
-    for frame in dataset_frames(args.data, args.frames, split=args.split):
+    for frame in frames:
         h, w = frame.ir.shape
         frame = frame.cropped((h // 32 * 32, w // 32 * 32))
         hole = (frame.depth <= 0) & (frame.gt > lo) & (frame.gt < hi)
@@ -105,6 +116,9 @@ def main() -> None:
             errors[ORACLE3] = np.minimum.reduce([errors[k] for k in FILLS])
         for name, err in errors.items():
             scores[name].append(float(err.mean()))
+    if not scores["harmonic"]:
+        raise SystemExit(f"{args.data}: none of its {len(frames)} frames has a hole with "
+                         "ground truth in range")
     base = np.mean(scores["harmonic"])
     print(f"{args.data} ({args.split or 'all'}): {len(scores['harmonic'])} frames, "
           "abs_rel in the holes")

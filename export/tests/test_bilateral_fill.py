@@ -291,6 +291,21 @@ def test_the_learned_head_starts_at_the_hand_made_fill_and_learns():
                                     1e-4)
 
 
+@pytest.mark.parametrize("texture, nearest", [(False, False), (True, False), (False, True)])
+def test_the_learned_heads_inputs_fit_every_select_head(texture, nearest):
+    """bilateral_input_channels against what bilateral_inputs stacks, for heads without
+    the dot energy or the nearest fill: the head's first convolution takes them."""
+    select = {**SELECT, "texture": texture, "nearest": nearest}
+    model = AcdcNet({**LITE_NET, "select": select,
+                     "bilateral": {**BILATERAL, "learned": 3}}).eval()
+    want = (1 + texture) + 1 + (2 + nearest) + SELECT["hidden"]
+    assert model.bilateral_head.conv.in_channels == want
+    frame = synthetic_frames(1, (64, 96), 3)[0]
+    frame.depth[16:48, 24:72] = 0.0
+    with torch.no_grad():
+        assert torch.isfinite(model(*frame.tensors())).all()
+
+
 @pytest.mark.parametrize("select, use, learned, learn", [
     (None, "blend", 0, None), ({**SELECT, "scale": 1}, "blend", 0, None),
     (SELECT, "blend", 0, None), (SELECT, "choice", 0, None), (SELECT, "blend", 6, "both"),

@@ -3,7 +3,10 @@ bilateral answer alone as one more candidate where the model has the bilateral f
 
 from __future__ import annotations
 
+import sys
+
 import numpy as np
+import pytest
 import torch
 from diagnostic_scripts import load
 
@@ -61,3 +64,31 @@ def test_the_bilateral_answer_alone_is_the_blend_at_a_vanishing_kappa():
     blended = bound.with_choice(model, "harmonic", inputs)
     hole = frame.depth == 0
     assert np.abs(alone - blended)[hole].max() > 1e-3
+
+
+def test_the_head_comes_back_when_the_model_raises():
+    frame, model = frame_and_model()
+    before = [p.detach().clone() for p in model.select_head.out.parameters()]
+    bad = tuple(x[..., :7] for x in frame.tensors())  # a width the network cannot take
+    with pytest.raises(ValueError):
+        bound.with_choice(model, bound.ALONE, bad)
+    assert model.bilateral["kappa"] == BILATERAL["kappa"]
+    assert all(torch.equal(a, b) for a, b in zip(before, model.select_head.out.parameters(),
+                                                 strict=True))
+
+
+@pytest.mark.parametrize("argv, message", [
+    (["--data", "x", "--frames", "0"], "--frames must be >= 1, got 0"),
+    (["--data", "/nonexistent/folder", "--frames", "2"], "/nonexistent/folder: cannot read"),
+])
+def test_bad_arguments_are_one_line(monkeypatch, argv, message):
+    monkeypatch.setattr(sys, "argv", ["select_bound.py", *argv])
+    with pytest.raises(SystemExit, match=message):
+        bound.main()
+
+
+def test_a_missing_checkpoint_is_one_line(monkeypatch, tmp_path):
+    monkeypatch.setattr(sys, "argv", ["select_bound.py", "--data", str(tmp_path), "--frames",
+                                      "1", "--checkpoint", str(tmp_path / "none.pt")])
+    with pytest.raises(SystemExit, match=r"none\.pt: cannot build the model"):
+        bound.main()

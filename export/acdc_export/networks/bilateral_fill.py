@@ -242,6 +242,14 @@ def learned_maps(head: BilateralHead | None, harmonic: torch.Tensor,
                                  weight, reduced))
 
 
+def bilateral_input_channels(select: dict) -> int:
+    """The channels of :func:`bilateral_inputs` for a select head ``select``
+    (``check_select``'s form): its image features (the IR, and its dot energy with
+    ``texture``), the weight, the foreground and background fills (and the nearest fill
+    with ``nearest``), its ``hidden`` reduced features."""
+    return (1 + int(select["texture"])) + 1 + (2 + int(select["nearest"])) + select["hidden"]
+
+
 def bilateral_inputs(harmonic: torch.Tensor, others: list[torch.Tensor],
                      image: torch.Tensor, weight: torch.Tensor,
                      reduced: torch.Tensor) -> torch.Tensor:
