@@ -150,6 +150,12 @@ def test_frame_folder_hold_out_on_the_real_d435_frame(shared_data, tmp_path):
     got = report.methods["nearest"].metrics.mean()["without_initial"]["abs_rel"]
     assert got == pytest.approx(np.mean(rels), rel=1e-4)
     assert "nearest (edge blocks)" in report.methods
+    # the band's streaks on the whole frame, recomputed by hand
+    streaks = BandStreaks()
+    streaks.add(nearest_fill(d), d, band_width(calib.fx, calib.baseline))
+    got = report.methods["nearest"].summary()["band_streaks"]
+    assert got["ratio"] == pytest.approx(streaks.summary()["ratio"], rel=1e-6)
+    assert "truth" not in got and report.methods["nearest (edge blocks)"].band.summary() is None
     # a folder with a mismatched depth image is one clear error
     cv2.imwrite(str(tmp_path / "ir_on_left.png"), ir)
     cv2.imwrite(str(tmp_path / "depth_on.png"), depth[:100])

@@ -28,6 +28,7 @@ from pathlib import Path
 import numpy as np
 
 from acdc_edge.eval.methods import EvalFrame, build_method, check_names
+from acdc_edge.eval.quality import band_width
 
 log = logging.getLogger(__name__)
 
@@ -277,8 +278,9 @@ def run_frame_holdout(
     frame folder, :func:`read_frame_folder`), scored on held-out blocks of its sensor
     depth: ``draws`` independent draws of blocks (seeds ``config.seed`` + i), by default
     half of them across depth edges (``edge_share`` 0.5). Each method also gets a row
-    ``<name> (edge blocks)``: its scores on the blocks across edges only. No landmarks
-    (a single frame has no track)."""
+    ``<name> (edge blocks)``: its scores on the blocks across edges only, and its band
+    streaks (:class:`~acdc_edge.eval.quality.BandStreaks`) on the whole frame, nothing
+    hidden, without a truth. No landmarks (a single frame has no track)."""
     from acdc_edge.eval.evaluate import EvalReport, KeptFrame, MethodResult
     from acdc_edge.eval.metrics import DepthMetrics
 
@@ -310,9 +312,14 @@ def run_frame_holdout(
             kept.append(KeptFrame(path.name, i, ev, truth, preds))
     if not ids:
         raise ValueError(f"{path}: no block of valid depth to hold out")
+    # the band's streaks on the whole frame, nothing hidden (no truth to compare with)
+    whole = EvalFrame(ir, right, depth_m, None, calib)
+    for name, method in runners.items():
+        results[name].band.add(method(whole), depth_m, band_width(calib.fx, calib.baseline))
     note = (f"NO ground truth: one real frame, {len(ids)} draws of held-out blocks "
             f"({cfg.block} px, {100 * cfg.share:.0f}% of the valid depth, "
             f"{100 * cfg.edge_share:.0f}% of it in blocks across depth edges) of the sensor's "
-            "own depth, scored against it; '(edge blocks)' rows score those blocks alone")
+            "own depth, scored against it; '(edge blocks)' rows score those blocks alone; "
+            "the band's streaks are measured on the whole frame, nothing hidden")
     return EvalReport(str(path), None, results, len(ids), 0, kept, ids, note)
 

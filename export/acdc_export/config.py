@@ -48,6 +48,9 @@ default_conf: dict[str, Any] = {
         # bilateral fill at half the network's resolution, or it as the select head's
         # choice (use "choice"), its guide and / or evidence ("learn") learned per cell
         # with "learned" (hidden channels; networks/bilateral_fill.py; None: off)
+        "band_smooth": None,  # {"radius", "contrast", "spatial"[, "columns", "passes"]}:
+        # the answer in the stereo band's strip smoothed along the IR, so that its rows
+        # agree (networks/bilateral_fill.py band_smooth; None: off)
         "net_scale": 1.0,  # the network runs on inputs resized by this (0.5: 832x480 -> 416x240);
         # the prior and the output stay at the input size (ours: the 20 ms budget)
         "residual_gate": "none",  # 'none' | 'holes': the residual only where the sensor has

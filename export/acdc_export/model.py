@@ -29,8 +29,11 @@ from acdc_export.config import default_conf
 from acdc_export.networks.bilateral_fill import (
     LEARN,
     BilateralHead,
+    band_smooth,
+    band_strip,
     bilateral_blend,
     bilateral_input_channels,
+    check_band_smooth,
     check_bilateral,
     choice_fill,
     head_level_sums,
@@ -168,6 +171,10 @@ def check_model_conf(conf: dict[str, Any]) -> dict | None:
             select is None or select["scale"] != 2):
         raise ValueError("bilateral.learned needs a select head with 'scale': 2 (its head "
                          "reads what the select head sees at the bilateral fill's level)")
+    if check_band_smooth(conf.get("band_smooth")) is not None and (
+            conf["prior"] != "pushpull" or conf["prior_resolution"] != "net"):
+        raise ValueError("band_smooth needs prior='pushpull' and prior_resolution='net' (it "
+                         "smooths the answer at the network's resolution)")
     return guide
 
 
@@ -211,6 +218,7 @@ class AcdcNet(nn.Module):
                            else GuideHead(channels[0], self.guide["init"]))
         self.select = check_select(conf["select"])
         self.bilateral = check_bilateral(conf.get("bilateral"))
+        self.band_smooth = check_band_smooth(conf.get("band_smooth"))
         self.select_head = (None if self.select is None else
                             SelectHead(channels[0], self.select["hidden"], self.select["init"],
                                        self.select["texture"], self.select["nearest"]))
@@ -350,8 +358,12 @@ class AcdcNet(nn.Module):
         dmin, dmax = 1.0 / hi, 1.0 / lo
         depths = []
         full = 0 if self.guide is None else self.guide["full"]
+        free = None if self.band_smooth is None else free_cells(self.prior, ok, net_sparse,
+                                                                k, self.band_smooth)
         for x in scales:
             disp = torch.sigmoid(prior + upsample(self.combine(x), net_size))
+            if free is not None:  # affine in the inverse depth: its means the same
+                disp = band_smooth(disp, free, net_ir, self.band_smooth, k)
             # upsampled as inverse depth (affine in the disparity), like the prior's pull
             inv_up = dmin + (dmax - dmin) * (disp if k == 1 else upsample(disp, size))
             if full:
@@ -462,6 +474,17 @@ def guide_levels(a: torch.Tensor, net_ir: torch.Tensor,
     gx, gy = ir_gradients(net_ir)
     pyramid = exponent_pyramid(a[:, :1] * gx, a[:, 1:] * gy, len(iterations))
     return [(ex, ey, n) for (ex, ey), n in zip(pyramid, iterations, strict=True)]
+
+
+def free_cells(prior: DepthPrior, ok: torch.Tensor, net_sparse: torch.Tensor, k: int,
+               conf: dict) -> torch.Tensor:
+    """The free share of the band's strip's cells (:func:`band_smooth`): of each cell at
+    the network's resolution, the share of its k x k pixels without sensor depth in
+    range (``ok`` 0 at full size), 0 where it has a landmark in range; over the strip's
+    cells read (``band_strip``) only."""
+    _, c = band_strip(conf, k, int(net_sparse.shape[-1]))
+    share = ok[..., :c * k] if k == 1 else F.avg_pool2d(ok[..., :c * k], k)
+    return (1.0 - share) * (1.0 - prior.in_range(net_sparse[..., :c]))
 
 
 def full_size_confidence(prior: DepthPrior, value: torch.Tensor, weight: torch.Tensor,

@@ -12,9 +12,11 @@ from parity import assert_moves_only_the_holes, assert_torch_fast_onnx_parity
 
 from acdc_export.model import AcdcNet
 from acdc_export.networks.bilateral_fill import (
+    band_smooth,
     bilateral_blend,
     bilateral_sums,
     binomial_blur,
+    check_band_smooth,
     check_bilateral,
     head_level_sums,
     offsets,
@@ -353,3 +355,95 @@ def test_the_bilateral_model_holds_parity_in_torch_the_fast_graph_and_onnxruntim
             assert float((off - plain_off).abs()[0, 0][~ok].max()) > 1e-3
         else:  # a choice of the head: off with it
             assert torch.equal(off, plain_off)
+
+
+BAND = {"radius": 3, "contrast": 2.0, "spatial": 1.5}
+
+
+@pytest.mark.parametrize("value", [
+    {}, {**BAND, "radius": 0}, {**BAND, "radius": 9}, {**BAND, "radius": 1.5},
+    {**BAND, "radius": True}, {**BAND, "contrast": 0}, {**BAND, "spatial": float("nan")},
+    {**BAND, "columns": 0}, {**BAND, "columns": 7.5}, {**BAND, "passes": 0},
+    {**BAND, "passes": 17}, {**BAND, "step": 2}, [3, 2.0, 1.5], "on"])
+def test_band_smooth_config_errors_name_the_option(value):
+    with pytest.raises(ValueError, match="^band_smooth must be"):
+        check_band_smooth(value)
+
+
+def test_band_smooth_config_and_where_it_may_be_used():
+    assert check_band_smooth(None) is None
+    conf = check_band_smooth(BAND)
+    assert (conf["columns"], conf["passes"], conf["step"], conf["separable"]) == (72, 1, 1, True)
+    assert check_band_smooth({**BAND, "columns": 40, "passes": 2})["passes"] == 2
+    with pytest.raises(ValueError, match="band_smooth needs prior='pushpull' and "
+                                         "prior_resolution='net'"):
+        AcdcNet({**LITE_NET, "prior_resolution": "full", "band_smooth": BAND})
+
+
+def test_band_smooth_averages_streaky_rows_and_nothing_else():
+    """Rows alternating between two values on one surface (a flat IR): every free cell of
+    the strip away from its borders takes the closed form of the separable window (the
+    rows are constant, so the row pass keeps them; the column pass weighs row y + d by
+    exp(-d^2 / (2 sigma^2))); the cells with a sample, the columns right of the strip and
+    the strip's values where they are already flat stay bit for bit."""
+    h, w, k = 24, 40, 2
+    conf = check_band_smooth({**BAND, "radius": 2, "columns": 2 * 10})  # 10 cells
+    rows = np.where(np.arange(h) % 2 == 0, 0.5, 0.3)
+    inv = np.repeat(rows[:, None], w, axis=1).astype(np.float32)
+    free = np.ones((h, w), np.float32)
+    free[5, 3] = 0.0  # a sample: kept, not counted
+    ir = np.full((h, w), 80.0, np.float32)
+    out = band_smooth(t(inv), t(free), t(ir), conf, k)[0, 0].numpy()
+    assert np.array_equal(out[:, 10:], inv[:, 10:])
+    assert out[5, 3] == inv[5, 3]
+    e1, e2 = math.exp(-1 / (2 * 1.5 ** 2)), math.exp(-4 / (2 * 1.5 ** 2))
+    y, x = 12, 7  # far from the strip's borders and from the sample
+    expect = (rows[y] + e1 * (rows[y - 1] + rows[y + 1]) + e2 * (rows[y - 2] + rows[y + 2])) \
+        / (1 + 2 * e1 + 2 * e2)
+    assert out[y, x] == pytest.approx(expect, rel=1e-5)
+    assert abs(out[y, x] - out[y + 1, x]) < 0.5 * abs(inv[y, x] - inv[y + 1, x])
+    flat = np.full((h, w), 0.4, np.float32)
+    assert np.allclose(band_smooth(t(flat), t(free), t(ir), conf, k)[0, 0].numpy(), flat,
+                       rtol=1e-6)
+
+
+def test_band_smooth_keeps_an_edge_that_the_ir_shows():
+    """Two surfaces in the strip, a near one above row 12 lit 100 grey levels brighter:
+    with 2 grey levels of contrast a cell weighs the other side by e^-50 (after the
+    guide's blur, e^-25 at the edge itself): each side keeps its own inverse depth, where
+    a flat IR blends them across the edge."""
+    h, w = 24, 30
+    conf = check_band_smooth({**BAND, "columns": 40})
+    inv = np.where(np.arange(h)[:, None] < 12, 1.0, 0.25) * np.ones((1, w))
+    ir = np.where(np.arange(h)[:, None] < 12, 180.0, 80.0) * np.ones((1, w))
+    free = np.ones((h, w))
+    out = band_smooth(t(inv), t(free), t(ir), conf, 2)[0, 0].numpy()
+    assert np.allclose(out[:, :20], inv[:, :20], rtol=1e-6)
+    blend = band_smooth(t(inv), t(free), t(np.full((h, w), 80.0)), conf, 2)[0, 0].numpy()
+    assert blend[11, 5] < 0.9 and blend[12, 5] > 0.35
+
+
+def test_the_band_smoothed_model_holds_parity_and_moves_only_the_strips_holes():
+    torch.manual_seed(0)
+    conf = {**LITE_NET, "select": SELECT, "bilateral": BILATERAL}
+    model = AcdcNet({**conf, "band_smooth": {**BAND, "columns": 40}}).eval()
+    with torch.no_grad():
+        for p in model.select_head.parameters():
+            p.normal_(0, 0.5)
+    model.with_confidence = True
+    frame = synthetic_frames(1, (64, 96), 3)[0]
+    frame.depth[8:56, :36] = 0.0  # a band-like hole at the left border
+    frame.depth[16:48, 60:80] = 0.0  # and a hole right of the strip
+    ref = assert_torch_fast_onnx_parity(model, frame)
+    assert model_card(model, None, None)["band_smooth"] == check_band_smooth(
+        {**BAND, "columns": 40})
+    plain = AcdcNet(conf).eval()
+    plain.load_state_dict(model.state_dict())
+    plain.with_confidence = True
+    with torch.no_grad():
+        depth, confidence = plain(*frame.tensors())
+    moved = (ref[0][0, 0] - depth[0, 0]).abs() > 1e-5
+    assert moved[:, :40].any()
+    # only the strip (40 px, and the bilinear upsampling's one cell beyond) moves
+    assert not moved[:, 42:].any()
+    assert torch.equal(ref[1], confidence)  # the confidence is the same

@@ -282,3 +282,70 @@ def bilateral_blend(inv: torch.Tensor, weight: torch.Tensor, sums: torch.Tensor,
     num, den = sums[:, :1], sums[:, 1:]
     free = 1.0 - (saturation * weight).clamp(max=1.0)
     return inv + free * (num - den * inv) / (den + kappa)
+
+
+BAND_KEYS = ("radius", "contrast", "spatial")
+BAND_OPTIONAL = ("columns", "passes")
+
+
+def check_band_smooth(value) -> dict | None:
+    """``model.band_smooth`` as {"radius": the window's reach in cells of the network's
+    resolution, an integer 1..8, "contrast": the IR difference (grey levels of the
+    blurred IR) that divides a cell's weight by e, > 0, "spatial": the spatial
+    Gaussian's sigma in cells, > 0, optionally "columns": the strip's width in pixels of
+    the frame, an integer >= 1 (72 by default, the D435's band at 848 px and 0.3 m),
+    and "passes": 1..16 (1 by default)}, or None (off). ValueError naming the option."""
+    if value is None:
+        return None
+    ok = isinstance(value, dict) and set(BAND_KEYS) <= set(value) <= {*BAND_KEYS,
+                                                                        *BAND_OPTIONAL}
+    ok = ok and is_whole(value["radius"]) and 1 <= value["radius"] <= 8
+    ok = ok and all(is_positive(value[k]) for k in ("contrast", "spatial"))
+    ok = ok and is_whole(value.get("columns", 72)) and value.get("columns", 72) >= 1
+    ok = ok and is_whole(value.get("passes", 1)) and 1 <= value.get("passes", 1) <= 16
+    if not ok:
+        raise ValueError("band_smooth must be {'radius': cells 1..8, 'contrast': grey levels "
+                         "> 0, 'spatial': cells > 0, optionally 'columns': px >= 1 and "
+                         f"'passes': 1..16}} or null, got {value!r}")
+    return {"radius": int(value["radius"]), "step": 1, "contrast": float(value["contrast"]),
+            "spatial": float(value["spatial"]), "separable": True,
+            "columns": int(value.get("columns", 72)), "passes": int(value.get("passes", 1))}
+
+
+def band_strip(conf: dict, k: int, w: int) -> tuple[int, int]:
+    """The band's strip at the network's resolution (``w`` cells wide, 1/``k`` of the
+    frame): the cells that :func:`band_smooth` changes (``columns`` / k, rounded up) and
+    the cells it reads (those and the window's radius), each at most ``w``."""
+    cols = min(-(-conf["columns"] // k), w)
+    return cols, min(cols + conf["radius"], w)
+
+
+def band_smooth(inv: torch.Tensor, free: torch.Tensor, net_ir: torch.Tensor, conf: dict,
+                k: int) -> torch.Tensor:
+    """The answer in the stereo band's strip smoothed along the image (``model.band_smooth``).
+
+    The band left of a row's first match is filled row by row (the prior's line fits,
+    ``depth_prior.left_band_samples``), and where a thin structure crosses the band each
+    row meets it at another column: neighbouring rows of the fill disagree (streaks).
+    Here each cell of the frame's first ``columns`` pixels (``columns`` / k cells at the
+    network's resolution) moves by its free share f (the share of its pixels without
+    sensor depth, 0 with a landmark: ``free``) towards the joint bilateral mean of the
+    cells around it, each weighted by its own f (:func:`bilateral_sums`, separable,
+    every cell within ``radius``, guided by the IR), ``passes`` times: the rows agree
+    where the IR shows one surface, and an edge the IR shows stays. A cell full of
+    sensor depth keeps its value and does not count in the means (its pixels are the
+    sensor's, kept at full size anyway). Only the strip (its width plus the radius,
+    :func:`band_strip`) is computed.
+
+    (B, 1, h, w) inverse depth (or anything affine in it: the disparity) and ``net_ir``
+    (grey levels) at the network's resolution, ``free`` (0..1) over the strip's cells
+    read (or wider), ``k`` the network's factor -> the same size as ``inv``."""
+    w = int(inv.shape[-1])  # static in the exported graph
+    cols, c = band_strip(conf, k, w)
+    strip, f, g = inv[..., :c], free[..., :c], net_ir[..., :c]
+    for _ in range(conf["passes"]):
+        num, den = bilateral_sums(strip * f, f, g, conf)
+        strip = strip + f * (num / den.clamp_min(1e-6) - strip)
+    if cols == w:
+        return strip
+    return torch.cat([strip[..., :cols], inv[..., cols:]], dim=-1)

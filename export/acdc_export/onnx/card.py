@@ -52,6 +52,9 @@ def model_card(
         "select": getattr(model, "select", None) or None,
         # the IR-guided bilateral fill (networks/bilateral_fill.py), where the model has it
         **({"bilateral": model.bilateral} if getattr(model, "bilateral", None) else {}),
+        # the stereo band's strip smoothed along the IR (bilateral_fill.band_smooth)
+        **({"band_smooth": model.band_smooth} if getattr(model, "band_smooth", None)
+           else {}),
         "input_size": list(size) if size else None,
         # the runtime resizes camera frames to this height (acdc_edge.runtime.framing): the pixel
         # scale the model was trained at; by default a fixed graph's own height (480: the

@@ -50,12 +50,14 @@ from torch import nn
 from acdc_export.model import (
     disp_to_depth,
     downscale_inputs,
+    free_cells,
     full_size_confidence,
     guide_levels,
     net_factor,
     upsample,
 )
 from acdc_export.networks.bilateral_fill import (
+    band_smooth,
     bilateral_blend,
     choice_fill,
     head_level_sums,
@@ -216,6 +218,7 @@ class FastAcdcNet(nn.Module):
         self.select = model.select
         self.bilateral = getattr(model, "bilateral", None)
         self.bilateral_head = getattr(model, "bilateral_head", None)
+        self.band_smooth = getattr(model, "band_smooth", None)
         self.select_head = None
         if model.select_head is not None:  # its 1x1 reduction as one conv over the 3C
             r = model.select_head.reduce
@@ -346,6 +349,9 @@ class FastAcdcNet(nn.Module):
             inv = bilateral_blend(inv, weight, sums, self.prior.saturation,
                                   self.bilateral["kappa"])
         net = prior_residual_depth(self.prior, inv, neg_residual, negated=True, inverse=True)
+        if self.band_smooth is not None:
+            net = band_smooth(net, free_cells(self.prior, ok, net_sparse, k, self.band_smooth),
+                              net_ir, self.band_smooth, k)
         inv_up = net if k == 1 else upsample(net, size)
         if self.guide is not None and self.guide["full"]:
             inv_up = full_resolution_relax(inv_up, ok, clamped, ir, a, self.guide["floor"],
