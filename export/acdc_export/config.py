@@ -48,6 +48,10 @@ default_conf: dict[str, Any] = {
         # bilateral fill at half the network's resolution, or it as the select head's
         # choice (use "choice"), its guide and / or evidence ("learn") learned per cell
         # with "learned" (hidden channels; networks/bilateral_fill.py; None: off)
+        "glare": None,  # {"threshold", "size", "margin"}: the prior takes no sensor depth
+        # within margin cells of a saturated IR blob wider than size cells (a highlight,
+        # whose rim depth is wrong; not a projector dot; networks/depth_prior.py
+        # glare_trust; None: off)
         "band_smooth": None,  # {"radius", "contrast", "spatial"[, "columns", "passes"]}:
         # the answer in the stereo band's strip smoothed along the IR, so that its rows
         # agree (networks/bilateral_fill.py band_smooth; None: off)

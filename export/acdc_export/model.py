@@ -39,7 +39,13 @@ from acdc_export.networks.bilateral_fill import (
     head_level_sums,
     learned_maps,
 )
-from acdc_export.networks.depth_prior import DepthPrior, evidence_spread, keep_sensor
+from acdc_export.networks.depth_prior import (
+    DepthPrior,
+    check_glare,
+    evidence_spread,
+    glare_trust,
+    keep_sensor,
+)
 from acdc_export.networks.exchange import BranchBatchNorm2d
 from acdc_export.networks.guided_fill import (
     GuideHead,
@@ -171,6 +177,10 @@ def check_model_conf(conf: dict[str, Any]) -> dict | None:
             select is None or select["scale"] != 2):
         raise ValueError("bilateral.learned needs a select head with 'scale': 2 (its head "
                          "reads what the select head sees at the bilateral fill's level)")
+    if check_glare(conf.get("glare")) is not None and (
+            conf["prior"] != "pushpull" or conf["prior_resolution"] != "net"):
+        raise ValueError("glare needs prior='pushpull' and prior_resolution='net' (it "
+                         "drops the prior's samples at the network's resolution)")
     if check_band_smooth(conf.get("band_smooth")) is not None and (
             conf["prior"] != "pushpull" or conf["prior_resolution"] != "net"):
         raise ValueError("band_smooth needs prior='pushpull' and prior_resolution='net' (it "
@@ -219,6 +229,7 @@ class AcdcNet(nn.Module):
         self.select = check_select(conf["select"])
         self.bilateral = check_bilateral(conf.get("bilateral"))
         self.band_smooth = check_band_smooth(conf.get("band_smooth"))
+        self.glare = check_glare(conf.get("glare"))
         self.select_head = (None if self.select is None else
                             SelectHead(channels[0], self.select["hidden"], self.select["init"],
                                        self.select["texture"], self.select["nearest"]))
@@ -332,7 +343,8 @@ class AcdcNet(nn.Module):
         confidence comes back beside the depth."""
         k = net_factor(self.conf["net_scale"])
         lo, hi = self.conf["min_depth"], self.conf["max_depth"]
-        value, weight, net_depth, ok, clamped = self.prior.net_samples(depth, sparse, k)
+        trust = None if self.glare is None else glare_trust(ir, self.glare, k)
+        value, weight, net_depth, ok, clamped = self.prior.net_samples(depth, sparse, k, trust)
         net_ir = ir if k == 1 else F.avg_pool2d(ir, k)
         net_sparse = sparse if k == 1 else F.max_pool2d(sparse, k)
         net_size = (net_ir.shape[-2], net_ir.shape[-1])

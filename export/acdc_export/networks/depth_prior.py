@@ -22,6 +22,7 @@ import torch.nn.functional as F
 from torch import nn
 
 from acdc_export.networks.guided_fill import guided_relax
+from acdc_export.options import is_whole
 
 
 def pushpull_fill(value: torch.Tensor, weight: torch.Tensor, levels: int,
@@ -334,7 +335,8 @@ class DepthPrior(nn.Module):
         value, weight, net_depth, ok, c = self.net_samples(depth, sparse, k)
         return self.fill_net(value, weight, k, guide, densities), net_depth, ok, c
 
-    def net_samples(self, depth: torch.Tensor, sparse: torch.Tensor, k: int):
+    def net_samples(self, depth: torch.Tensor, sparse: torch.Tensor, k: int,
+                    trust: torch.Tensor | None = None):
         """The samples of the prior at the network's resolution: (premultiplied inverse
         depth, weight, the network's depth input, ``ok``, ``c``).
 
@@ -343,7 +345,10 @@ class DepthPrior(nn.Module):
         as :meth:`inverse_depth`. The landmarks join at the network's resolution (the
         cell's largest, as the network sees them) instead of at their pixel: a cell
         with a landmark takes its depth with full weight. With ``band``, the stereo
-        band's cells join as samples (``left_band_samples``)."""
+        band's cells join as samples (``left_band_samples``). ``trust`` (B, 1, H / k,
+        W / k), 0..1, or None: multiplies the sensor's samples at the network's
+        resolution (:func:`glare_trust`: none around a highlight) before the landmarks
+        and the band join; the full-size ``ok`` and ``c`` stay the sensor's."""
         c = depth.clamp(self.min_depth, self.max_depth)
         ok = (c == depth).to(depth.dtype)
         shift = k.bit_length() - 1
@@ -351,6 +356,8 @@ class DepthPrior(nn.Module):
             raise ValueError(f"k must be a power of two, got {k}")
         inv = ok / c
         weight, value = (ok, inv) if k == 1 else (F.avg_pool2d(ok, k), F.avg_pool2d(inv, k))
+        if trust is not None:
+            weight, value = weight * trust, value * trust
         net_depth = weight / value.clamp_min(1e-6)  # 0 where the cell has no sample
         s = sparse if k == 1 else F.max_pool2d(sparse, k)
         s_ok = self.in_range(s)
@@ -385,3 +392,45 @@ class DepthPrior(nn.Module):
         clamp(d) == d, three operations in the exported graph instead of four (the same
         values for finite d)."""
         return (d.clamp(self.min_depth, self.max_depth) == d).to(d.dtype)
+
+
+GLARE_KEYS = ("threshold", "size", "margin")
+
+
+def check_glare(value) -> dict | None:
+    """``model.glare`` as {"threshold": the IR grey level (0..255) at and above which a
+    pixel saturates, 1..255, "size": the smallest blob of saturated cells that is a
+    highlight and not a projector dot, an odd number of cells 3..15 (a morphological
+    opening of that width), "margin": the cells around a highlight whose sensor depth
+    the prior does not take, 0..16}, or None (off). ValueError naming the option."""
+    if value is None:
+        return None
+    ok = isinstance(value, dict) and set(value) == set(GLARE_KEYS)
+    ok = ok and is_whole(value["threshold"]) and 1 <= value["threshold"] <= 255
+    ok = ok and is_whole(value["size"]) and 3 <= value["size"] <= 15 and value["size"] % 2 == 1
+    ok = ok and is_whole(value["margin"]) and 0 <= value["margin"] <= 16
+    if not ok:
+        raise ValueError("glare must be {'threshold': grey level 1..255, 'size': odd cells "
+                         f"3..15, 'margin': cells 0..16}} or null, got {value!r}")
+    return {k: int(value[k]) for k in GLARE_KEYS}
+
+
+def glare_trust(ir: torch.Tensor, conf: dict, k: int) -> torch.Tensor:
+    """0 at the cells (1/``k`` of ``ir``'s size) within ``margin`` of a highlight, else 1.
+
+    A glossy surface mirrors the projector or a lamp: the IR saturates in a blob, and
+    around it the stereo matcher's window holds the highlight, whose mirrored image
+    lies at another depth than the surface (it moves with about half the surface's
+    disparity between the two views), so the sensor's depth at its rim is wrong, and a
+    fill of the hole that the highlight leaves spreads that rim inward. The projector's
+    own dots saturate too, but each only a pixel or two. So: the cells with a saturated
+    pixel (IR >= ``threshold``; a k x k max), opened by a ``size`` x ``size`` window
+    (eroded, then dilated: a blob narrower than ``size`` cells goes, a dot with it),
+    grown by ``margin`` cells. (B, 1, H, W) IR in grey levels -> (B, 1, H / k, W / k)."""
+    sat = ir if k == 1 else F.max_pool2d(ir, k)
+    sat = (sat >= conf["threshold"]).to(ir.dtype)
+    s, m = conf["size"], conf["margin"]
+    eroded = 1.0 - F.max_pool2d(1.0 - sat, s, 1, s // 2)
+    opened = F.max_pool2d(eroded, s, 1, s // 2)
+    zone = opened if m == 0 else F.max_pool2d(opened, 2 * m + 1, 1, m)
+    return 1.0 - zone

@@ -52,6 +52,8 @@ def model_card(
         "select": getattr(model, "select", None) or None,
         # the IR-guided bilateral fill (networks/bilateral_fill.py), where the model has it
         **({"bilateral": model.bilateral} if getattr(model, "bilateral", None) else {}),
+        # the sensor's samples dropped around highlights (depth_prior.glare_trust)
+        **({"glare": model.glare} if getattr(model, "glare", None) else {}),
         # the stereo band's strip smoothed along the IR (bilateral_fill.band_smooth)
         **({"band_smooth": model.band_smooth} if getattr(model, "band_smooth", None)
            else {}),

@@ -63,7 +63,7 @@ from acdc_export.networks.bilateral_fill import (
     head_level_sums,
     learned_maps,
 )
-from acdc_export.networks.depth_prior import keep_sensor
+from acdc_export.networks.depth_prior import glare_trust, keep_sensor
 from acdc_export.networks.exchange import exchange_rows
 from acdc_export.networks.guided_fill import full_resolution_relax, sensitivities
 from acdc_export.networks.select_fill import head_fills, head_pyramid
@@ -219,6 +219,7 @@ class FastAcdcNet(nn.Module):
         self.bilateral = getattr(model, "bilateral", None)
         self.bilateral_head = getattr(model, "bilateral_head", None)
         self.band_smooth = getattr(model, "band_smooth", None)
+        self.glare = getattr(model, "glare", None)
         self.select_head = None
         if model.select_head is not None:  # its 1x1 reduction as one conv over the 3C
             r = model.select_head.reduce
@@ -304,7 +305,8 @@ class FastAcdcNet(nn.Module):
         sensor's depth kept bit for bit); with the guide, its head as one conv over the
         three branches' features; with ``with_confidence``, (depth, confidence)."""
         k = net_factor(self.conf["net_scale"])
-        value, weight, net_depth, ok, clamped = self.prior.net_samples(depth, sparse, k)
+        trust = None if self.glare is None else glare_trust(ir, self.glare, k)
+        value, weight, net_depth, ok, clamped = self.prior.net_samples(depth, sparse, k, trust)
         net_ir = ir if k == 1 else F.avg_pool2d(ir, k)
         net_sparse = sparse if k == 1 else F.max_pool2d(sparse, k)
         net_size = tuple(net_ir.shape[-2:])
