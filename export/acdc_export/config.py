@@ -48,6 +48,8 @@ default_conf: dict[str, Any] = {
         # bilateral fill at half the network's resolution, or it as the select head's
         # choice (use "choice"), its guide and / or evidence ("learn") learned per cell
         # with "learned" (hidden channels; networks/bilateral_fill.py; None: off)
+        "confidence_edges": None,  # the confidence times exp(-|grad log d| / this), the
+        # completed depth's gradient per pixel (guided_fill.edge_agreement; None: off)
         "glare": None,  # {"threshold", "size", "margin"}: the prior takes no sensor depth
         # within margin cells of a saturated IR blob wider than size cells (a highlight,
         # whose rim depth is wrong; not a projector dot; networks/depth_prior.py

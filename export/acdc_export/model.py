@@ -50,6 +50,7 @@ from acdc_export.networks.exchange import BranchBatchNorm2d
 from acdc_export.networks.guided_fill import (
     GuideHead,
     check_guide,
+    edge_agreement,
     evidence_confidence,
     exponent_pyramid,
     full_resolution_relax,
@@ -67,7 +68,7 @@ from acdc_export.networks.select_fill import (
     mix_fills,
     one_sided_weights,
 )
-from acdc_export.options import is_number, is_whole
+from acdc_export.options import is_number, is_positive, is_whole
 
 DECODER_CHANNELS = {  # per level, finest first
     "lite": [16, 24, 32, 48],
@@ -177,6 +178,11 @@ def check_model_conf(conf: dict[str, Any]) -> dict | None:
             select is None or select["scale"] != 2):
         raise ValueError("bilateral.learned needs a select head with 'scale': 2 (its head "
                          "reads what the select head sees at the bilateral fill's level)")
+    edges = conf.get("confidence_edges")
+    if edges is not None and not (is_positive(edges) and conf["prior"] == "pushpull"
+                                  and conf["prior_resolution"] == "net"):
+        raise ValueError("confidence_edges must be a per-pixel log-depth gradient > 0 (with "
+                         f"prior='pushpull' and prior_resolution='net') or null, got {edges!r}")
     if check_glare(conf.get("glare")) is not None and (
             conf["prior"] != "pushpull" or conf["prior_resolution"] != "net"):
         raise ValueError("glare needs prior='pushpull' and prior_resolution='net' (it "
@@ -372,10 +378,13 @@ class AcdcNet(nn.Module):
         full = 0 if self.guide is None else self.guide["full"]
         free = None if self.band_smooth is None else free_cells(self.prior, ok, net_sparse,
                                                                 k, self.band_smooth)
+        answer = None  # the first scale's inverse depth at the network's size
         for x in scales:
             disp = torch.sigmoid(prior + upsample(self.combine(x), net_size))
             if free is not None:  # affine in the inverse depth: its means the same
                 disp = band_smooth(disp, free, net_ir, self.band_smooth, k)
+            if answer is None:
+                answer = dmin + (dmax - dmin) * disp
             # upsampled as inverse depth (affine in the disparity), like the prior's pull
             inv_up = dmin + (dmax - dmin) * (disp if k == 1 else upsample(disp, size))
             if full:
@@ -386,7 +395,8 @@ class AcdcNet(nn.Module):
             if densities is None:
                 return depths[0]
             return depths[0], full_size_confidence(self.prior, value, weight, densities, ok,
-                                                   k, size)
+                                                   k, size, answer,
+                                                   self.conf.get("confidence_edges"))
         out = {"disp": [(1.0 / d - dmin) / (dmax - dmin) for d in depths], "depth": depths}
         if select_weights is not None:  # for loss.w_select_anchor, at full size
             out["select_weights"] = upsample(select_weights, size)
@@ -501,14 +511,18 @@ def free_cells(prior: DepthPrior, ok: torch.Tensor, net_sparse: torch.Tensor, k:
 
 def full_size_confidence(prior: DepthPrior, value: torch.Tensor, weight: torch.Tensor,
                          densities: list[torch.Tensor], ok: torch.Tensor, k: int,
-                         size: tuple[int, int]) -> torch.Tensor:
+                         size: tuple[int, int], answer: torch.Tensor | None = None,
+                         edges: float | None = None) -> torch.Tensor:
     """The ``confidence_out`` answer (B, 1, H, W) in [0, 1] at the caller's ``size``: 1
     where the sensor's depth is kept (``ok``), elsewhere the evidence confidence
     (``guided_fill.evidence_confidence``: the push pyramid's ``densities`` times the
     agreement of the samples ``value`` / ``weight`` at the network's size, downscaled by
-    ``k``), upsampled bilinearly."""
+    ``k``), with ``edges`` (``model.confidence_edges``) times ``edge_agreement`` of the
+    ``answer`` (its inverse depth at the network's size), upsampled bilinearly."""
     spread = evidence_spread(value, weight, prior.levels - (k.bit_length() - 1))
     conf = evidence_confidence(densities, spread)
+    if edges is not None:
+        conf = conf * edge_agreement(answer, edges, k)
     return keep_sensor(ok, torch.ones_like(ok), conf if k == 1 else upsample(conf, size))
 
 

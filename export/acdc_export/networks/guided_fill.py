@@ -143,6 +143,25 @@ def evidence_confidence(densities: list[torch.Tensor], spread: torch.Tensor | No
     return conf.clamp(0.0, 1.0)
 
 
+def edge_agreement(inv: torch.Tensor, scale: float, k: int = 1) -> torch.Tensor:
+    """exp(-|grad log d| / ``scale``): the confidence's third factor (``model.confidence_edges``),
+    low where the completed depth changes fast. Where a fill places a depth edge, the
+    edge's place and the side each pixel takes are the likeliest errors, and a pixel on
+    one smooth surface the least likely. ``inv`` (B, 1, h, w): the answer's inverse depth
+    at 1/``k`` of the frame; the gradient is the 3x3 Sobel's (divided by 8: per cell, then
+    by ``k``: per pixel of the frame), its magnitude blurred by a 3x3 binomial, the
+    border replicated."""
+    logd = torch.log(inv.clamp_min(1e-6))
+    sobel = torch.tensor([[-1.0, 0.0, 1.0], [-2.0, 0.0, 2.0], [-1.0, 0.0, 1.0]],
+                         dtype=inv.dtype, device=inv.device) / 8.0
+    kernel = torch.stack([sobel, sobel.t()]).view(2, 1, 3, 3)
+    grad = F.conv2d(F.pad(logd, (1, 1, 1, 1), mode="replicate"), kernel)
+    mag = (grad * grad).sum(dim=1, keepdim=True).add(1e-12).sqrt()
+    b = torch.tensor([0.25, 0.5, 0.25], dtype=inv.dtype, device=inv.device)
+    mag = F.conv2d(F.pad(mag, (1, 1, 1, 1), mode="replicate"), (b[:, None] * b).view(1, 1, 3, 3))
+    return torch.exp(mag * (-1.0 / (scale * k)))
+
+
 def full_resolution_relax(inv: torch.Tensor, ok: torch.Tensor, clamped: torch.Tensor,
                           ir: torch.Tensor, a: torch.Tensor, floor: float, iterations: int,
                           upsample=None) -> torch.Tensor:

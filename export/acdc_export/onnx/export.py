@@ -140,6 +140,16 @@ CONFIDENCE_CARD = (
     "around the pixel)")
 
 
+def confidence_card(conf: dict) -> str:
+    """The card's ``confidence`` text for a model of options ``conf``."""
+    edges = conf.get("confidence_edges")
+    if edges is None:
+        return CONFIDENCE_CARD
+    return (CONFIDENCE_CARD + f", times exp(-|grad log d| / {edges}) with |grad log d| the "
+            "completed depth's log-gradient per pixel (Sobel, at the network's resolution, "
+            "blurred by a 3x3 binomial): low where the answer places a depth edge")
+
+
 def output_names(module: nn.Module) -> tuple[str, ...]:
     """The graph's outputs for an inference module: ``depth_out``, and ``confidence_out``
     when it answers (depth, confidence)."""
@@ -261,7 +271,8 @@ def export_onnx(
     card = model_card(model, ckpt, None if dynamic else size,
                       {"graph": graph, **(card_extra or {}), "contract": contract,
                        "outputs": list(output_names(model)),
-                       **({"confidence": CONFIDENCE_CARD} if model.with_confidence else {})})
+                       **({"confidence": confidence_card(getattr(model, "conf", {}))}
+                          if model.with_confidence else {})})
     set_card(proto, card)
     onnx.checker.check_model(proto, full_check=True)
     data = proto.SerializeToString()

@@ -361,7 +361,8 @@ class FastAcdcNet(nn.Module):
         out = keep_sensor(ok, clamped, 1.0 / inv_up)
         if densities is None:
             return out
-        return out, full_size_confidence(self.prior, value, weight, densities, ok, k, size)
+        return out, full_size_confidence(self.prior, value, weight, densities, ok, k, size,
+                                         net, self.conf.get("confidence_edges"))
 
 
 def prior_residual_depth(prior: nn.Module, inv: torch.Tensor, residual: torch.Tensor,
