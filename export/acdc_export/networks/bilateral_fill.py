@@ -179,6 +179,35 @@ def window_sums(value: torch.Tensor, weight: torch.Tensor, g: torch.Tensor,
             torch.matmul(ones, e * stack(weight)).reshape(b, 1, h, w))
 
 
+def shifted_stack(x: torch.Tensor, offs: list[tuple[int, int]]) -> torch.Tensor:
+    """(B, 1, h, w) -> (B, K, h w): x at each of the K offsets, 0 outside the image (one
+    Pad, one Slice per offset, one Concat; onnxruntime's CPU convolution with one-hot
+    kernels, one operator, takes longer on these single-channel maps)."""
+    b, _, h, w = x.shape
+    ry = max(abs(dy) for dy, _ in offs)
+    rx = max(abs(dx) for _, dx in offs)
+    p = F.pad(x, (rx, rx, ry, ry))
+    return torch.cat([p[:, :, ry + dy:ry + dy + h, rx + dx:rx + dx + w] for dy, dx in offs],
+                     dim=1).reshape(b, len(offs), h * w)
+
+
+def window_weights(g: torch.Tensor, offs: list[tuple[int, int]], conf: dict) -> torch.Tensor:
+    """(B, K, h w) exp(-|g_q - g_p| - |q - p|^2 / (2 spatial^2)) over the offsets, ``g``
+    (B, 1, h, w) the guide (the blurred IR over ``contrast``); outside the image g is 0."""
+    b, _, h, w = g.shape
+    spatial = constant([-(dy * dy + dx * dx) / (2.0 * conf["spatial"] ** 2) for dy, dx in offs],
+                       g).view(1, len(offs), 1)
+    return torch.exp(spatial - (shifted_stack(g, offs) - g.reshape(b, 1, h * w)).abs())
+
+
+def weighted_sum(e: torch.Tensor, x: torch.Tensor, offs: list[tuple[int, int]]) -> torch.Tensor:
+    """sum over the offsets of ``e`` (:func:`window_weights`) times ``x`` there, (B, 1, h,
+    w), as a MatMul with a row of ones (:func:`window_sums`)."""
+    b, _, h, w = x.shape
+    ones = torch.ones(1, 1, len(offs), dtype=x.dtype, device=x.device)
+    return torch.matmul(ones, e * shifted_stack(x, offs)).reshape(b, 1, h, w)
+
+
 def head_level_sums(value: torch.Tensor, weight: torch.Tensor, net_ir: torch.Tensor,
                     pyramid: list | None, conf: dict, learned: torch.Tensor | None = None
                     ) -> tuple[torch.Tensor, torch.Tensor]:
@@ -342,10 +371,21 @@ def band_smooth(inv: torch.Tensor, free: torch.Tensor, net_ir: torch.Tensor, con
     read (or wider), ``k`` the network's factor -> the same size as ``inv``."""
     w = int(inv.shape[-1])  # static in the exported graph
     cols, c = band_strip(conf, k, w)
-    strip, f, g = inv[..., :c], free[..., :c], net_ir[..., :c]
+    strip, f = inv[..., :c], free[..., :c]
+    g = binomial_blur(net_ir[..., :c]) * (1.0 / conf["contrast"])
+    # :func:`bilateral_sums`' separable form (the range weight of a column's step taken
+    # between the cell and the row it reads); the weights and the sums of the weights are
+    # the same in every pass: only the numerator is recomputed
+    steps = axis_steps(conf)
+    rows, columns = [(0, d) for d in steps], [(d, 0) for d in steps]
+    e_rows, e_cols = window_weights(g, rows, conf), window_weights(g, columns, conf)
+
+    def window(x: torch.Tensor) -> torch.Tensor:
+        return weighted_sum(e_cols, weighted_sum(e_rows, x, rows), columns)
+
+    den = window(f).clamp_min(1e-6)
     for _ in range(conf["passes"]):
-        num, den = bilateral_sums(strip * f, f, g, conf)
-        strip = strip + f * (num / den.clamp_min(1e-6) - strip)
+        strip = strip + f * (window(strip * f) / den - strip)
     if cols == w:
         return strip
     return torch.cat([strip[..., :cols], inv[..., cols:]], dim=-1)

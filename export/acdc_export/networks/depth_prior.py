@@ -430,7 +430,14 @@ def glare_trust(ir: torch.Tensor, conf: dict, k: int) -> torch.Tensor:
     sat = ir if k == 1 else F.max_pool2d(ir, k)
     sat = (sat >= conf["threshold"]).to(ir.dtype)
     s, m = conf["size"], conf["margin"]
-    eroded = 1.0 - F.max_pool2d(1.0 - sat, s, 1, s // 2)
-    opened = F.max_pool2d(eroded, s, 1, s // 2)
-    zone = opened if m == 0 else F.max_pool2d(opened, 2 * m + 1, 1, m)
-    return 1.0 - zone
+    eroded = 1.0 - square_max(1.0 - sat, s)
+    # the opening's dilation and the margin's in one: a square of s + 2 m cells
+    return 1.0 - square_max(eroded, s + 2 * m)
+
+
+def square_max(x: torch.Tensor, n: int) -> torch.Tensor:
+    """The max over the n x n square (n odd) centred on each cell, the cells outside the
+    image left out: a row max, then a column max (2 n reads a cell where one n x n
+    MaxPool takes n^2; the same values)."""
+    rows = F.max_pool2d(x, (1, n), 1, (0, n // 2))
+    return F.max_pool2d(rows, (n, 1), 1, (n // 2, 0))
