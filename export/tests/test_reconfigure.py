@@ -52,9 +52,10 @@ def test_the_optimisers_step_count_survives_it(tmp_path):
 
 
 def test_the_shipped_checkpoint_is_its_recipes_graph_on_the_same_weights(tmp_path):
-    """lite_v10: lite_v9's checkpoint with the samples around highlights dropped (glare)
-    and the confidence's edge factor, every weight and the step count the same; what is
-    committed is what the recipe makes. lite_v10_band adds the band's smoothing."""
+    """lite_v10: lite_v9's checkpoint with the samples around highlights dropped (glare),
+    the confidence's edge factor and the relaxation from one level coarser, every weight
+    and the step count the same; what is committed is what the recipe makes.
+    lite_v10_band adds the band's smoothing."""
     source = REPO / "models" / "checkpoints" / "lite_v9" / "last.pt"
     res = reconfigure(REPO / "export" / "configs" / "lite_v10.json", tmp_path / "v10.pt", source)
     assert res.returncode == 0, res.stderr
@@ -64,7 +65,7 @@ def test_the_shipped_checkpoint_is_its_recipes_graph_on_the_same_weights(tmp_pat
     before = torch.load(source, map_location="cpu", weights_only=True)
     assert ckpt["conf"] == shipped["conf"] == {
         **before["conf"], "glare": {"threshold": 250, "size": 5, "margin": 4},
-        "confidence_edges": 0.03}
+        "confidence_edges": 0.03, "prior_relax": [8, 3, 6]}
     for name, value in before["model"].items():
         assert torch.equal(shipped["model"][name], value), name
     assert ckpt["optimiser_steps"] == shipped["optimiser_steps"] == 600
