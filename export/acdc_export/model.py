@@ -165,10 +165,16 @@ def check_model_conf(conf: dict[str, Any]) -> dict | None:
         raise ValueError("select needs prior='pushpull', prior_resolution='net' and "
                          "fusion='branches' (it chooses between fills at the network's "
                          "resolution)")
-    if check_bilateral(conf.get("bilateral")) is not None and (
-            conf["prior"] != "pushpull" or conf["prior_resolution"] != "net"):
-        raise ValueError("bilateral needs prior='pushpull' and prior_resolution='net' (it "
-                         "reads the prior's samples at half the network's resolution)")
+    net_prior = conf["prior"] == "pushpull" and conf["prior_resolution"] == "net"
+    for name, check, why in (
+            ("bilateral", check_bilateral,
+             "it reads the prior's samples at half the network's resolution"),
+            ("glare", check_glare, "it drops the prior's samples at the network's resolution"),
+            ("band_smooth", check_band_smooth,
+             "it smooths the answer at the network's resolution")):
+        if check(conf.get(name)) is not None and not net_prior:
+            raise ValueError(f"{name} needs prior='pushpull' and prior_resolution='net' "
+                             f"({why})")
     bilateral, select = check_bilateral(conf.get("bilateral")), check_select(conf["select"])
     if bilateral is not None and bilateral.get("use") == "choice" and (
             select is None or not select["nearest"] or select["scale"] != 2):
@@ -179,18 +185,9 @@ def check_model_conf(conf: dict[str, Any]) -> dict | None:
         raise ValueError("bilateral.learned needs a select head with 'scale': 2 (its head "
                          "reads what the select head sees at the bilateral fill's level)")
     edges = conf.get("confidence_edges")
-    if edges is not None and not (is_positive(edges) and conf["prior"] == "pushpull"
-                                  and conf["prior_resolution"] == "net"):
+    if edges is not None and not (is_positive(edges) and net_prior):
         raise ValueError("confidence_edges must be a per-pixel log-depth gradient > 0 (with "
                          f"prior='pushpull' and prior_resolution='net') or null, got {edges!r}")
-    if check_glare(conf.get("glare")) is not None and (
-            conf["prior"] != "pushpull" or conf["prior_resolution"] != "net"):
-        raise ValueError("glare needs prior='pushpull' and prior_resolution='net' (it "
-                         "drops the prior's samples at the network's resolution)")
-    if check_band_smooth(conf.get("band_smooth")) is not None and (
-            conf["prior"] != "pushpull" or conf["prior_resolution"] != "net"):
-        raise ValueError("band_smooth needs prior='pushpull' and prior_resolution='net' (it "
-                         "smooths the answer at the network's resolution)")
     return guide
 
 
@@ -383,7 +380,7 @@ class AcdcNet(nn.Module):
             disp = torch.sigmoid(prior + upsample(self.combine(x), net_size))
             if free is not None:  # affine in the inverse depth: its means the same
                 disp = band_smooth(disp, free, net_ir, self.band_smooth, k)
-            if answer is None:
+            if answer is None and densities is not None and self.conf.get("confidence_edges"):
                 answer = dmin + (dmax - dmin) * disp
             # upsampled as inverse depth (affine in the disparity), like the prior's pull
             inv_up = dmin + (dmax - dmin) * (disp if k == 1 else upsample(disp, size))

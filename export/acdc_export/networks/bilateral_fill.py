@@ -46,13 +46,12 @@ offsets with a MatMul (:func:`window_sums`), instead of a loop of small operator
 
 from __future__ import annotations
 
-import warnings
-
 import torch
 import torch.nn.functional as F
 from torch import nn
 
 from acdc_export.networks.depth_prior import mean_pool2
+from acdc_export.networks.ops import binomial_blur, constant
 from acdc_export.options import is_positive, is_whole
 
 KEYS = ("radius", "step", "contrast", "spatial", "kappa")
@@ -117,19 +116,6 @@ def offsets(conf: dict) -> list[tuple[int, int]]:
     return [(dy, dx) for dy in steps for dx in steps]
 
 
-def constant(values: list[float], like: torch.Tensor) -> torch.Tensor:
-    """A constant of the graph (an export traces it as one; no tracer warning)."""
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore", torch.jit.TracerWarning)
-        return torch.tensor(values, dtype=like.dtype, device=like.device)
-
-
-def binomial_blur(x: torch.Tensor) -> torch.Tensor:
-    """The 3x3 binomial blur ([1, 2, 1] / 4 each way), the border replicated."""
-    k = constant([0.25, 0.5, 0.25], x)
-    return F.conv2d(F.pad(x, (1, 1, 1, 1), mode="replicate"), (k[:, None] * k).view(1, 1, 3, 3))
-
-
 def bilateral_sums(value: torch.Tensor, weight: torch.Tensor, ir: torch.Tensor,
                    conf: dict, offset: torch.Tensor | None = None
                    ) -> tuple[torch.Tensor, torch.Tensor]:
@@ -161,22 +147,8 @@ def window_sums(value: torch.Tensor, weight: torch.Tensor, g: torch.Tensor,
     as (B, K, h w), and the sums over the K offsets as MatMuls with a row of ones
     (onnxruntime's CPU ReduceSum over that axis took 0.7 of the 1.2 ms this took at
     216x120; with the MatMuls and no channel split 0.8 ms in all, the same values)."""
-    b, _, h, w = value.shape
-    n, k = h * w, len(offs)
-    ry = max(abs(dy) for dy, _ in offs)
-    rx = max(abs(dx) for _, dx in offs)
-
-    def stack(x: torch.Tensor) -> torch.Tensor:
-        p = F.pad(x, (rx, rx, ry, ry))
-        return torch.cat([p[:, :, ry + dy:ry + dy + h, rx + dx:rx + dx + w] for dy, dx in offs],
-                         dim=1).reshape(b, k, n)
-
-    spatial = constant([-(dy * dy + dx * dx) / (2.0 * conf["spatial"] ** 2) for dy, dx in offs],
-                       value).view(1, k, 1)
-    e = torch.exp(spatial - (stack(g) - g.reshape(b, 1, n)).abs())
-    ones = torch.ones(1, 1, k, dtype=value.dtype, device=value.device)
-    return (torch.matmul(ones, e * stack(value)).reshape(b, 1, h, w),
-            torch.matmul(ones, e * stack(weight)).reshape(b, 1, h, w))
+    e = window_weights(g, offs, conf)
+    return weighted_sum(e, value, offs), weighted_sum(e, weight, offs)
 
 
 def shifted_stack(x: torch.Tensor, offs: list[tuple[int, int]]) -> torch.Tensor:

@@ -42,6 +42,8 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
+from acdc_export.networks.ops import binomial_blur, constant
+
 
 def check_guide(value) -> dict | None:
     """``model.guide`` as {"iterations": [n per level >= 0, finest first, 1-4 levels],
@@ -152,13 +154,10 @@ def edge_agreement(inv: torch.Tensor, scale: float, k: int = 1) -> torch.Tensor:
     by ``k``: per pixel of the frame), its magnitude blurred by a 3x3 binomial, the
     border replicated."""
     logd = torch.log(inv.clamp_min(1e-6))
-    sobel = torch.tensor([[-1.0, 0.0, 1.0], [-2.0, 0.0, 2.0], [-1.0, 0.0, 1.0]],
-                         dtype=inv.dtype, device=inv.device) / 8.0
+    sobel = constant([[-1.0, 0.0, 1.0], [-2.0, 0.0, 2.0], [-1.0, 0.0, 1.0]], inv) / 8.0
     kernel = torch.stack([sobel, sobel.t()]).view(2, 1, 3, 3)
     grad = F.conv2d(F.pad(logd, (1, 1, 1, 1), mode="replicate"), kernel)
-    mag = (grad * grad).sum(dim=1, keepdim=True).add(1e-12).sqrt()
-    b = torch.tensor([0.25, 0.5, 0.25], dtype=inv.dtype, device=inv.device)
-    mag = F.conv2d(F.pad(mag, (1, 1, 1, 1), mode="replicate"), (b[:, None] * b).view(1, 1, 3, 3))
+    mag = binomial_blur((grad * grad).sum(dim=1, keepdim=True).add(1e-12).sqrt())
     return torch.exp(mag * (-1.0 / (scale * k)))
 
 
