@@ -68,8 +68,14 @@ def head_data(root: str | None) -> str:
     ``splits.json`` source and scenes (an Active Middlebury folder's views are static and
     its landmarks come from the ground truth, acdc_edge.datasets.middlebury)."""
     splits = Path(root or "") / "splits.json"
+    if root and not splits.is_file():
+        # what the folder held decides what the card says (a Middlebury folder's landmarks
+        # are the ground truth's): without it the card would guess
+        raise ValueError(f"{splits}: the head's training folder has no splits.json here; "
+                         "make it again (docs/TRAINING.md, Reproduce) before building the "
+                         "card, so that the card can say what the head trained on")
     try:
-        info = json.loads(splits.read_text()) if root and splits.is_file() else {}
+        info = json.loads(splits.read_text()) if root else {}
     except (OSError, ValueError) as exc:
         raise ValueError(f"{splits}: not a readable splits.json ({exc})") from None
     if not isinstance(info, dict):

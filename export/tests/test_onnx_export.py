@@ -298,15 +298,17 @@ def test_fast_graph_structure():
     ops = [n.op_type for n in nodes]
     assert "BatchNormalization" not in ops
     # no branch batch in the encoder: nothing is reshaped to (M, B, C, H, W); the decoder
-    # runs once on the branches as a batch (its 4 blocks' 4 CRP pools each, not 3 times
-    # that), its answer read as (B, 3C, h, w) by the one Reshape; no Where but the
-    # exchange's
+    # runs once on the branches as a batch (its 4 blocks' 4 CRP pools each, each a 1x5
+    # and a 5x1 pool, not 3 times that), its answer read as (B, 3C, h, w) by the one
+    # Reshape; no Where but the exchange's
     inits = {i.name: i for i in proto.graph.initializer}
     shapes = [onnx.numpy_helper.to_array(inits[n.input[1]]).tolist() for n in nodes
               if n.op_type == "Reshape"]
     assert len(shapes) == 1 and len(shapes[0]) == 4 and shapes[0][1] == 48
     crp_pools = [n for n in nodes if n.op_type == "MaxPool" and "crp" in n.name]
-    assert len(crp_pools) == 16
+    kernels = sorted(tuple(a.ints) for n in crp_pools for a in n.attribute
+                     if a.name == "kernel_shape")
+    assert kernels == [(1, 5)] * 16 + [(5, 1)] * 16
     rows = sum(int(m.any(dim=1).sum()) for m in model.exchange_masks().values())
     assert ops.count("Where") == rows
     # the head: one depthwise conv over the three branches' 16 channels, a channel sum

@@ -148,3 +148,5 @@ def test_a_heads_card_says_where_its_landmarks_and_poses_came_from(tmp_path):
     (bad / "splits.json").write_text("[1, 2]")
     with pytest.raises(ValueError, match="holds a mapping, got list"):
         card_extra.head_data(str(bad))
+    with pytest.raises(ValueError, match="has no splits.json here; make it again"):
+        card_extra.head_data(str(tmp_path / "not-made-yet"))

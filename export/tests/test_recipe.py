@@ -105,6 +105,17 @@ def test_training_max_pool_matches_max_pool(k):
     with torch.no_grad():
         assert torch.equal(max_pool5(x), F.max_pool2d(x, 5, 1, 2))
         assert torch.equal(max_pool_same(x, k, channels_last=True), ref)
+        # eval: the rows' pool, then the columns' (separable), the same values exactly,
+        # at the border too
+        assert torch.equal(max_pool_same(x, k), ref)
+        spikes = torch.full((1, 1, 9, 11), -5.0)
+        spikes[0, 0, 0, 0], spikes[0, 0, 4, 10] = 7.0, 3.0
+        out = max_pool_same(spikes, k)[0, 0]
+        r = k // 2
+        expect = torch.full((9, 11), -5.0)
+        expect[4 - r:4 + r + 1, 10 - r:] = 3.0
+        expect[:r + 1, :r + 1] = 7.0
+        assert torch.equal(out, expect)
 
 
 def test_holdout_loss_by_hand():

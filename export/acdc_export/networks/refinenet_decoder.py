@@ -32,12 +32,17 @@ def max_pool_same(x: torch.Tensor, k: int, channels_last: bool | None = None) ->
 
     While training (``x.requires_grad``, or ``channels_last=True``) it pools a channels-last
     copy: on a CPU the NCHW kernel runs single-threaded and its backward is slow;
-    channels-last forward + backward measured about 4x faster. Otherwise the plain
-    operator, so the exported graph keeps one MaxPool node."""
+    channels-last forward + backward measured about 4x faster. Otherwise (eval and the
+    exported graph) the window's rows, then its columns: two MaxPool nodes, 2k
+    comparisons a pixel instead of k^2, the same values exactly (a maximum is separable,
+    and the padding is -inf in both). In onnxruntime's CPU provider the two 1x5 / 5x1
+    pools of the CRP blocks take about half the time of one 5x5 (the graph 4 % less a
+    frame at 848x480)."""
     if x.requires_grad if channels_last is None else channels_last:
         x = x.contiguous(memory_format=torch.channels_last)
         return F.max_pool2d(x, k, 1, k // 2).contiguous()
-    return F.max_pool2d(x, k, 1, k // 2)
+    r = k // 2
+    return F.max_pool2d(F.max_pool2d(x, (1, k), 1, (0, r)), (k, 1), 1, (r, 0))
 
 
 def max_pool5(x: torch.Tensor) -> torch.Tensor:
