@@ -364,7 +364,8 @@ BAND = {"radius": 3, "contrast": 2.0, "spatial": 1.5}
     {}, {**BAND, "radius": 0}, {**BAND, "radius": 9}, {**BAND, "radius": 1.5},
     {**BAND, "radius": True}, {**BAND, "contrast": 0}, {**BAND, "spatial": float("nan")},
     {**BAND, "columns": 0}, {**BAND, "columns": 7.5}, {**BAND, "passes": 0},
-    {**BAND, "passes": 17}, {**BAND, "step": 2}, [3, 2.0, 1.5], "on"])
+    {**BAND, "passes": 17}, {**BAND, "step": 2}, {**BAND, "axes": "rows"},
+    {**BAND, "axes": ["columns"]}, [3, 2.0, 1.5], "on"])
 def test_band_smooth_config_errors_name_the_option(value):
     with pytest.raises(ValueError, match="^band_smooth must be"):
         check_band_smooth(value)
@@ -405,6 +406,28 @@ def test_band_smooth_averages_streaky_rows_and_nothing_else():
     flat = np.full((h, w), 0.4, np.float32)
     assert np.allclose(band_smooth(t(flat), t(free), t(ir), conf, k)[0, 0].numpy(), flat,
                        rtol=1e-6)
+
+
+def test_band_smooth_on_the_columns_alone():
+    """``axes`` "columns": the streaky rows take the same closed form as with both axes
+    (constant rows: the row pass changes nothing), and a map that varies along the rows
+    alone, which the rows' pass would blend, stays (to float rounding); the option is checked."""
+    h, w, k = 24, 40, 2
+    both = check_band_smooth({**BAND, "radius": 2, "columns": 20})
+    cols = check_band_smooth({**BAND, "radius": 2, "columns": 20, "axes": "columns"})
+    assert both["axes"] == "both" and cols["axes"] == "columns"
+    rows = np.where(np.arange(h) % 2 == 0, 0.5, 0.3)
+    inv = np.repeat(rows[:, None], w, axis=1).astype(np.float32)
+    free = np.ones((h, w), np.float32)
+    ir = np.full((h, w), 80.0, np.float32)
+    a = band_smooth(t(inv), t(free), t(ir), both, k)[0, 0].numpy()
+    b = band_smooth(t(inv), t(free), t(ir), cols, k)[0, 0].numpy()
+    assert np.allclose(a[2:-2], b[2:-2], rtol=1e-6) and not np.allclose(b, inv)
+    ramp = np.repeat((0.2 + 0.01 * np.arange(w) ** 1.5)[None], h, axis=0).astype(np.float32)
+    assert np.allclose(band_smooth(t(ramp), t(free), t(ir), cols, k)[0, 0].numpy(), ramp,
+                       rtol=1e-6, atol=0)
+    assert not np.allclose(band_smooth(t(ramp), t(free), t(ir), both, k)[0, 0].numpy(), ramp,
+                           rtol=1e-3)
 
 
 def test_band_smooth_keeps_an_edge_that_the_ir_shows():

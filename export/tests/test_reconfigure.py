@@ -51,7 +51,7 @@ def test_the_optimisers_step_count_survives_it(tmp_path):
     assert ckpt["conf"]["bilateral"]["separable"] is True
 
 
-def test_the_shipped_checkpoint_is_its_recipes_graph_on_the_same_weights(tmp_path):
+def test_lite_v10_is_its_recipes_graph_on_the_same_weights(tmp_path):
     """lite_v10: lite_v9's checkpoint with the samples around highlights dropped (glare),
     the confidence's edge factor and the relaxation from one level coarser, every weight
     and the step count the same; what is committed is what the recipe makes.
@@ -75,6 +75,25 @@ def test_the_shipped_checkpoint_is_its_recipes_graph_on_the_same_weights(tmp_pat
     _, band = load_checkpoint(tmp_path / "b.pt")
     assert band["conf"] == {**shipped["conf"], "band_smooth": {
         "radius": 3, "contrast": 2.0, "spatial": 1.5, "passes": 8, "columns": 80}}
+
+
+def test_lite_v11_is_lite_v10_with_the_band_smoothed_along_the_columns(tmp_path):
+    """lite_v11, the shipped checkpoint: lite_v10's with the band's smoothing on the IR's
+    columns (4 passes), every weight and the step count the same; what is committed is
+    what the recipe makes."""
+    source = REPO / "models" / "checkpoints" / "lite_v10" / "last.pt"
+    res = reconfigure(REPO / "export" / "configs" / "lite_v11.json", tmp_path / "v11.pt", source)
+    assert res.returncode == 0, res.stderr
+    _, ckpt = load_checkpoint(tmp_path / "v11.pt")
+    shipped = torch.load(REPO / "models" / "checkpoints" / "lite_v11" / "last.pt",
+                         map_location="cpu", weights_only=True)
+    before = torch.load(source, map_location="cpu", weights_only=True)
+    assert ckpt["conf"] == shipped["conf"] == {**before["conf"], "band_smooth": {
+        "radius": 3, "contrast": 2.0, "spatial": 1.5, "passes": 4, "columns": 80,
+        "axes": "columns"}}
+    for name, value in before["model"].items():
+        assert torch.equal(shipped["model"][name], value), name
+    assert ckpt["optimiser_steps"] == shipped["optimiser_steps"] == 600
 
 
 def test_learning_off_writes_the_prior_alone(tmp_path):

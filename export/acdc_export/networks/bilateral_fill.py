@@ -286,7 +286,8 @@ def bilateral_blend(inv: torch.Tensor, weight: torch.Tensor, sums: torch.Tensor,
 
 
 BAND_KEYS = ("radius", "contrast", "spatial")
-BAND_OPTIONAL = ("columns", "passes")
+BAND_OPTIONAL = ("columns", "passes", "axes")
+BAND_AXES = ("both", "columns")
 
 
 def check_band_smooth(value) -> dict | None:
@@ -295,7 +296,10 @@ def check_band_smooth(value) -> dict | None:
     blurred IR) that divides a cell's weight by e, > 0, "spatial": the spatial
     Gaussian's sigma in cells, > 0, optionally "columns": the strip's width in pixels of
     the frame, an integer >= 1 (72 by default, the D435's band at 848 px and 0.3 m),
-    and "passes": 1..16 (1 by default)}, or None (off). ValueError naming the option."""
+    "passes": 1..16 (1 by default) and "axes": "both" (the window's rows, then its
+    columns; the default) or "columns" (its columns alone: the rows' streaks are
+    differences between rows, which the columns' mean removes, in half the operators)},
+    or None (off). ValueError naming the option."""
     if value is None:
         return None
     ok = isinstance(value, dict) and set(BAND_KEYS) <= set(value) <= {*BAND_KEYS,
@@ -304,13 +308,16 @@ def check_band_smooth(value) -> dict | None:
     ok = ok and all(is_positive(value[k]) for k in ("contrast", "spatial"))
     ok = ok and is_whole(value.get("columns", 72)) and value.get("columns", 72) >= 1
     ok = ok and is_whole(value.get("passes", 1)) and 1 <= value.get("passes", 1) <= 16
+    ok = ok and value.get("axes", "both") in BAND_AXES
     if not ok:
         raise ValueError("band_smooth must be {'radius': cells 1..8, 'contrast': grey levels "
-                         "> 0, 'spatial': cells > 0, optionally 'columns': px >= 1 and "
-                         f"'passes': 1..16}} or null, got {value!r}")
+                         "> 0, 'spatial': cells > 0, optionally 'columns': px >= 1, "
+                         f"'passes': 1..16 and 'axes': 'both' or 'columns'}} or null, got "
+                         f"{value!r}")
     return {"radius": int(value["radius"]), "step": 1, "contrast": float(value["contrast"]),
             "spatial": float(value["spatial"]), "separable": True,
-            "columns": int(value.get("columns", 72)), "passes": int(value.get("passes", 1))}
+            "columns": int(value.get("columns", 72)), "passes": int(value.get("passes", 1)),
+            "axes": value.get("axes", "both")}
 
 
 def band_strip(conf: dict, k: int, w: int) -> tuple[int, int]:
@@ -332,7 +339,8 @@ def band_smooth(inv: torch.Tensor, free: torch.Tensor, net_ir: torch.Tensor, con
     network's resolution) moves by its free share f (the share of its pixels without
     sensor depth, 0 with a landmark: ``free``) towards the joint bilateral mean of the
     cells around it, each weighted by its own f (:func:`bilateral_sums`, separable,
-    every cell within ``radius``, guided by the IR), ``passes`` times: the rows agree
+    every cell within ``radius``, guided by the IR; with ``axes`` "columns" the cells
+    above and below alone), ``passes`` times: the rows agree
     where the IR shows one surface, and an edge the IR shows stays. A cell full of
     sensor depth keeps its value and does not count in the means (its pixels are the
     sensor's, kept at full size anyway). Only the strip (its width plus the radius,
@@ -350,10 +358,13 @@ def band_smooth(inv: torch.Tensor, free: torch.Tensor, net_ir: torch.Tensor, con
     # the same in every pass: only the numerator is recomputed
     steps = axis_steps(conf)
     rows, columns = [(0, d) for d in steps], [(d, 0) for d in steps]
-    e_rows, e_cols = window_weights(g, rows, conf), window_weights(g, columns, conf)
+    e_cols = window_weights(g, columns, conf)
+    e_rows = window_weights(g, rows, conf) if conf["axes"] == "both" else None
 
     def window(x: torch.Tensor) -> torch.Tensor:
-        return weighted_sum(e_cols, weighted_sum(e_rows, x, rows), columns)
+        if e_rows is not None:
+            x = weighted_sum(e_rows, x, rows)
+        return weighted_sum(e_cols, x, columns)
 
     den = window(f).clamp_min(1e-6)
     for _ in range(conf["passes"]):
