@@ -3,6 +3,8 @@ hand-computed back-projection, the preview, and the window's refusal without a d
 
 from __future__ import annotations
 
+import math
+
 import cv2
 import numpy as np
 import pytest
@@ -24,6 +26,22 @@ def completed(ts: int, dense: np.ndarray) -> CompletedFrame:
 def test_depth_to_mm_rounds_and_marks_what_it_cannot_hold():
     d = np.array([[0.0, 0.0004, 0.0006, 1.2344], [65.535, 65.6, np.nan, -1.0]])
     assert depth_to_mm(d).tolist() == [[0, 0, 1, 1234], [65535, 0, 0, 0]]
+    # float32 frames with infinities, against Python's own rounding of each value in
+    # float64 (half to even), element by element
+    rng = np.random.default_rng(3)
+    f = (rng.random((6, 50)) * 70 - 2).astype(np.float32)
+    f[0, :4] = [np.inf, -np.inf, np.nan, 65.5355]
+    f[1, :3] = [0.0025, 0.0035, 65.5345]
+
+    def one(x: float) -> int:
+        if not math.isfinite(x):
+            return 0
+        mm = round(x * 1000.0)
+        return mm if 0 <= mm <= 65535 else 0
+
+    out = depth_to_mm(f)
+    assert out.dtype == np.uint16
+    assert out.tolist() == [[one(float(x)) for x in row] for row in f]
 
 
 def test_depth_png_sink_writes_millimetres_and_an_index(tmp_path):
