@@ -35,9 +35,8 @@ def max_pool_same(x: torch.Tensor, k: int, channels_last: bool | None = None) ->
     channels-last forward + backward measured about 4x faster. Otherwise (eval and the
     exported graph) the window's rows, then its columns: two MaxPool nodes, 2k
     comparisons a pixel instead of k^2, the same values exactly (a maximum is separable,
-    and the padding is -inf in both). In onnxruntime's CPU provider the two 1x5 / 5x1
-    pools of the CRP blocks take about half the time of one 5x5 (the graph 4 % less a
-    frame at 848x480)."""
+    and the padding is -inf in both). With the CRP blocks' 16 pools so, onnxruntime's CPU
+    provider takes about 3 % less time a frame at 848x480 (docs/TRAINING.md)."""
     if x.requires_grad if channels_last is None else channels_last:
         x = x.contiguous(memory_format=torch.channels_last)
         return F.max_pool2d(x, k, 1, k // 2).contiguous()
