@@ -54,7 +54,7 @@ default_conf: dict[str, Any] = {
         # within margin cells of a saturated IR blob wider than size cells (a highlight,
         # whose rim depth is wrong; not a projector dot; networks/depth_prior.py
         # glare_trust; None: off)
-        "band_smooth": None,  # {"radius", "contrast", "spatial"[, "columns", "passes"]}:
+        "band_smooth": None,  # {"radius", "contrast", "spatial"[, "columns", "passes", "axes"]}:
         # the answer in the stereo band's strip smoothed along the IR, so that its rows
         # agree (networks/bilateral_fill.py band_smooth; None: off)
         "net_scale": 1.0,  # the network runs on inputs resized by this (0.5: 832x480 -> 416x240);

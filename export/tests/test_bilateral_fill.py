@@ -409,9 +409,11 @@ def test_band_smooth_averages_streaky_rows_and_nothing_else():
 
 
 def test_band_smooth_on_the_columns_alone():
-    """``axes`` "columns": the streaky rows take the same closed form as with both axes
-    (constant rows: the row pass changes nothing), and a map that varies along the rows
-    alone, which the rows' pass would blend, stays (to float rounding); the option is checked."""
+    """``axes`` "columns": the streaky rows take the column window's closed form at every
+    cell of the strip, the strip's own edges included (the rows' pass is gone, so no cell
+    reads across the strip's side), the columns right of it stay bit for bit, and a map
+    that varies along the rows alone, which the rows' pass would blend, stays (to float
+    rounding); the option is checked."""
     h, w, k = 24, 40, 2
     both = check_band_smooth({**BAND, "radius": 2, "columns": 20})
     cols = check_band_smooth({**BAND, "radius": 2, "columns": 20, "axes": "columns"})
@@ -420,9 +422,13 @@ def test_band_smooth_on_the_columns_alone():
     inv = np.repeat(rows[:, None], w, axis=1).astype(np.float32)
     free = np.ones((h, w), np.float32)
     ir = np.full((h, w), 80.0, np.float32)
-    a = band_smooth(t(inv), t(free), t(ir), both, k)[0, 0].numpy()
     b = band_smooth(t(inv), t(free), t(ir), cols, k)[0, 0].numpy()
-    assert np.allclose(a[2:-2], b[2:-2], rtol=1e-6) and not np.allclose(b, inv)
+    e1, e2 = math.exp(-1 / (2 * 1.5 ** 2)), math.exp(-4 / (2 * 1.5 ** 2))
+    y = 12  # every cell of row 12 in the strip: the column window's closed form
+    expect = (rows[y] + e1 * (rows[y - 1] + rows[y + 1]) + e2 * (rows[y - 2] + rows[y + 2])) \
+        / (1 + 2 * e1 + 2 * e2)
+    assert b[y, :10] == pytest.approx(np.full(10, expect), rel=1e-5)
+    assert np.array_equal(b[:, 10:], inv[:, 10:])
     ramp = np.repeat((0.2 + 0.01 * np.arange(w) ** 1.5)[None], h, axis=0).astype(np.float32)
     assert np.allclose(band_smooth(t(ramp), t(free), t(ir), cols, k)[0, 0].numpy(), ramp,
                        rtol=1e-6, atol=0)

@@ -51,26 +51,37 @@ def test_the_optimisers_step_count_survives_it(tmp_path):
     assert ckpt["conf"]["bilateral"]["separable"] is True
 
 
+CHECKPOINTS = REPO / "models" / "checkpoints"
+
+
+def check_committed(tmp_path: Path, recipe: str, source: str, shipped: str,
+                    changes: dict) -> dict:
+    """``models/reconfigure.py`` on ``source``'s committed checkpoint with ``recipe``
+    writes what is committed as ``shipped``: the source's options with ``changes``, every
+    weight and the step count the same. Returns the committed checkpoint."""
+    source_path = CHECKPOINTS / source / "last.pt"
+    res = reconfigure(REPO / "export" / "configs" / recipe, tmp_path / "out.pt", source_path)
+    assert res.returncode == 0, res.stderr
+    _, ckpt = load_checkpoint(tmp_path / "out.pt")
+    committed = torch.load(CHECKPOINTS / shipped / "last.pt", map_location="cpu",
+                           weights_only=True)
+    before = torch.load(source_path, map_location="cpu", weights_only=True)
+    assert ckpt["conf"] == committed["conf"] == {**before["conf"], **changes}
+    for name, value in before["model"].items():
+        assert torch.equal(committed["model"][name], value), name
+    assert ckpt["optimiser_steps"] == committed["optimiser_steps"] == 600
+    return committed
+
+
 def test_lite_v10_is_its_recipes_graph_on_the_same_weights(tmp_path):
     """lite_v10: lite_v9's checkpoint with the samples around highlights dropped (glare),
-    the confidence's edge factor and the relaxation from one level coarser, every weight
-    and the step count the same; what is committed is what the recipe makes.
-    lite_v10_band adds the band's smoothing."""
-    source = REPO / "models" / "checkpoints" / "lite_v9" / "last.pt"
-    res = reconfigure(REPO / "export" / "configs" / "lite_v10.json", tmp_path / "v10.pt", source)
-    assert res.returncode == 0, res.stderr
-    _, ckpt = load_checkpoint(tmp_path / "v10.pt")
-    shipped = torch.load(REPO / "models" / "checkpoints" / "lite_v10" / "last.pt",
-                         map_location="cpu", weights_only=True)
-    before = torch.load(source, map_location="cpu", weights_only=True)
-    assert ckpt["conf"] == shipped["conf"] == {
-        **before["conf"], "glare": {"threshold": 250, "size": 5, "margin": 4},
-        "confidence_edges": 0.03, "prior_relax": [8, 3, 6]}
-    for name, value in before["model"].items():
-        assert torch.equal(shipped["model"][name], value), name
-    assert ckpt["optimiser_steps"] == shipped["optimiser_steps"] == 600
+    the confidence's edge factor and the relaxation from one level coarser; what is
+    committed is what the recipe makes. lite_v10_band adds the band's smoothing."""
+    shipped = check_committed(tmp_path, "lite_v10.json", "lite_v9", "lite_v10", {
+        "glare": {"threshold": 250, "size": 5, "margin": 4}, "confidence_edges": 0.03,
+        "prior_relax": [8, 3, 6]})
     res = reconfigure(REPO / "export" / "configs" / "lite_v10_band.json", tmp_path / "b.pt",
-                      REPO / "models" / "checkpoints" / "lite_v10" / "last.pt")
+                      CHECKPOINTS / "lite_v10" / "last.pt")
     assert res.returncode == 0, res.stderr
     _, band = load_checkpoint(tmp_path / "b.pt")
     assert band["conf"] == {**shipped["conf"], "band_smooth": {
@@ -79,21 +90,10 @@ def test_lite_v10_is_its_recipes_graph_on_the_same_weights(tmp_path):
 
 def test_lite_v11_is_lite_v10_with_the_band_smoothed_along_the_columns(tmp_path):
     """lite_v11, the shipped checkpoint: lite_v10's with the band's smoothing on the IR's
-    columns (4 passes), every weight and the step count the same; what is committed is
-    what the recipe makes."""
-    source = REPO / "models" / "checkpoints" / "lite_v10" / "last.pt"
-    res = reconfigure(REPO / "export" / "configs" / "lite_v11.json", tmp_path / "v11.pt", source)
-    assert res.returncode == 0, res.stderr
-    _, ckpt = load_checkpoint(tmp_path / "v11.pt")
-    shipped = torch.load(REPO / "models" / "checkpoints" / "lite_v11" / "last.pt",
-                         map_location="cpu", weights_only=True)
-    before = torch.load(source, map_location="cpu", weights_only=True)
-    assert ckpt["conf"] == shipped["conf"] == {**before["conf"], "band_smooth": {
+    columns (4 passes); what is committed is what the recipe makes."""
+    check_committed(tmp_path, "lite_v11.json", "lite_v10", "lite_v11", {"band_smooth": {
         "radius": 3, "contrast": 2.0, "spatial": 1.5, "passes": 4, "columns": 80,
-        "axes": "columns"}}
-    for name, value in before["model"].items():
-        assert torch.equal(shipped["model"][name], value), name
-    assert ckpt["optimiser_steps"] == shipped["optimiser_steps"] == 600
+        "axes": "columns"}})
 
 
 def test_learning_off_writes_the_prior_alone(tmp_path):

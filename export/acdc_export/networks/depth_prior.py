@@ -22,6 +22,7 @@ import torch.nn.functional as F
 from torch import nn
 
 from acdc_export.networks.guided_fill import guided_relax
+from acdc_export.networks.ops import square_max
 from acdc_export.options import is_whole
 
 
@@ -434,10 +435,3 @@ def glare_trust(ir: torch.Tensor, conf: dict, k: int) -> torch.Tensor:
     # the opening's dilation and the margin's in one: a square of s + 2 m cells
     return 1.0 - square_max(eroded, s + 2 * m)
 
-
-def square_max(x: torch.Tensor, n: int) -> torch.Tensor:
-    """The max over the n x n square (n odd) centred on each cell, the cells outside the
-    image left out: a row max, then a column max (2 n reads a cell where one n x n
-    MaxPool takes n^2; the same values)."""
-    rows = F.max_pool2d(x, (1, n), 1, (0, n // 2))
-    return F.max_pool2d(rows, (n, 1), 1, (n // 2, 0))

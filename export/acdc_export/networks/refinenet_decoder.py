@@ -14,6 +14,8 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
+from acdc_export.networks.ops import square_max
+
 
 class ResidualConvUnit(nn.Module):
     """RCU: x + conv(relu(conv(relu(x))))."""
@@ -33,15 +35,13 @@ def max_pool_same(x: torch.Tensor, k: int, channels_last: bool | None = None) ->
     While training (``x.requires_grad``, or ``channels_last=True``) it pools a channels-last
     copy: on a CPU the NCHW kernel runs single-threaded and its backward is slow;
     channels-last forward + backward measured about 4x faster. Otherwise (eval and the
-    exported graph) the window's rows, then its columns: two MaxPool nodes, 2k
-    comparisons a pixel instead of k^2, the same values exactly (a maximum is separable,
-    and the padding is -inf in both). With the CRP blocks' 16 pools so, onnxruntime's CPU
-    provider takes about 3 % less time a frame at 848x480 (docs/TRAINING.md)."""
+    exported graph) ``ops.square_max``: the window's rows, then its columns, the same
+    values. With the CRP blocks' 16 pools so, onnxruntime's CPU provider takes about 3 %
+    less time a frame at 848x480 (docs/TRAINING.md)."""
     if x.requires_grad if channels_last is None else channels_last:
         x = x.contiguous(memory_format=torch.channels_last)
         return F.max_pool2d(x, k, 1, k // 2).contiguous()
-    r = k // 2
-    return F.max_pool2d(F.max_pool2d(x, (1, k), 1, (0, r)), (k, 1), 1, (r, 0))
+    return square_max(x, k)
 
 
 def max_pool5(x: torch.Tensor) -> torch.Tensor:
